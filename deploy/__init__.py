@@ -1,0 +1,6 @@
+"""Deployment manifests and Zenoh configuration templates (data files; see README)."""
+
+from pathlib import Path
+
+DEPLOY_DIR = Path(__file__).resolve().parent
+DEFAULT_MANIFEST = DEPLOY_DIR / "sim.yaml"

@@ -1,0 +1,182 @@
+"""Numpy arrays as message fields: on the wire a map of dtype, shape and raw little-endian bytes.
+
+A field declared with :func:`array_field` holds a ``numpy.ndarray`` in Python, validates dtype, rank,
+shape and finiteness when a message is built or decoded, and serialises to ``{"dtype", "shape", "data"}``
+(``data`` as bytes for msgpack, base64 in JSON).
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import GetCoreSchemaHandler, GetJsonSchemaHandler
+from pydantic_core import PydanticCustomError, core_schema
+
+# dtype name on the wire -> numpy dtype. Explicit little-endian so bytes mean the same on every host.
+WIRE_DTYPES: dict[str, np.dtype] = {
+    "bool": np.dtype("?"),
+    "uint8": np.dtype("u1"),
+    "uint16": np.dtype("<u2"),
+    "int32": np.dtype("<i4"),
+    "int64": np.dtype("<i8"),
+    "float32": np.dtype("<f4"),
+    "float64": np.dtype("<f8"),
+}
+_NAME_OF = {dtype: name for name, dtype in WIRE_DTYPES.items()}
+_WIRE_KEYS = {"dtype", "shape", "data"}
+MAX_ARRAY_BYTES = 64 * 1024 * 1024
+
+
+def _wire_name(dtype: np.dtype) -> str | None:
+    return _NAME_OF.get(dtype.newbyteorder("<") if dtype.byteorder == ">" else dtype)
+
+
+class ArraySpec:
+    """Constraints of one array field; ``None`` in ``shape`` means any length on that axis."""
+
+    def __init__(
+        self,
+        dtypes: tuple[str, ...],
+        shape: tuple[int | None, ...] | None = None,
+        ndim: int | None = None,
+        finite: bool = True,
+    ) -> None:
+        unknown = [d for d in dtypes if d not in WIRE_DTYPES]
+        if unknown:
+            raise ValueError(f"unknown wire dtypes {unknown}; allowed: {sorted(WIRE_DTYPES)}")
+        self.dtypes = dtypes
+        self.shape = shape
+        self.ndim = len(shape) if shape is not None else ndim
+        self.finite = finite
+
+    def check(self, array: np.ndarray) -> np.ndarray:
+        # This runs for every array of every message sent or received: keep the common path short.
+        name = _NAME_OF.get(array.dtype) or _wire_name(array.dtype)
+        if name not in self.dtypes:
+            raise PydanticCustomError(
+                "array_dtype", "dtype {got} not allowed here; expected one of {allowed}",
+                {"got": str(array.dtype), "allowed": list(self.dtypes)},
+            )
+        if self.ndim is not None and array.ndim != self.ndim:
+            raise PydanticCustomError(
+                "array_ndim", "expected a {ndim}-d array, got shape {shape}",
+                {"ndim": self.ndim, "shape": list(array.shape)},
+            )
+        if self.shape is not None:
+            for axis, (want, got) in enumerate(zip(self.shape, array.shape)):
+                if want is not None and want != got:
+                    raise PydanticCustomError(
+                        "array_shape", "expected shape {want}, got {got} (axis {axis})",
+                        {"want": [w if w is not None else "*" for w in self.shape],
+                         "got": list(array.shape), "axis": axis},
+                    )
+        # A finite sum of squares proves every element finite (and one BLAS call is cheap); only a
+        # non-finite one, which may also be overflow, needs the element-wise test.
+        if self.finite and array.dtype.kind == "f" and array.size:
+            flat = array.reshape(-1)
+            if not math.isfinite(flat.dot(flat)) and not np.isfinite(flat).all():
+                raise PydanticCustomError("array_not_finite", "array holds NaN or infinite values", {})
+        return array
+
+    # -- pydantic integration -------------------------------------------------------------------------
+
+    def _validate(self, value: Any) -> np.ndarray:
+        if type(value) is dict:
+            array = array_from_wire(value)
+        elif isinstance(value, np.ndarray):
+            array = value
+        elif isinstance(value, (list, tuple)):
+            # Convenience for code and tests; the wire never carries lists.
+            array = np.asarray(value, dtype=WIRE_DTYPES[self.dtypes[0]])
+        else:
+            raise PydanticCustomError(
+                "array_type", "expected an array map {{dtype, shape, data}}, got {type}",
+                {"type": type(value).__name__},
+            )
+        return self.check(array)
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
+        return core_schema.no_info_plain_validator_function(
+            self._validate,
+            serialization=core_schema.plain_serializer_function_ser_schema(
+                array_to_wire, info_arg=True, when_used="always"
+            ),
+        )
+
+    def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: GetJsonSchemaHandler) -> dict:
+        return {
+            "type": "object",
+            "description": "n-d array: dtype name, shape, raw little-endian bytes (base64 in JSON)",
+            "properties": {
+                "dtype": {"type": "string", "enum": list(self.dtypes)},
+                "shape": {"type": "array", "items": {"type": "integer", "minimum": 0}},
+                "data": {"type": "string", "contentEncoding": "base64"},
+            },
+            "required": ["dtype", "shape", "data"],
+        }
+
+
+def array_field(
+    *dtypes: str,
+    shape: tuple[int | None, ...] | None = None,
+    ndim: int | None = None,
+    finite: bool = True,
+) -> Any:
+    """An annotated ``np.ndarray`` type for a message field, e.g. ``array_field("float64", ndim=1)``."""
+    return Annotated[np.ndarray, ArraySpec(dtypes, shape=shape, ndim=ndim, finite=finite)]
+
+
+def array_to_wire(array: np.ndarray, info: Any = None) -> dict[str, Any]:
+    name = _wire_name(array.dtype)
+    if name is None:
+        raise ValueError(f"dtype {array.dtype} cannot travel; allowed: {sorted(WIRE_DTYPES)}")
+    data = np.ascontiguousarray(array, dtype=WIRE_DTYPES[name]).tobytes()
+    if info is not None and info.mode == "json":
+        return {"dtype": name, "shape": list(array.shape), "data": base64.b64encode(data).decode("ascii")}
+    return {"dtype": name, "shape": list(array.shape), "data": data}
+
+
+def array_from_wire(wire: dict[str, Any]) -> np.ndarray:
+    """The inverse of :func:`array_to_wire`; a read-only view over the received bytes (no copy)."""
+    if wire.keys() != _WIRE_KEYS:
+        raise PydanticCustomError(
+            "array_keys", "array map must have exactly the keys dtype, shape, data; got {keys}",
+            {"keys": sorted(map(str, wire))},
+        )
+    dtype, shape, data = wire["dtype"], wire["shape"], wire["data"]
+    if not isinstance(dtype, str) or dtype not in WIRE_DTYPES:
+        raise PydanticCustomError(
+            "array_dtype", "unknown dtype {got!r}; allowed: {allowed}",
+            {"got": repr(dtype), "allowed": sorted(WIRE_DTYPES)},
+        )
+    if type(shape) not in (list, tuple) or len(shape) > 8:
+        raise _bad_shape(shape)
+    count = 1
+    for n in shape:
+        if type(n) is not int or n < 0:
+            raise _bad_shape(shape)
+        count *= n
+    if type(data) is not bytes and isinstance(data, str):
+        try:
+            data = base64.b64decode(data, validate=True)
+        except ValueError as error:
+            raise PydanticCustomError("array_data", "data is not valid base64: {e}", {"e": str(error)})
+    if type(data) is not bytes and not isinstance(data, (bytearray, memoryview)):
+        raise PydanticCustomError("array_data", "data must be bytes, got {type}", {"type": type(data).__name__})
+    np_dtype = WIRE_DTYPES[dtype]
+    expected = count * np_dtype.itemsize
+    if expected > MAX_ARRAY_BYTES or len(data) != expected:
+        raise PydanticCustomError(
+            "array_size", "shape {shape} of {dtype} needs {expected} bytes, got {got}",
+            {"shape": list(shape), "dtype": dtype, "expected": expected, "got": len(data)},
+        )
+    return np.ndarray(tuple(shape), np_dtype, data)
+
+
+def _bad_shape(shape: Any) -> PydanticCustomError:
+    return PydanticCustomError(
+        "array_shape", "shape must be a list of at most 8 non-negative integers, got {got}", {"got": repr(shape)[:80]}
+    )

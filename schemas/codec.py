@@ -1,0 +1,96 @@
+"""msgpack codec for bus messages. Decoding validates structure, types, array dtype/shape/finiteness,
+schema version and (given a robot spec) the spec hash and joint-vector lengths, and raises DecodeError
+with a short ``reason`` (for counters) and a message that says what was wrong."""
+
+from __future__ import annotations
+
+from typing import TypeVar
+
+import msgpack
+from pydantic import ValidationError
+
+from schemas.config_files import field_path
+from schemas.messages import SCHEMA_VERSION, Message
+from schemas.robot_spec import RobotSpec
+
+M = TypeVar("M", bound=Message)
+
+MAX_PAYLOAD_BYTES = 64 * 1024 * 1024
+ENCODING_PREFIX = "application/msgpack;chorus."
+
+_REASON_OF_ERROR_TYPE = {
+    "array_not_finite": "not_finite",
+    "finite_number": "not_finite",
+    "array_shape": "shape",
+    "array_ndim": "shape",
+    "array_size": "shape",
+    "array_dtype": "dtype",
+    "missing": "missing_field",
+    "extra_forbidden": "unknown_field",
+}
+
+
+class DecodeError(ValueError):
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"{reason}: {detail}")
+
+
+def encode(message: Message) -> bytes:
+    return msgpack.packb(message.model_dump(), use_bin_type=True)
+
+
+def encoding_of(cls: type[Message]) -> str:
+    """The Zenoh encoding string naming a message type, so a wildcard reader can decode any topic."""
+    return f"{ENCODING_PREFIX}{cls.type_name()}.v{SCHEMA_VERSION}"
+
+
+def type_name_from_encoding(encoding: str) -> str | None:
+    if not encoding.startswith(ENCODING_PREFIX):
+        return None
+    return encoding[len(ENCODING_PREFIX):].rsplit(".v", 1)[0]
+
+
+def decode(payload: bytes, cls: type[M], spec: RobotSpec | None = None) -> M:
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise DecodeError("too_large", f"{len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    try:
+        data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception as error:  # msgpack raises several unrelated types for garbage input
+        raise DecodeError("malformed", f"not msgpack: {type(error).__name__}: {error}"[:200]) from None
+    if not isinstance(data, dict):
+        raise DecodeError("malformed", f"expected a map at top level, got {type(data).__name__}")
+    header = data.get("header")
+    version = header.get("schema_version") if isinstance(header, dict) else None
+    if version != SCHEMA_VERSION:
+        raise DecodeError(
+            "schema_version", f"{cls.type_name()} with schema_version {version!r}; this build speaks {SCHEMA_VERSION}"
+        )
+    try:
+        message = cls.model_validate(data)
+    except ValidationError as error:
+        first = error.errors(include_url=False)[0]
+        reason = _REASON_OF_ERROR_TYPE.get(first["type"], "invalid")
+        where = field_path(tuple(p for p in first["loc"] if not str(p).startswith("function-")))
+        more = f" (+{error.error_count() - 1} more)" if error.error_count() > 1 else ""
+        raise DecodeError(reason, f"{cls.type_name()}.{where}: {first['msg']}{more}"[:300]) from None
+    if spec is not None and cls.joint_vectors:
+        check_against_spec(message, spec)
+    return message
+
+
+def check_against_spec(message: Message, spec: RobotSpec) -> None:
+    """Refuse a joint stream built for another robot, or one whose vectors have the wrong length."""
+    got_hash = getattr(message, "robot_spec_hash", None)
+    if got_hash is not None and got_hash != spec.hash:
+        raise DecodeError(
+            "robot_spec", f"{message.type_name()} is for robot spec {got_hash}; this service runs {spec.name} {spec.hash}"
+        )
+    sizes = {"all": spec.num_joints, "upper_body": spec.num_upper_body, "legs": spec.num_legs}
+    for field, joint_set in message.joint_vectors.items():
+        length = len(getattr(message, field))
+        if length != sizes[joint_set]:
+            raise DecodeError(
+                "shape", f"{message.type_name()}.{field} has {length} values; spec {spec.name} has {sizes[joint_set]} ({joint_set})"
+            )

@@ -1,0 +1,231 @@
+"""Every message on the bus. Each has a Header; joint vectors follow the robot spec's order and carry its
+hash; arrays are numpy in Python and (dtype, shape, bytes) on the wire."""
+
+from __future__ import annotations
+
+from typing import ClassVar, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from schemas.arrays import array_field
+
+SCHEMA_VERSION = 1
+
+Vector3 = array_field("float64", shape=(3,))
+Quaternion = array_field("float64", shape=(4,))  # w, x, y, z
+JointVector = array_field("float64", ndim=1)
+Identifier = Field(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")
+
+
+class Header(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    seq: int = Field(ge=0, description="per-publisher sequence number; gaps mean loss")
+    stamp_ns: int = Field(ge=0, description="capture time in ns (sim time in simulation)")
+    producer: str = Field(min_length=1, max_length=128, description="producing service")
+    schema_version: int = Field(description="SCHEMA_VERSION of the producer")
+
+
+class Message(BaseModel):
+    """Base of all bus messages."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+    header: Header
+    # Set on message classes whose joint vectors follow the robot spec (checked against a receiver's spec).
+    joint_vectors: ClassVar[dict[str, str]] = {}
+
+    @classmethod
+    def type_name(cls) -> str:
+        return cls.__name__
+
+
+class Pose(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+    position: Vector3
+    orientation: Quaternion
+
+    @model_validator(mode="after")
+    def _unit_quaternion(self) -> Pose:
+        norm = float(np.linalg.norm(self.orientation))
+        if abs(norm - 1.0) > 1e-3:
+            raise ValueError(f"orientation must be a unit quaternion (w, x, y, z); its norm is {norm:.6g}")
+        return self
+
+    @classmethod
+    def identity(cls) -> Pose:
+        return cls(position=np.zeros(3), orientation=np.array([1.0, 0.0, 0.0, 0.0]))
+
+
+class RobotStateMixin(BaseModel):
+    robot_spec_hash: str = Field(pattern=r"^[0-9a-f]{16}$")
+
+
+class BaseGroundTruth(BaseModel):
+    """World pose and velocity of the base. Exists only in simulation: never feed it to a policy that
+    must run on the real robot."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+    simulation_only: Literal[True] = True
+    world_T_base: Pose
+    linear_velocity: Vector3 = Field(description="world frame, m/s")
+    angular_velocity: Vector3 = Field(description="world frame, rad/s")
+
+
+class Imu(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+    angular_velocity: Vector3 = Field(description="base frame, rad/s")
+    orientation: Quaternion = Field(description="world_R_base as (w, x, y, z)")
+    linear_acceleration: Vector3 = Field(description="base frame, m/s², gravity included")
+
+
+class RobotState(RobotStateMixin, Message):
+    joint_vectors: ClassVar[dict[str, str]] = {"position": "all", "velocity": "all", "effort": "all"}
+    position: JointVector
+    velocity: JointVector
+    effort: JointVector
+    imu: Imu
+    ground_truth: BaseGroundTruth | None = None
+
+    @model_validator(mode="after")
+    def _same_lengths(self) -> RobotState:
+        n = len(self.position)
+        if len(self.velocity) != n or len(self.effort) != n:
+            raise ValueError(
+                f"position, velocity and effort must have one length; got {n}, {len(self.velocity)}, {len(self.effort)}"
+            )
+        return self
+
+
+class Intrinsics(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    width: int = Field(gt=0, le=8192)
+    height: int = Field(gt=0, le=8192)
+    fx: float = Field(gt=0)
+    fy: float = Field(gt=0)
+    cx: float
+    cy: float
+
+
+IMAGE_LAYOUT = {  # encoding -> (dtype, channels or None for single-channel 2-d)
+    "rgb8": ("uint8", 3),
+    "depth32f": ("float32", None),  # metres
+    "depth16mm": ("uint16", None),  # millimetres
+}
+
+
+class CameraFrame(Message):
+    camera: str = Identifier
+    encoding: Literal["rgb8", "depth32f", "depth16mm"]
+    image: array_field("uint8", "float32", "uint16")
+    intrinsics: Intrinsics
+    world_T_camera: Pose = Field(description="camera pose; optical axis +z, x right, y down")
+
+    @model_validator(mode="after")
+    def _image_matches(self) -> CameraFrame:
+        dtype, channels = IMAGE_LAYOUT[self.encoding]
+        want = (self.intrinsics.height, self.intrinsics.width) + ((channels,) if channels else ())
+        if str(self.image.dtype) != dtype or self.image.shape != want:
+            raise ValueError(
+                f"{self.encoding} image must be {dtype} of shape {want} (from intrinsics); "
+                f"got {self.image.dtype} {tuple(self.image.shape)}"
+            )
+        return self
+
+
+class ControllerInput(BaseModel):
+    """One hand-held controller as the teleop device reports it, in the device's own frame."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+    connected: bool = True
+    pose: Pose = Field(description="device_T_controller")
+    trigger: float = Field(ge=0.0, le=1.0, description="arm activation while held")
+    grip: float = Field(ge=0.0, le=1.0, description="closes the four fingers")
+    joystick: array_field("float64", shape=(2,)) = Field(description="x right, y forward, each in [-1, 1]")
+    joystick_pressed: bool = Field(description="toggles thumb / walking")
+
+    @model_validator(mode="after")
+    def _joystick_range(self) -> ControllerInput:
+        if np.abs(self.joystick).max() > 1.0:
+            raise ValueError(f"joystick axes must be in [-1, 1]; got {self.joystick.tolist()}")
+        return self
+
+
+class TeleopButtons(BaseModel):
+    """Held state of the interface's buttons; the device mapping decides which physical button is which."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    head_track_left: bool = False
+    head_track_right: bool = False
+    head_track_off: bool = False
+    takeover: bool = False
+
+
+class TeleopCommand(Message):
+    device: str = Identifier
+    left: ControllerInput
+    right: ControllerInput
+    buttons: TeleopButtons = TeleopButtons()
+
+
+class BaseCommand(BaseModel):
+    """Base velocity request in the base frame; move False means stand."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    vx: float = Field(ge=-5.0, le=5.0, description="m/s forward")
+    vy: float = Field(ge=-5.0, le=5.0, description="m/s to the left")
+    yaw_rate: float = Field(ge=-5.0, le=5.0, description="rad/s counter-clockwise")
+    move: bool
+
+
+class PolicyCommand(RobotStateMixin, Message):
+    joint_vectors: ClassVar[dict[str, str]] = {"upper_body": "upper_body"}
+    policy: str = Identifier
+    version: str = Identifier
+    upper_body: JointVector = Field(description="target positions in the spec's upper-body order")
+    base: BaseCommand | None = None
+
+
+class UpperBodyTargets(RobotStateMixin, Message):
+    joint_vectors: ClassVar[dict[str, str]] = {"position": "upper_body"}
+    source: str = Field(min_length=1, max_length=128, description="command source that drove these targets")
+    position: JointVector
+
+
+class BaseVelocity(Message):
+    command: BaseCommand
+    source: str = Field(min_length=1, max_length=128)
+
+
+class LegTargets(RobotStateMixin, Message):
+    joint_vectors: ClassVar[dict[str, str]] = {"position": "legs"}
+    position: JointVector
+
+
+class TaskEvent(Message):
+    episode: int = Field(ge=0)
+    task: str = Identifier
+    kind: Literal["episode_start", "episode_end", "stage", "success", "failure"]
+    stage: str | None = None
+    success: bool | None = None
+    detail: dict[str, float | int | str | bool] = {}
+
+
+class Clock(Message):
+    """Lockstep: the simulator finished control tick ``tick`` at ``sim_time_ns``."""
+
+    tick: int = Field(ge=0)
+    sim_time_ns: int = Field(ge=0)
+
+
+class Heartbeat(Message):
+    """A small periodic message for bring-up and tests; carries the phase of a reference signal."""
+
+    value: float
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    cls.type_name(): cls
+    for cls in (RobotState, CameraFrame, TeleopCommand, PolicyCommand, UpperBodyTargets, BaseVelocity,
+                LegTargets, TaskEvent, Clock, Heartbeat)
+}

@@ -1,0 +1,129 @@
+"""Every key expression of the system. No service spells a key by hand: they all come from here."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import zenoh
+
+from schemas.messages import (BaseVelocity, CameraFrame, Clock, Heartbeat, LegTargets, Message, PolicyCommand,
+                              RobotState, TaskEvent, TeleopCommand, UpperBodyTargets)
+
+ROOT = "chorus"
+SERVICES = f"{ROOT}/services"
+
+# Topic pattern (relative to chorus/<robot>) -> message type.
+_TOPIC_TYPES: tuple[tuple[str, type[Message]], ...] = (
+    ("state", RobotState),
+    ("camera/*", CameraFrame),
+    ("teleop/command", TeleopCommand),
+    ("policy/*/*/command", PolicyCommand),
+    ("cmd/upper", UpperBodyTargets),
+    ("cmd/base_velocity", BaseVelocity),
+    ("cmd/legs", LegTargets),
+    ("task/events", TaskEvent),
+    ("clock", Clock),
+    ("heartbeat/*", Heartbeat),
+)
+
+
+def check_chunk(value: str, what: str) -> str:
+    """A single key-expression chunk: non-empty, no wildcard or separator, not verbatim ('@')."""
+    if not value or any(c in value for c in "/*$#?") or value.startswith("@"):
+        raise ValueError(f"{what} {value!r} cannot be a key chunk: no '/', '*', '$', '#', '?', and no leading '@'")
+    return value
+
+
+@dataclass(frozen=True)
+class Topics:
+    robot: str = "sim0"
+
+    def __post_init__(self) -> None:
+        check_chunk(self.robot, "robot id")
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.robot}"
+
+    @property
+    def all(self) -> str:
+        return f"{self.prefix}/**"
+
+    @property
+    def state(self) -> str:
+        return f"{self.prefix}/state"
+
+    def camera(self, name: str) -> str:
+        return f"{self.prefix}/camera/{check_chunk(name, 'camera')}"
+
+    @property
+    def teleop_command(self) -> str:
+        return f"{self.prefix}/teleop/command"
+
+    def policy_command(self, name: str, version: str) -> str:
+        return f"{self.prefix}/policy/{check_chunk(name, 'policy')}/{check_chunk(version, 'version')}/command"
+
+    @property
+    def cmd_upper(self) -> str:
+        return f"{self.prefix}/cmd/upper"
+
+    @property
+    def cmd_base_velocity(self) -> str:
+        return f"{self.prefix}/cmd/base_velocity"
+
+    @property
+    def cmd_legs(self) -> str:
+        return f"{self.prefix}/cmd/legs"
+
+    @property
+    def task_events(self) -> str:
+        return f"{self.prefix}/task/events"
+
+    @property
+    def clock(self) -> str:
+        return f"{self.prefix}/clock"
+
+    def heartbeat(self, name: str) -> str:
+        return f"{self.prefix}/heartbeat/{check_chunk(name, 'heartbeat')}"
+
+
+def message_type_of(key: str) -> type[Message] | None:
+    """The message type a concrete key carries, whatever the robot id; None for keys outside the table."""
+    parts = key.split("/", 2)
+    if len(parts) < 3 or parts[0] != ROOT or parts[1] == "services":
+        return None
+    relative = zenoh.KeyExpr(parts[2])
+    for pattern, cls in _TOPIC_TYPES:
+        if zenoh.KeyExpr(pattern).includes(relative):
+            return cls
+    return None
+
+
+# -- services: liveliness tokens and introspection queryables -----------------------------------------------
+
+def service_token(host: str, name: str, version: str, pid: int, schema: str) -> str:
+    """Liveliness key of a running service; its chunks carry name, version, host, pid and schema hash."""
+    for value, what in ((host, "host"), (name, "service name"), (version, "version"), (schema, "schema hash")):
+        check_chunk(value, what)
+    return f"{SERVICES}/{host}/{name}/{version}/{pid}/{schema}"
+
+
+@dataclass(frozen=True)
+class ServiceToken:
+    host: str
+    name: str
+    version: str
+    pid: int
+    schema_hash: str
+
+
+def parse_service_token(key: str) -> ServiceToken | None:
+    parts = key.split("/")
+    if len(parts) != 7 or "/".join(parts[:2]) != SERVICES or not parts[5].isdigit():
+        return None
+    return ServiceToken(host=parts[2], name=parts[3], version=parts[4], pid=int(parts[5]), schema_hash=parts[6])
+
+
+def service_query(host: str, name: str, what: str) -> str:
+    """Key of a service's introspection queryable: info, stats or config ('*' allowed for host)."""
+    return f"{SERVICES}/{host}/{name}/{what}"

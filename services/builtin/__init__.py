@@ -1,0 +1,1 @@
+"""Small services that need no simulator or robot: bring-up signals and stream health monitoring."""

@@ -1,0 +1,325 @@
+"""The bus: one Zenoh session per process, typed publishers and subscribers, liveliness and queries.
+
+Subscribers decode in Zenoh's callback thread and only ever append to a bounded buffer there, so a slow
+or stuck consumer cannot stall the session or any other subscriber. Every rejected message is counted
+by topic and reason and logged at most once a second per (topic, reason).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable, Generic, Literal, TypeVar
+
+import zenoh
+
+from schemas.codec import DecodeError, decode, encode, encoding_of, type_name_from_encoding
+from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, Header, Message
+from schemas.robot_spec import RobotSpec
+from schemas.service_info import INTROSPECTION_TYPES
+from services.logs import RateLimitedLog, get_logger, log_event
+
+M = TypeVar("M", bound=Message)
+log = get_logger("bus")
+
+
+@dataclass
+class BusConfig:
+    """How this process joins the network. Defaults: a peer on loopback, multicast scouting off."""
+
+    mode: Literal["peer", "client", "router"] = "peer"
+    connect: list[str] = field(default_factory=list)
+    # A peer must listen somewhere for its host router to broker traffic between peers.
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    multicast: bool = False
+    # Gossip lets the router learn about (and broker between) the peers connected to it.
+    gossip: bool = True
+    overrides: dict[str, Any] = field(default_factory=dict)  # raw Zenoh config: "path/to/key" -> value
+
+    def to_zenoh(self) -> zenoh.Config:
+        config = zenoh.Config()
+        settings = {
+            "mode": self.mode,
+            "connect/endpoints": list(self.connect),
+            "listen/endpoints": list(self.listen),
+            "scouting/multicast/enabled": self.multicast,
+            "scouting/gossip/enabled": self.gossip,
+            **self.overrides,
+        }
+        for key, value in settings.items():
+            config.insert_json5(key, json.dumps(value))
+        return config
+
+
+class BusStats:
+    """Thread-safe counters shared by all publishers and subscribers of a bus."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.published: dict[str, int] = {}
+        self.received: dict[str, int] = {}
+        self.gaps: dict[str, int] = {}
+        self.rejected: dict[str, dict[str, int]] = {}
+
+    def count_published(self, key: str) -> None:
+        with self._lock:
+            self.published[key] = self.published.get(key, 0) + 1
+
+    def count_received(self, key: str, gap: int) -> None:
+        with self._lock:
+            self.received[key] = self.received.get(key, 0) + 1
+            if gap:
+                self.gaps[key] = self.gaps.get(key, 0) + gap
+
+    def count_rejected(self, key: str, reason: str) -> None:
+        with self._lock:
+            by_reason = self.rejected.setdefault(key, {})
+            by_reason[reason] = by_reason.get(reason, 0) + 1
+
+    def rejected_total(self) -> int:
+        with self._lock:
+            return sum(sum(r.values()) for r in self.rejected.values())
+
+    def snapshot(self) -> dict[str, Any]:
+        with self._lock:
+            return {
+                "published": dict(self.published),
+                "received": dict(self.received),
+                "sequence_gaps": dict(self.gaps),
+                "rejected": {k: dict(v) for k, v in self.rejected.items()},
+            }
+
+
+@dataclass(frozen=True)
+class Received(Generic[M]):
+    message: M
+    key: str
+    received_ns: int  # wall clock at decode time
+
+
+class Publisher(Generic[M]):
+    """Publishes one message type on one key, stamping the header (sequence number, time, producer)."""
+
+    def __init__(self, bus: Bus, key: str, cls: type[M], producer: str, clock_ns: Callable[[], int],
+                 express: bool, priority: zenoh.Priority) -> None:
+        self.key = key
+        self.cls = cls
+        self.producer = producer
+        self._clock_ns = clock_ns
+        self._stats = bus.stats
+        self._seq = 0
+        self._lock = threading.Lock()
+        # DROP: a congested link loses samples instead of blocking the loop (a blocked publisher is
+        # disconnected after a few seconds, which is worse).
+        self._publisher = bus.session.declare_publisher(
+            key, encoding=zenoh.Encoding(encoding_of(cls)), congestion_control=zenoh.CongestionControl.DROP,
+            express=express, priority=priority,
+        )
+
+    def header(self, stamp_ns: int | None = None) -> Header:
+        with self._lock:
+            seq = self._seq
+            self._seq += 1
+        return Header(seq=seq, stamp_ns=self._clock_ns() if stamp_ns is None else stamp_ns,
+                      producer=self.producer, schema_version=SCHEMA_VERSION)
+
+    def publish(self, stamp_ns: int | None = None, **fields: Any) -> M:
+        """Build a message from ``fields`` with a fresh header, send it, and return it."""
+        message = self.cls(header=self.header(stamp_ns), **fields)
+        self.send(message)
+        return message
+
+    def send(self, message: M) -> None:
+        """Send a message that already has its header (e.g. one being relayed)."""
+        self.send_bytes(encode(message))
+
+    def send_bytes(self, payload: bytes) -> None:
+        self._publisher.put(payload)
+        self._stats.count_published(self.key)
+
+    def undeclare(self) -> None:
+        self._publisher.undeclare()
+
+
+class Subscriber(Generic[M]):
+    """Receives one message type on a key expression (wildcards allowed).
+
+    ``depth == 1`` keeps the latest message only; larger depths keep a FIFO of that many, dropping the
+    oldest when full (counted). ``callback`` runs in Zenoh's thread: it must be quick and never block.
+    """
+
+    def __init__(self, bus: Bus, key: str, cls: type[M], spec: RobotSpec | None, depth: int,
+                 callback: Callable[[Received[M]], None] | None) -> None:
+        if depth < 1:
+            raise ValueError(f"subscriber depth must be >= 1, got {depth}")
+        self.key = key
+        self.cls = cls
+        self._spec = spec
+        self._stats = bus.stats
+        self._rejections = bus.rejection_log
+        self._callback = callback
+        self._buffer: deque[Received[M]] = deque(maxlen=depth)
+        self._cond = threading.Condition()
+        self._last_seq: dict[tuple[str, str], int] = {}
+        self.dropped = 0
+        self._subscriber = bus.session.declare_subscriber(key, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            message = decode(sample.payload.to_bytes(), self.cls, self._spec)
+        except DecodeError as error:
+            self._stats.count_rejected(key, error.reason)
+            self._rejections.log((key, error.reason), logging.WARNING, "message.rejected",
+                                 topic=key, reason=error.reason, detail=error.detail)
+            return
+        received = Received(message, key, time.time_ns())
+        header = message.header
+        with self._cond:
+            stream = (key, header.producer)
+            last = self._last_seq.get(stream)
+            # A sequence number at or below the last one means the producer restarted: not a gap.
+            gap = header.seq - last - 1 if last is not None and header.seq > last else 0
+            self._last_seq[stream] = header.seq
+            self._stats.count_received(key, gap)
+            if len(self._buffer) == self._buffer.maxlen and self._buffer.maxlen > 1:
+                self.dropped += 1
+            self._buffer.append(received)
+            self._cond.notify_all()
+        if self._callback is not None:
+            try:
+                self._callback(received)
+            except Exception as error:  # a handler bug must not take down the session thread
+                self._stats.count_rejected(key, "handler_error")
+                self._rejections.log((key, "handler_error"), logging.ERROR, "handler.error",
+                                     topic=key, error=repr(error))
+
+    def latest(self) -> Received[M] | None:
+        """The newest message received (it stays available), or None."""
+        with self._cond:
+            return self._buffer[-1] if self._buffer else None
+
+    def get(self, timeout: float | None = None) -> Received[M] | None:
+        """Pop the oldest buffered message, waiting up to ``timeout`` seconds; None on timeout."""
+        with self._cond:
+            if not self._buffer and not self._cond.wait_for(lambda: bool(self._buffer), timeout):
+                return None
+            return self._buffer.popleft()
+
+    def drain(self) -> list[Received[M]]:
+        with self._cond:
+            items = list(self._buffer)
+            self._buffer.clear()
+            return items
+
+    def undeclare(self) -> None:
+        self._subscriber.undeclare()
+
+
+class Bus:
+    """One Zenoh session with typed endpoints. Use as a context manager, or call ``close()``."""
+
+    def __init__(self, config: BusConfig | None = None, producer: str = "chorus",
+                 clock_ns: Callable[[], int] = time.time_ns) -> None:
+        self.config = config or BusConfig()
+        self.producer = producer
+        self.clock_ns = clock_ns
+        self.stats = BusStats()
+        self.rejection_log = RateLimitedLog(get_logger(f"bus.{producer}"))
+        self._declared: list[Any] = []
+        self._lock = threading.Lock()
+        self._closed = False
+        self.session = zenoh.open(self.config.to_zenoh())
+
+    def _keep(self, entity: Any) -> Any:
+        with self._lock:
+            self._declared.append(entity)
+        return entity
+
+    def publisher(self, key: str, cls: type[M], express: bool = True,
+                  priority: zenoh.Priority = zenoh.Priority.DATA) -> Publisher[M]:
+        return self._keep(Publisher(self, key, cls, self.producer, self.clock_ns, express, priority))
+
+    def subscriber(self, key: str, cls: type[M], spec: RobotSpec | None = None, depth: int = 1,
+                   callback: Callable[[Received[M]], None] | None = None) -> Subscriber[M]:
+        return self._keep(Subscriber(self, key, cls, spec, depth, callback))
+
+    def raw_subscriber(self, key: str, callback: Callable[[zenoh.Sample], None]) -> Any:
+        """Undecoded samples, for tools that read any topic (echo, hz, recorders)."""
+        return self._keep(self.session.declare_subscriber(key, callback))
+
+    def queryable(self, key: str, answer: Callable[[], Message]) -> Any:
+        """Answer every query that matches the concrete ``key`` with ``answer()``, replied under ``key``
+        itself (replying under the query's wildcard key would let Zenoh merge replies of services)."""
+
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                reply = answer()
+            except Exception as error:
+                log_event(log, logging.ERROR, "query.error", key=key, error=repr(error))
+                query.reply_err(f"{type(error).__name__}: {error}".encode())
+                return
+            query.reply(key, encode(reply), encoding=zenoh.Encoding(encoding_of(type(reply))))
+
+        return self._keep(self.session.declare_queryable(key, on_query))
+
+    def query(self, key: str, timeout: float = 1.0) -> list[tuple[str, Message]]:
+        """All replies to a query, decoded by their encoding; undecodable replies are skipped and logged."""
+        out = []
+        for reply in self.session.get(key, timeout=timeout):
+            if reply.ok is None:
+                log_event(log, logging.WARNING, "query.error_reply", key=key,
+                          error=reply.err.payload.to_bytes().decode(errors="replace"))
+                continue
+            sample = reply.ok
+            cls = message_class(str(sample.encoding))
+            if cls is None:
+                continue
+            try:
+                out.append((str(sample.key_expr), decode(sample.payload.to_bytes(), cls)))
+            except DecodeError as error:
+                log_event(log, logging.WARNING, "query.bad_reply", key=str(sample.key_expr), error=str(error))
+        return out
+
+    def declare_token(self, key: str) -> Any:
+        return self._keep(self.session.liveliness().declare_token(key))
+
+    def alive(self, key: str, timeout: float = 1.0) -> list[str]:
+        """Keys of the liveliness tokens currently declared under ``key``."""
+        return sorted({str(r.ok.key_expr) for r in self.session.liveliness().get(key, timeout=timeout) if r.ok})
+
+    def close(self) -> None:
+        """Undeclare everything, then close the session (a session left open with callbacks can hang
+        the interpreter at exit). Safe to call more than once."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            declared, self._declared = self._declared, []
+        for entity in reversed(declared):
+            try:
+                entity.undeclare()
+            except Exception:  # already gone with a broken link: nothing left to release
+                pass
+        self.session.close()
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def message_class(encoding: str) -> type[Message] | None:
+    """The message class named by a Zenoh encoding string (including introspection replies)."""
+    name = type_name_from_encoding(encoding)
+    return _CLASSES_BY_NAME.get(name) if name is not None else None
+
+
+_CLASSES_BY_NAME: dict[str, type[Message]] = {
+    **MESSAGE_TYPES, **{cls.type_name(): cls for cls in INTROSPECTION_TYPES.values()},
+}

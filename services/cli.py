@@ -1,0 +1,340 @@
+"""``chorus``: start services across machines, look at what runs, and debug streams."""
+
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from deploy import DEFAULT_MANIFEST
+from schemas.codec import DecodeError, decode
+from schemas.config_files import ConfigError
+from schemas.service_info import ServiceInfo, ServiceStats
+from schemas.topics import SERVICES, message_type_of, parse_service_token, service_query
+from services.bus import Bus, BusConfig, message_class
+from services.inspect import RateMeter, summarize
+from services.logs import setup_logging
+from services.manifest import DEFAULT_ROUTER_ENDPOINT, load_manifest
+from services.supervisor import Supervisor
+
+app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
+console = Console()
+err = Console(stderr=True)
+
+ConnectOption = Annotated[str, typer.Option(
+    "--connect", envvar="CHORUS_CONNECT", help="Zenoh endpoint of a router to reach (e.g. on another machine)")]
+JsonOption = Annotated[bool, typer.Option("--json", help="machine-readable output")]
+RobotOption = Annotated[str, typer.Option("--robot", help="robot id for keys given relative to chorus/<robot>/")]
+
+
+def fail(message: str, code: int = 2) -> None:
+    err.print(f"[bold red]error:[/] {message}", highlight=False)
+    raise typer.Exit(code)
+
+
+def tool_bus(connect: str) -> Bus:
+    """A short-lived session for a CLI verb: a client of the given router, multicast off."""
+    try:
+        return Bus(BusConfig(mode="client", connect=[connect], listen=[]), producer="chorus-cli")
+    except Exception as error:  # zenoh raises ZError with the reason (unreachable, malformed endpoint)
+        fail(f"cannot reach a Zenoh router at {connect}: {error}. Is `chorus up` (or `chorus router`) running?")
+
+
+def _interrupt(*_: Any) -> None:
+    """SIGTERM handler: stop the way Ctrl-C does."""
+    raise KeyboardInterrupt
+
+
+def absolute_key(key: str, robot: str) -> str:
+    return key if key.startswith("chorus/") else f"chorus/{robot}/{key}"
+
+
+# -- chorus up -----------------------------------------------------------------------------------------------
+
+def _status_table(supervisor: Supervisor, stats: dict[str, ServiceStats], title: str) -> Table:
+    table = Table(title=title, title_justify="left")
+    for column in ("service", "kind", "state", "pid", "restarts", "uptime", "loop Hz", "missed", "rejected", "last event"):
+        table.add_column(column)
+    now = time.monotonic()
+    for child in supervisor.children:
+        s = stats.get(child.entry.name)
+        loop = s.loop if s else None
+        state = {"running": "[green]running", "backoff": "[yellow]restarting", "failed": "[red]failed"}.get(
+            child.state, child.state)
+        table.add_row(
+            child.entry.name, child.entry.kind, state, str(child.pid or "-"), str(child.restarts),
+            f"{child.uptime(now):.0f}s", f"{loop.measured_hz:.1f}/{loop.target_hz:g}" if loop else "-",
+            str(loop.missed_ticks) if loop else "-",
+            str(sum(sum(r.values()) for r in s.rejected.values())) if s else "-",
+            child.events[-1] if child.events else "",
+        )
+    return table
+
+
+def _poll_stats(bus: Bus, host: str) -> dict[str, ServiceStats]:
+    return {key.split("/")[3]: msg for key, msg in bus.query(service_query(host, "*", "stats"), timeout=0.5)
+            if isinstance(msg, ServiceStats)}
+
+
+@app.command()
+def up(
+    manifest: Annotated[Path, typer.Argument(help="deployment manifest")] = DEFAULT_MANIFEST,
+    host: Annotated[Optional[str], typer.Option(help="which host of the manifest this machine is")] = None,
+    only: Annotated[Optional[str], typer.Option(help="comma-separated service names to start")] = None,
+    duration: Annotated[Optional[float], typer.Option(help="stop after this many seconds")] = None,
+    log_dir: Annotated[Optional[Path], typer.Option(help="where each service's log goes")] = None,
+    table: Annotated[bool, typer.Option(help="live status table (default when on a terminal)")] = sys.stdout.isatty(),
+) -> None:
+    """Start this host's Zenoh router and services, supervise them, and show their status."""
+    setup_logging()
+    try:
+        loaded = load_manifest(manifest)
+        host_name = loaded.local_host(host)
+        router = Bus(loaded.router_config(host_name), producer=f"router-{host_name}")
+    except ConfigError as error:
+        fail(str(error))
+    except KeyError as error:
+        fail(error.args[0])
+    except Exception as error:
+        fail(f"cannot start the router of host {host!r} on {loaded.hosts[host_name].zenoh.listen}: {error}")
+    try:
+        supervisor = Supervisor(loaded, host_name, only.split(",") if only else None, log_dir)
+    except KeyError as error:
+        router.close()
+        fail(error.args[0])
+
+    signal.signal(signal.SIGTERM, _interrupt)
+    endpoints = ", ".join(loaded.hosts[host_name].zenoh.listen)
+    title = f"chorus up · {loaded.path.name} · host {host_name} · router {endpoints} · logs {supervisor.log_dir}"
+    console.print(f"{title}\nCtrl-C stops everything. In another terminal: chorus list", highlight=False)
+    started = time.monotonic()
+    supervisor.start()
+    stats: dict[str, ServiceStats] = {}
+    last_query = 0.0
+    live = Live(_status_table(supervisor, stats, title), console=console, auto_refresh=False) if table else None
+    try:
+        if live:
+            live.start()
+        while duration is None or time.monotonic() - started < duration:
+            for line in supervisor.poll():
+                if not live:
+                    console.print(line, highlight=False)
+            if time.monotonic() - last_query > 1.0:
+                stats = _poll_stats(router, host_name)
+                last_query = time.monotonic()
+                if live:
+                    live.update(_status_table(supervisor, stats, title), refresh=True)
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if live:
+            live.stop()
+        console.print("stopping services…")
+        supervisor.stop()
+        router.close()
+        console.print(_status_table(supervisor, stats, "final status"))
+
+
+# -- chorus router -------------------------------------------------------------------------------------------
+
+@app.command()
+def router(
+    listen: Annotated[list[str], typer.Option(help="endpoint to listen on (repeatable)")] = [DEFAULT_ROUTER_ENDPOINT],
+    connect: Annotated[list[str], typer.Option(help="other routers to connect to (repeatable)")] = [],
+) -> None:
+    """Run a Zenoh router (zenohd is not on PyPI): one per host in multi-host set-ups."""
+    try:
+        bus = Bus(BusConfig(mode="router", listen=listen, connect=connect), producer="router")
+    except Exception as error:
+        fail(f"cannot start a router listening on {listen}: {error}")
+    console.print(f"router listening on {', '.join(listen)}; connecting to {', '.join(connect) or 'nothing'}. Ctrl-C stops it.")
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        bus.close()
+
+
+# -- chorus list / info --------------------------------------------------------------------------------------
+
+def _services(bus: Bus, timeout: float) -> list[dict[str, Any]]:
+    tokens = [t for t in (parse_service_token(k) for k in bus.alive(f"{SERVICES}/**", timeout)) if t]
+    infos = {(m.host, m.name): m for _, m in bus.query(service_query("*", "*", "info"), timeout) if isinstance(m, ServiceInfo)}
+    stats = {tuple(k.split("/")[2:4]): m for k, m in bus.query(service_query("*", "*", "stats"), timeout)
+             if isinstance(m, ServiceStats)}
+    rows = []
+    for token in tokens:
+        info, stat = infos.get((token.host, token.name)), stats.get((token.host, token.name))
+        rows.append({
+            "name": token.name, "host": token.host, "version": token.version, "pid": token.pid,
+            "schema_hash": token.schema_hash, "kind": info.kind if info else None,
+            "uptime_s": round(stat.uptime_s, 1) if stat else None,
+            "loop_hz": round(stat.loop.measured_hz, 2) if stat and stat.loop else None,
+            "target_hz": stat.loop.target_hz if stat and stat.loop else None,
+        })
+    return rows
+
+
+@app.command("list")
+def list_services(connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False,
+                  timeout: float = 1.0) -> None:
+    """The live services: name, version, host, pid, uptime, loop rate, schema hash."""
+    with tool_bus(connect) as bus:
+        rows = _services(bus, timeout)
+    if json_output:
+        print(json.dumps(rows))
+        return
+    if not rows:
+        console.print(f"no services found through {connect}")
+        return
+    table = Table()
+    for column in ("name", "kind", "version", "host", "pid", "uptime", "loop Hz", "schema"):
+        table.add_column(column)
+    for r in rows:
+        rate = f"{r['loop_hz']:.1f}/{r['target_hz']:g}" if r["loop_hz"] is not None else "-"
+        table.add_row(r["name"], r["kind"] or "?", r["version"], r["host"], str(r["pid"]),
+                      f"{r['uptime_s']:.0f}s" if r["uptime_s"] is not None else "-", rate, r["schema_hash"])
+    console.print(table)
+
+
+@app.command()
+def info(
+    service: Annotated[str, typer.Argument(help="service name, or HOST/NAME")],
+    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False, timeout: float = 1.0,
+) -> None:
+    """A service's info, stats and config, through its queryable."""
+    host, _, name = service.rpartition("/")
+    out: dict[str, Any] = {}
+    with tool_bus(connect) as bus:
+        for what in ("info", "stats", "config"):
+            replies = bus.query(service_query(host or "*", name, what), timeout)
+            if replies:
+                out[what] = replies[0][1].model_dump(mode="json", exclude={"header"})
+    if not out:
+        fail(f"no service {service!r} answered through {connect} (see `chorus list`)", code=1)
+    if json_output:
+        print(json.dumps(out))
+    else:
+        console.print_json(json.dumps(out))
+
+
+# -- chorus echo / hz ----------------------------------------------------------------------------------------
+
+def _subscribe_raw(bus: Bus, key: str, depth: int = 10_000) -> queue.Queue:
+    samples: queue.Queue = queue.Queue(maxsize=depth)
+
+    def on_sample(sample: Any) -> None:
+        try:  # never block Zenoh's thread: drop when the printer cannot keep up
+            samples.put_nowait((str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(), time.time_ns()))
+        except queue.Full:
+            pass
+
+    bus.raw_subscriber(key, on_sample)
+    return samples
+
+
+def _decode_any(key: str, encoding: str, payload: bytes) -> Any:
+    cls = message_class(encoding) or message_type_of(key)
+    if cls is None:
+        raise DecodeError("unknown_type", f"no message type for encoding {encoding!r} on {key}")
+    return decode(payload, cls)
+
+
+@app.command()
+def echo(
+    key: Annotated[str, typer.Argument(help="key expression, wildcards allowed; relative keys are under chorus/<robot>/")],
+    count: Annotated[Optional[int], typer.Option(help="stop after this many messages")] = None,
+    timeout: Annotated[Optional[float], typer.Option(help="stop after this many seconds")] = None,
+    robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False,
+) -> None:
+    """Print the decoded messages of a topic; images and long vectors are summarised."""
+    full_key = absolute_key(key, robot)
+    seen = 0
+    started = time.monotonic()
+    with tool_bus(connect) as bus:
+        samples = _subscribe_raw(bus, full_key)
+        try:
+            while (count is None or seen < count) and (timeout is None or time.monotonic() - started < timeout):
+                try:
+                    sample_key, encoding, payload, _ = samples.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                seen += 1
+                try:
+                    message = _decode_any(sample_key, encoding, payload)
+                except DecodeError as error:
+                    record = {"key": sample_key, "error": str(error)}
+                else:
+                    record = {"key": sample_key, "type": type(message).type_name(), "message": summarize(message)}
+                if json_output:
+                    print(json.dumps(record), flush=True)
+                else:
+                    console.rule(f"{record['key']}  {record.get('type', 'undecodable')}", align="left")
+                    console.print(record.get("message", record.get("error")))
+        except KeyboardInterrupt:
+            pass
+    if count is not None and seen < count:
+        raise typer.Exit(1)
+
+
+@app.command()
+def hz(
+    key: Annotated[str, typer.Argument(help="key expression, wildcards allowed")],
+    duration: Annotated[float, typer.Option(help="seconds to measure")] = 5.0,
+    robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False,
+) -> None:
+    """Rate, period jitter, sequence gaps and message size of each matching topic."""
+    meter = RateMeter()
+    full_key = absolute_key(key, robot)
+    with tool_bus(connect) as bus:
+        samples = _subscribe_raw(bus, full_key, depth=1_000_000)
+        deadline = time.monotonic() + duration
+        try:
+            while time.monotonic() < deadline:
+                time.sleep(0.05)
+        except KeyboardInterrupt:
+            pass
+    while not samples.empty():
+        sample_key, encoding, payload, arrival = samples.get_nowait()
+        try:
+            header = _decode_any(sample_key, encoding, payload).header
+            meter.add(sample_key, arrival, len(payload), header.producer, header.seq)
+        except DecodeError:
+            meter.add(sample_key, arrival, len(payload), None, None)
+    rows = meter.report()
+    if json_output:
+        print(json.dumps(rows))
+        return
+    if not rows:
+        console.print(f"no messages on {full_key} in {duration:g}s")
+        raise typer.Exit(1)
+    table = Table(title=f"{full_key} over {duration:g}s")
+    for column in ("key", "count", "rate Hz", "period ms (mean ± std)", "min/max ms", "gaps", "bytes", "KiB/s"):
+        table.add_column(column)
+    for r in rows:
+        period = f"{r['period_mean_ms']:.2f} ± {r['period_std_ms']:.2f}" if r["period_mean_ms"] is not None else "-"
+        extremes = f"{r['period_min_ms']:.2f}/{r['period_max_ms']:.2f}" if r["period_min_ms"] is not None else "-"
+        table.add_row(r["key"], str(r["count"]), f"{r['rate_hz']:.1f}", period, extremes, str(r["sequence_gaps"]),
+                      f"{r['size_mean_bytes']:.0f}", f"{r['bandwidth_kib_s']:.1f}")
+    console.print(table)
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,191 @@
+"""Deployment manifests: which hosts exist, how they reach each other over Zenoh, and which services
+each runs with which version, rates and parameters. Validated completely at load time, so a typo is an
+error naming the file and the field, not a crash minutes later."""
+
+from __future__ import annotations
+
+import re
+import socket
+from functools import cached_property
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from robots import default_spec, load_spec
+from schemas.config_files import ConfigError, problems_of, read_yaml
+from schemas.robot_spec import RobotSpec
+from services.bus import BusConfig
+from services.registry import SERVICE_KINDS, service_class
+
+CHUNK = r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}$"  # a Zenoh key chunk without wildcards
+ENDPOINT = r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+"
+MAX_RATE_HZ = 10_000.0
+DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+class ZenohSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    listen: list[str] = Field(default=[DEFAULT_ROUTER_ENDPOINT], description="the host router's endpoints")
+    connect: list[str] | None = Field(default=None, description="routers of other hosts (default: all of them)")
+    service_mode: Literal["peer", "client"] = "peer"
+    overrides: dict[str, Any] = Field(default={}, description="raw Zenoh config for every session of the host")
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, value: list[str] | None) -> list[str] | None:
+        for endpoint in value or []:
+            if not isinstance(endpoint, str) or not re.match(ENDPOINT, endpoint):
+                raise ValueError(f"endpoint {endpoint!r} is not PROTOCOL/ADDRESS (e.g. tcp/127.0.0.1:7447)")
+        return value
+
+
+class HostEntry(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    zenoh: ZenohSettings = ZenohSettings()
+    description: str = ""
+
+
+class ServiceEntry(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(pattern=CHUNK)
+    kind: str
+    host: str
+    version: str = Field(default="0.1.0", pattern=CHUNK)
+    rates: dict[str, float] = {}
+    params: dict[str, Any] = {}
+    restart: Literal["always", "on-failure", "never"] = "on-failure"
+    enabled: bool = True
+
+    @field_validator("kind")
+    @classmethod
+    def _known_kind(cls, kind: str) -> str:
+        if kind not in SERVICE_KINDS:
+            raise ValueError(f"unknown kind {kind!r}; allowed: {', '.join(sorted(SERVICE_KINDS))}")
+        return kind
+
+    @field_validator("rates")
+    @classmethod
+    def _positive_rates(cls, rates: dict[str, float]) -> dict[str, float]:
+        for name, hz in rates.items():
+            if not 0 < hz <= MAX_RATE_HZ:
+                raise ValueError(f"rate {name!r} = {hz} Hz; must be in (0, {MAX_RATE_HZ:g}]")
+        return rates
+
+
+class Manifest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    robot: str = Field(default="sim0", pattern=CHUNK, description="robot id: topics live under chorus/<robot>/")
+    robot_spec: str | None = Field(default=None, description="path to a spec.yaml, relative to the manifest")
+    hosts: dict[str, HostEntry] = Field(min_length=1)
+    services: list[ServiceEntry] = []
+    path: Path | None = Field(default=None, exclude=True)
+
+    @model_validator(mode="after")
+    def _references(self) -> Manifest:
+        names = [s.name for s in self.services]
+        for index, service in enumerate(self.services):
+            if names.index(service.name) != index:
+                raise ValueError(f"services[{index}].name: duplicate service name {service.name!r}")
+            if service.host not in self.hosts:
+                raise ValueError(
+                    f"services[{index}].host: unknown host {service.host!r}; hosts are {', '.join(self.hosts)}"
+                )
+        for host in self.hosts:
+            if not re.match(CHUNK, host):
+                raise ValueError(f"hosts.{host}: host name must match {CHUNK}")
+        return self
+
+    # -- derived ------------------------------------------------------------------------------------------
+
+    @cached_property
+    def spec(self) -> RobotSpec:
+        if self.robot_spec is None:
+            return default_spec()
+        base = self.path.parent if self.path else Path.cwd()
+        return load_spec(base / self.robot_spec)
+
+    def service(self, name: str) -> ServiceEntry:
+        for entry in self.services:
+            if entry.name == name:
+                return entry
+        raise KeyError(f"no service {name!r} in the manifest; services are {', '.join(s.name for s in self.services)}")
+
+    def services_on(self, host: str) -> list[ServiceEntry]:
+        return [s for s in self.services if s.host == host and s.enabled]
+
+    def local_host(self, requested: str | None = None) -> str:
+        """The host this machine plays: ``requested``, else the one named like this machine, else the
+        only host."""
+        if requested is not None:
+            if requested not in self.hosts:
+                raise KeyError(f"no host {requested!r} in the manifest; hosts are {', '.join(self.hosts)}")
+            return requested
+        hostname = socket.gethostname().split(".")[0]
+        if hostname in self.hosts:
+            return hostname
+        if len(self.hosts) == 1:
+            return next(iter(self.hosts))
+        raise KeyError(f"this machine ({hostname}) is none of the hosts {', '.join(self.hosts)}: pass --host")
+
+    def router_config(self, host: str) -> BusConfig:
+        settings = self.hosts[host].zenoh
+        connect = settings.connect
+        if connect is None:
+            connect = [e for name, h in self.hosts.items() if name != host for e in h.zenoh.listen]
+        return BusConfig(mode="router", listen=list(settings.listen), connect=connect,
+                         overrides=dict(settings.overrides))
+
+    def service_bus_config(self, host: str) -> BusConfig:
+        settings = self.hosts[host].zenoh
+        listen = ["tcp/127.0.0.1:0"] if settings.service_mode == "peer" else []
+        return BusConfig(mode=settings.service_mode, connect=list(settings.listen), listen=listen,
+                         overrides=dict(settings.overrides))
+
+
+def validate_service_settings(entry: ServiceEntry, index: int) -> list[tuple[str, str]]:
+    """Check rates and params against what the service kind declares."""
+    cls = service_class(entry.kind)
+    problems = []
+    for name in entry.rates:
+        if name not in cls.default_rates:
+            problems.append((f"services[{index}].rates.{name}",
+                             f"{entry.kind} has no rate {name!r}; allowed: {', '.join(cls.default_rates)}"))
+    try:
+        cls.Params.model_validate(entry.params)
+    except ValidationError as error:
+        problems += problems_of(error, ("services", index, "params"))
+    return problems
+
+
+def load_manifest(path: str | Path) -> Manifest:
+    path = Path(path)
+    data = read_yaml(path)
+    if not isinstance(data, dict):
+        raise ConfigError(path, [("", f"a manifest is a mapping with robot, hosts and services; got {type(data).__name__}")])
+    try:
+        manifest = Manifest.model_validate(data)
+    except ValidationError as error:
+        problems = []
+        for field, message in problems_of(error):
+            # Cross-field checks report their own location at the start of the message.
+            if not field and message.startswith("Value error, ") and ": " in message:
+                where, _, what = message.removeprefix("Value error, ").partition(": ")
+                problems.append((where, what))
+            else:
+                problems.append((field, message.removeprefix("Value error, ")))
+        raise ConfigError(path, problems) from None
+    manifest.path = path.resolve()
+    problems = [p for index, entry in enumerate(manifest.services) for p in validate_service_settings(entry, index)]
+    if problems:
+        raise ConfigError(path, problems)
+    try:
+        manifest.spec
+    except ConfigError as error:
+        raise ConfigError(path, [("robot_spec", str(error))]) from None
+    return manifest
+
+

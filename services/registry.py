@@ -1,0 +1,18 @@
+"""Service kinds a manifest may name, imported only when used (a simulator pulls in MuJoCo, a policy
+torch). A new kind is one line here."""
+
+from __future__ import annotations
+
+import importlib
+
+SERVICE_KINDS: dict[str, str] = {
+    "signal_generator": "services.builtin.signal_generator:SignalGenerator",
+    "stream_monitor": "services.builtin.stream_monitor:StreamMonitor",
+}
+
+
+def service_class(kind: str) -> type:
+    if kind not in SERVICE_KINDS:
+        raise KeyError(f"unknown service kind {kind!r}; known kinds: {sorted(SERVICE_KINDS)}")
+    module_name, class_name = SERVICE_KINDS[kind].split(":")
+    return getattr(importlib.import_module(module_name), class_name)

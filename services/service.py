@@ -1,0 +1,137 @@
+"""The base of every service: a transport-free core is wired to the bus here.
+
+A service declares its parameters (a pydantic model), its named rates with defaults (``loop`` is the main
+loop), and implements ``setup`` (declare publishers and subscribers), ``step`` (one tick of the main
+loop) and optionally ``teardown`` and ``custom_stats``. The base provides the bus, a liveliness token,
+a queryable answering ``info``, ``stats`` and ``config``, the drift-free rate loop, SIGINT/SIGTERM
+handling, and a clean close on every exit path.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from pydantic import BaseModel, ConfigDict
+
+from schemas.messages import SCHEMA_VERSION, Header
+from schemas.robot_spec import RobotSpec
+from schemas.service_info import ServiceConfig, ServiceInfo, ServiceStats, schema_hash
+from schemas.topics import Topics, service_query, service_token
+from services.bus import Bus, BusConfig
+from services.logs import get_logger, log_event
+from services.rate_loop import RateLoop, Tick
+
+
+class NoParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+@dataclass
+class ServiceContext:
+    """Everything a service needs to know about where and how it runs."""
+
+    name: str
+    kind: str
+    host: str
+    robot: str
+    spec: RobotSpec
+    bus_config: BusConfig
+    version: str = "0.1.0"
+    rates: dict[str, float] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+class Service:
+    kind: ClassVar[str] = "service"
+    Params: ClassVar[type[BaseModel]] = NoParams
+    default_rates: ClassVar[dict[str, float]] = {"loop": 100.0}
+
+    def __init__(self, context: ServiceContext) -> None:
+        self.context = context
+        self.name = context.name
+        self.spec = context.spec
+        self.topics = Topics(context.robot)
+        self.params = self.Params.model_validate(context.params)
+        self.rates = {**self.default_rates, **context.rates}
+        self.log = get_logger(f"{context.robot}.{context.name}")
+        self.loop = RateLoop(self.rates["loop"])
+        self.stop_event = threading.Event()
+        self.started_ns = time.time_ns()
+        self.bus: Bus | None = None
+        self._introspection_seq = 0
+
+    # -- to implement -------------------------------------------------------------------------------------
+
+    def setup(self) -> None:
+        """Declare publishers and subscribers on ``self.bus``."""
+
+    def step(self, tick: Tick) -> None:
+        """One tick of the main loop."""
+
+    def teardown(self) -> None:
+        """Release what setup acquired (the bus is closed afterwards by the base)."""
+
+    def custom_stats(self) -> dict[str, float | int | str | bool]:
+        return {}
+
+    # -- introspection ------------------------------------------------------------------------------------
+
+    def _header(self) -> Header:
+        self._introspection_seq += 1
+        return Header(seq=self._introspection_seq, stamp_ns=time.time_ns(), producer=self.name,
+                      schema_version=SCHEMA_VERSION)
+
+    def info(self) -> ServiceInfo:
+        return ServiceInfo(
+            header=self._header(), name=self.name, kind=self.kind, version=self.context.version,
+            host=self.context.host, robot=self.context.robot, pid=os.getpid(), started_ns=self.started_ns,
+            schema_hash=schema_hash(), robot_spec_hash=self.spec.hash, rates_hz=self.rates,
+        )
+
+    def stats(self) -> ServiceStats:
+        assert self.bus is not None
+        return ServiceStats(
+            header=self._header(), uptime_s=(time.time_ns() - self.started_ns) / 1e9, loop=self.loop.stats(),
+            custom=self.custom_stats(), **self.bus.stats.snapshot(),
+        )
+
+    def config(self) -> ServiceConfig:
+        return ServiceConfig(header=self._header(), config={
+            "name": self.name, "kind": self.kind, "version": self.context.version, "host": self.context.host,
+            "robot": self.context.robot, "rates": self.rates, "params": self.params.model_dump(mode="json"),
+        })
+
+    # -- lifecycle ----------------------------------------------------------------------------------------
+
+    def request_stop(self, *_: Any) -> None:
+        self.stop_event.set()
+
+    def run(self, install_signal_handlers: bool = True, max_ticks: int | None = None) -> None:
+        """Open the bus, announce the service, run the loop until stopped, and always clean up."""
+        if install_signal_handlers:
+            signal.signal(signal.SIGINT, self.request_stop)
+            signal.signal(signal.SIGTERM, self.request_stop)
+        self.bus = Bus(self.context.bus_config, producer=self.name)
+        try:
+            host, name = self.context.host, self.name
+            for what, answer in (("info", self.info), ("stats", self.stats), ("config", self.config)):
+                self.bus.queryable(service_query(host, name, what), answer)
+            self.setup()
+            self.bus.declare_token(service_token(host, name, self.context.version, os.getpid(), schema_hash()))
+            log_event(self.log, logging.INFO, "service.started", kind=self.kind, pid=os.getpid(),
+                      rate_hz=self.rates["loop"])
+            self.loop.run(self.step, self.stop_event, max_ticks=max_ticks)
+        finally:
+            try:
+                self.teardown()
+            finally:
+                loop = self.loop.stats()
+                log_event(self.log, logging.INFO, "service.stopped", ticks=loop.ticks, overruns=loop.overruns,
+                          missed_ticks=loop.missed_ticks, rejected=self.bus.stats.rejected_total())
+                self.bus.close()
