@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import math
+import warnings
 from typing import Annotated, Any
 
 import numpy as np
@@ -27,6 +28,8 @@ WIRE_DTYPES: dict[str, np.dtype] = {
 }
 _NAME_OF = {dtype: name for name, dtype in WIRE_DTYPES.items()}
 _WIRE_KEYS = {"dtype", "shape", "data"}
+# The finiteness test squares values; large finite ones overflow there and are then checked one by one.
+warnings.filterwarnings("ignore", "overflow encountered in dot", RuntimeWarning, __name__)
 MAX_ARRAY_BYTES = 64 * 1024 * 1024
 
 
@@ -51,52 +54,96 @@ class ArraySpec:
         self.shape = shape
         self.ndim = len(shape) if shape is not None else ndim
         self.finite = finite
+        self._allowed = {name: WIRE_DTYPES[name] for name in dtypes}
+
+    # Validation runs for every array of every message sent or received, so the common path is kept
+    # short: one dict lookup for the dtype, one loop over the shape, one BLAS call for finiteness.
+
+    def _check_shape(self, shape: tuple[int, ...]) -> None:
+        if self.ndim is not None and len(shape) != self.ndim:
+            raise PydanticCustomError(
+                "array_ndim", "expected a {ndim}-d array, got shape {shape}", {"ndim": self.ndim, "shape": list(shape)}
+            )
+        if self.shape is not None:
+            for axis, (want, got) in enumerate(zip(self.shape, shape)):
+                if want is not None and want != got:
+                    raise PydanticCustomError(
+                        "array_shape", "expected shape {want}, got {got} (axis {axis})",
+                        {"want": [w if w is not None else "*" for w in self.shape], "got": list(shape), "axis": axis},
+                    )
+
+    def _check_finite(self, array: np.ndarray) -> None:
+        # A finite sum of squares proves every element finite; only a non-finite one (which may also be
+        # overflow of large finite values) needs the element-wise test.
+        flat = array if array.ndim == 1 else array.reshape(-1)
+        if flat.size and not math.isfinite(flat.dot(flat)) and not np.isfinite(flat).all():
+            raise PydanticCustomError("array_not_finite", "array holds NaN or infinite values", {})
 
     def check(self, array: np.ndarray) -> np.ndarray:
-        # This runs for every array of every message sent or received: keep the common path short.
+        """Validate an array built in Python (the sending side)."""
         name = _NAME_OF.get(array.dtype) or _wire_name(array.dtype)
-        if name not in self.dtypes:
+        if name not in self._allowed:
             raise PydanticCustomError(
                 "array_dtype", "dtype {got} not allowed here; expected one of {allowed}",
                 {"got": str(array.dtype), "allowed": list(self.dtypes)},
             )
-        if self.ndim is not None and array.ndim != self.ndim:
+        if array.dtype.byteorder == ">":
+            array = array.astype(self._allowed[name])
+        self._check_shape(array.shape)
+        if self.finite and array.dtype.kind == "f":
+            self._check_finite(array)
+        return array
+
+    def from_wire(self, wire: dict[str, Any]) -> np.ndarray:
+        """Validate a received array map and view its bytes as an array (no copy)."""
+        if len(wire) != 3 or wire.keys() != _WIRE_KEYS:
             raise PydanticCustomError(
-                "array_ndim", "expected a {ndim}-d array, got shape {shape}",
-                {"ndim": self.ndim, "shape": list(array.shape)},
+                "array_keys", "array map must have exactly the keys dtype, shape, data; got {keys}",
+                {"keys": sorted(map(str, wire))},
             )
-        if self.shape is not None:
-            for axis, (want, got) in enumerate(zip(self.shape, array.shape)):
-                if want is not None and want != got:
-                    raise PydanticCustomError(
-                        "array_shape", "expected shape {want}, got {got} (axis {axis})",
-                        {"want": [w if w is not None else "*" for w in self.shape],
-                         "got": list(array.shape), "axis": axis},
-                    )
-        # A finite sum of squares proves every element finite (and one BLAS call is cheap); only a
-        # non-finite one, which may also be overflow, needs the element-wise test.
-        if self.finite and array.dtype.kind == "f" and array.size:
-            flat = array.reshape(-1)
-            if not math.isfinite(flat.dot(flat)) and not np.isfinite(flat).all():
-                raise PydanticCustomError("array_not_finite", "array holds NaN or infinite values", {})
+        name, shape, data = wire["dtype"], wire["shape"], wire["data"]
+        np_dtype = self._allowed.get(name) if type(name) is str else None
+        if np_dtype is None:
+            raise PydanticCustomError(
+                "array_dtype", "dtype {got} not allowed here; expected one of {allowed}",
+                {"got": repr(name)[:40], "allowed": list(self.dtypes)},
+            )
+        if type(shape) is not list or len(shape) > 8:
+            raise _bad_shape(shape)
+        count = 1
+        for n in shape:
+            if type(n) is not int or n < 0:
+                raise _bad_shape(shape)
+            count *= n
+        shape = tuple(shape)
+        if self.shape is not None or (self.ndim is not None and len(shape) != self.ndim):
+            self._check_shape(shape)
+        if type(data) is not bytes:
+            data = _as_bytes(data)
+        expected = count * np_dtype.itemsize
+        if len(data) != expected or expected > MAX_ARRAY_BYTES:
+            raise PydanticCustomError(
+                "array_size", "shape {shape} of {dtype} needs {expected} bytes, got {got}",
+                {"shape": list(shape), "dtype": name, "expected": expected, "got": len(data)},
+            )
+        array = np.ndarray(shape, np_dtype, data)
+        if self.finite and np_dtype.kind == "f":
+            self._check_finite(array)
         return array
 
     # -- pydantic integration -------------------------------------------------------------------------
 
     def _validate(self, value: Any) -> np.ndarray:
         if type(value) is dict:
-            array = array_from_wire(value)
-        elif isinstance(value, np.ndarray):
-            array = value
-        elif isinstance(value, (list, tuple)):
+            return self.from_wire(value)
+        if isinstance(value, np.ndarray):
+            return self.check(value)
+        if isinstance(value, (list, tuple)):
             # Convenience for code and tests; the wire never carries lists.
-            array = np.asarray(value, dtype=WIRE_DTYPES[self.dtypes[0]])
-        else:
-            raise PydanticCustomError(
-                "array_type", "expected an array map {{dtype, shape, data}}, got {type}",
-                {"type": type(value).__name__},
-            )
-        return self.check(array)
+            return self.check(np.asarray(value, dtype=WIRE_DTYPES[self.dtypes[0]]))
+        raise PydanticCustomError(
+            "array_type", "expected an array map {{dtype, shape, data}}, got {type}", {"type": type(value).__name__}
+        )
 
     def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
         return core_schema.no_info_plain_validator_function(
@@ -130,50 +177,27 @@ def array_field(
 
 
 def array_to_wire(array: np.ndarray, info: Any = None) -> dict[str, Any]:
-    name = _wire_name(array.dtype)
+    name = _NAME_OF.get(array.dtype) or _wire_name(array.dtype)
     if name is None:
         raise ValueError(f"dtype {array.dtype} cannot travel; allowed: {sorted(WIRE_DTYPES)}")
-    data = np.ascontiguousarray(array, dtype=WIRE_DTYPES[name]).tobytes()
+    # Validated arrays are little-endian already; tobytes() is C order whatever the strides.
+    data = array.tobytes() if array.dtype.byteorder != ">" else array.astype(WIRE_DTYPES[name]).tobytes()
     if info is not None and info.mode == "json":
         return {"dtype": name, "shape": list(array.shape), "data": base64.b64encode(data).decode("ascii")}
     return {"dtype": name, "shape": list(array.shape), "data": data}
 
 
-def array_from_wire(wire: dict[str, Any]) -> np.ndarray:
-    """The inverse of :func:`array_to_wire`; a read-only view over the received bytes (no copy)."""
-    if wire.keys() != _WIRE_KEYS:
-        raise PydanticCustomError(
-            "array_keys", "array map must have exactly the keys dtype, shape, data; got {keys}",
-            {"keys": sorted(map(str, wire))},
-        )
-    dtype, shape, data = wire["dtype"], wire["shape"], wire["data"]
-    if not isinstance(dtype, str) or dtype not in WIRE_DTYPES:
-        raise PydanticCustomError(
-            "array_dtype", "unknown dtype {got!r}; allowed: {allowed}",
-            {"got": repr(dtype), "allowed": sorted(WIRE_DTYPES)},
-        )
-    if type(shape) not in (list, tuple) or len(shape) > 8:
-        raise _bad_shape(shape)
-    count = 1
-    for n in shape:
-        if type(n) is not int or n < 0:
-            raise _bad_shape(shape)
-        count *= n
-    if type(data) is not bytes and isinstance(data, str):
+def _as_bytes(data: Any) -> bytes:
+    if type(data) is bytes:
+        return data
+    if isinstance(data, (bytearray, memoryview)):
+        return bytes(data)
+    if isinstance(data, str):  # JSON form
         try:
-            data = base64.b64decode(data, validate=True)
+            return base64.b64decode(data, validate=True)
         except ValueError as error:
-            raise PydanticCustomError("array_data", "data is not valid base64: {e}", {"e": str(error)})
-    if type(data) is not bytes and not isinstance(data, (bytearray, memoryview)):
-        raise PydanticCustomError("array_data", "data must be bytes, got {type}", {"type": type(data).__name__})
-    np_dtype = WIRE_DTYPES[dtype]
-    expected = count * np_dtype.itemsize
-    if expected > MAX_ARRAY_BYTES or len(data) != expected:
-        raise PydanticCustomError(
-            "array_size", "shape {shape} of {dtype} needs {expected} bytes, got {got}",
-            {"shape": list(shape), "dtype": dtype, "expected": expected, "got": len(data)},
-        )
-    return np.ndarray(tuple(shape), np_dtype, data)
+            raise PydanticCustomError("array_data", "data is not valid base64: {e}", {"e": str(error)}) from None
+    raise PydanticCustomError("array_data", "data must be bytes, got {type}", {"type": type(data).__name__})
 
 
 def _bad_shape(shape: Any) -> PydanticCustomError:

@@ -18,19 +18,22 @@ JointVector = array_field("float64", ndim=1)
 Identifier = Field(pattern=r"^[A-Za-z0-9_.\-]{1,64}$")
 
 
-class Header(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class Model(BaseModel):
+    """Base of every message and message part: immutable, no unknown fields, no NaN or infinity."""
 
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True, allow_inf_nan=False)
+
+
+class Header(Model):
     seq: int = Field(ge=0, description="per-publisher sequence number; gaps mean loss")
     stamp_ns: int = Field(ge=0, description="capture time in ns (sim time in simulation)")
     producer: str = Field(min_length=1, max_length=128, description="producing service")
     schema_version: int = Field(description="SCHEMA_VERSION of the producer")
 
 
-class Message(BaseModel):
+class Message(Model):
     """Base of all bus messages."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
     header: Header
     # Set on message classes whose joint vectors follow the robot spec (checked against a receiver's spec).
     joint_vectors: ClassVar[dict[str, str]] = {}
@@ -40,8 +43,7 @@ class Message(BaseModel):
         return cls.__name__
 
 
-class Pose(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+class Pose(Model):
     position: Vector3
     orientation: Quaternion
 
@@ -57,23 +59,21 @@ class Pose(BaseModel):
         return cls(position=np.zeros(3), orientation=np.array([1.0, 0.0, 0.0, 0.0]))
 
 
-class RobotStateMixin(BaseModel):
+class RobotStateMixin(Model):
     robot_spec_hash: str = Field(pattern=r"^[0-9a-f]{16}$")
 
 
-class BaseGroundTruth(BaseModel):
+class BaseGroundTruth(Model):
     """World pose and velocity of the base. Exists only in simulation: never feed it to a policy that
     must run on the real robot."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
     simulation_only: Literal[True] = True
     world_T_base: Pose
     linear_velocity: Vector3 = Field(description="world frame, m/s")
     angular_velocity: Vector3 = Field(description="world frame, rad/s")
 
 
-class Imu(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+class Imu(Model):
     angular_velocity: Vector3 = Field(description="base frame, rad/s")
     orientation: Quaternion = Field(description="world_R_base as (w, x, y, z)")
     linear_acceleration: Vector3 = Field(description="base frame, m/s², gravity included")
@@ -97,8 +97,7 @@ class RobotState(RobotStateMixin, Message):
         return self
 
 
-class Intrinsics(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class Intrinsics(Model):
     width: int = Field(gt=0, le=8192)
     height: int = Field(gt=0, le=8192)
     fx: float = Field(gt=0)
@@ -133,10 +132,9 @@ class CameraFrame(Message):
         return self
 
 
-class ControllerInput(BaseModel):
+class ControllerInput(Model):
     """One hand-held controller as the teleop device reports it, in the device's own frame."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
     connected: bool = True
     pose: Pose = Field(description="device_T_controller")
     trigger: float = Field(ge=0.0, le=1.0, description="arm activation while held")
@@ -151,10 +149,9 @@ class ControllerInput(BaseModel):
         return self
 
 
-class TeleopButtons(BaseModel):
+class TeleopButtons(Model):
     """Held state of the interface's buttons; the device mapping decides which physical button is which."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
     head_track_left: bool = False
     head_track_right: bool = False
     head_track_off: bool = False
@@ -168,10 +165,9 @@ class TeleopCommand(Message):
     buttons: TeleopButtons = TeleopButtons()
 
 
-class BaseCommand(BaseModel):
+class BaseCommand(Model):
     """Base velocity request in the base frame; move False means stand."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
     vx: float = Field(ge=-5.0, le=5.0, description="m/s forward")
     vy: float = Field(ge=-5.0, le=5.0, description="m/s to the left")
     yaw_rate: float = Field(ge=-5.0, le=5.0, description="rad/s counter-clockwise")

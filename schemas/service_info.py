@@ -7,9 +7,9 @@ import json
 from functools import lru_cache
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
-from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, Message
+from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, Message, Model
 
 
 @lru_cache(maxsize=1)
@@ -33,8 +33,7 @@ class ServiceInfo(Message):
     rates_hz: dict[str, float] = {}
 
 
-class LoopStats(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class LoopStats(Model):
     target_hz: float
     ticks: int
     measured_hz: float = Field(description="over the last window")

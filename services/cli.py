@@ -332,6 +332,49 @@ def hz(
     console.print(table)
 
 
+# -- chorus bench --------------------------------------------------------------------------------------------
+
+bench_app = typer.Typer(help="Benchmarks; each prints a table, with the ratio against its peer where there is one.")
+app.add_typer(bench_app, name="bench")
+
+
+@bench_app.command("bus")
+def bench_bus(
+    quick: Annotated[bool, typer.Option(help="a tenth of the messages (a smoke run, not a measurement)")] = False,
+    endpoint: Annotated[str, typer.Option(help="where the benchmark's own router listens")] = "tcp/127.0.0.1:7460",
+    json_output: JsonOption = False,
+) -> None:
+    """Typed messages against raw Zenoh bytes: one-way latency and throughput, 44-joint state and 224x224 RGB."""
+    from services import bench_bus as bench
+
+    rows = bench.run_benchmark(quick=quick, endpoint=endpoint)
+    ratio_rows = bench.ratios(rows)
+    codec_rows = bench.codec_costs()
+    if json_output:
+        print(json.dumps({"cases": rows, "ratios": ratio_rows, "codec": codec_rows}))
+        return
+    table = Table(title="bus: separate publisher and subscriber processes through one router, loopback")
+    for column in ("case", "bytes", "p50 µs", "p99 µs", "latency recv/sent", "throughput msg/s", "MiB/s", "burst recv/sent"):
+        table.add_column(column)
+    for r in rows:
+        table.add_row(r["case"], str(r["bytes"]), f"{r['p50_us']:.0f}", f"{r['p99_us']:.0f}",
+                      f"{r['latency_received']}/{r['latency_sent']}", f"{r['throughput_msg_s']:.0f}",
+                      f"{r['throughput_msg_s'] * r['bytes'] / 2**20:.1f}", f"{r['burst_received']}/{r['burst_sent']}")
+    console.print(table)
+    ratio_table = Table(title="typed / raw (latency: lower is better; throughput: higher is better)")
+    for column in ("payload", "p50 ratio", "p99 ratio", "throughput ratio"):
+        ratio_table.add_column(column)
+    for r in ratio_rows:
+        ratio_table.add_row(r["payload"], f"{r['p50_ratio']:.2f}", f"{r['p99_ratio']:.2f}", f"{r['throughput_ratio']:.2f}")
+    console.print(ratio_table)
+    codec_table = Table(title="codec cost per message, in-process hot loop")
+    for column in ("payload", "build + encode µs", "decode + validate µs"):
+        codec_table.add_column(column)
+    for r in codec_rows:
+        codec_table.add_row(r["payload"], f"{r['build_encode_us']:.1f}", f"{r['decode_validate_us']:.1f}")
+    console.print(codec_table)
+
+
 def main() -> None:
     app()
 

@@ -17,22 +17,26 @@ cameras:
   - {name: head_depth, kind: depth, camera: head_camera, width: 128, height: 128, fovy_deg: 70.0, rate_hz: 20.0}
   - {name: left_wrist_rgb, kind: rgb, camera: left_wrist_camera, width: 128, height: 128, fovy_deg: 80.0, rate_hz: 20.0}
   - {name: right_wrist_rgb, kind: rgb, camera: right_wrist_camera, width: 128, height: 128, fovy_deg: 80.0, rate_hz: 20.0}
+# Gains: the leg and waist gains are what lets PD alone hold the free-standing robot at the default
+# pose (tests/test_robot_models.py): at 200 N·m/rad the two ankles (400 in all) are softer than the
+# body's inverted-pendulum stiffness m·g·h ≈ 510 N·m/rad and the knees sag until it falls; knee 600 /
+# ankle 800 with kd 20 stand and take a 0.3 m/s push. kd is the actuators' kv in the MJCF.
 joints:
-  - {name: left_hip_roll, group: left_leg, lower: -0.09, upper: 0.79, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 200.0, kd: 6.0}
-  - {name: left_hip_yaw, group: left_leg, lower: -0.7, upper: 0.7, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 200.0, kd: 6.0}
-  - {name: left_hip_pitch, group: left_leg, lower: -1.75, upper: 0.7, velocity_limit: 12.0, effort_limit: 150.0, default: -0.25, kp: 200.0, kd: 6.0}
-  - {name: left_knee_pitch, group: left_leg, lower: -0.09, upper: 1.92, velocity_limit: 12.0, effort_limit: 150.0, default: 0.5, kp: 200.0, kd: 6.0}
-  - {name: left_ankle_pitch, group: left_leg, lower: -1.05, upper: 0.52, velocity_limit: 12.0, effort_limit: 150.0, default: -0.25, kp: 200.0, kd: 6.0}
-  - {name: left_ankle_roll, group: left_leg, lower: -0.44, upper: 0.44, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 200.0, kd: 6.0}
-  - {name: right_hip_roll, group: right_leg, lower: -0.79, upper: 0.09, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 200.0, kd: 6.0}
-  - {name: right_hip_yaw, group: right_leg, lower: -0.7, upper: 0.7, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 200.0, kd: 6.0}
-  - {name: right_hip_pitch, group: right_leg, lower: -1.75, upper: 0.7, velocity_limit: 12.0, effort_limit: 150.0, default: -0.25, kp: 200.0, kd: 6.0}
-  - {name: right_knee_pitch, group: right_leg, lower: -0.09, upper: 1.92, velocity_limit: 12.0, effort_limit: 150.0, default: 0.5, kp: 200.0, kd: 6.0}
-  - {name: right_ankle_pitch, group: right_leg, lower: -1.05, upper: 0.52, velocity_limit: 12.0, effort_limit: 150.0, default: -0.25, kp: 200.0, kd: 6.0}
-  - {name: right_ankle_roll, group: right_leg, lower: -0.44, upper: 0.44, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 200.0, kd: 6.0}
-  - {name: waist_yaw, group: waist, lower: -1.05, upper: 1.05, velocity_limit: 4.0, effort_limit: 100.0, default: 0.0, kp: 300.0, kd: 6.0}
-  - {name: waist_pitch, group: waist, lower: -0.52, upper: 1.22, velocity_limit: 4.0, effort_limit: 100.0, default: 0.0, kp: 300.0, kd: 6.0}
-  - {name: waist_roll, group: waist, lower: -0.7, upper: 0.7, velocity_limit: 4.0, effort_limit: 100.0, default: 0.0, kp: 300.0, kd: 6.0}
+  - {name: left_hip_roll, group: left_leg, lower: -0.09, upper: 0.79, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 300.0, kd: 20.0}
+  - {name: left_hip_yaw, group: left_leg, lower: -0.7, upper: 0.7, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 200.0, kd: 20.0}
+  - {name: left_hip_pitch, group: left_leg, lower: -1.75, upper: 0.7, velocity_limit: 12.0, effort_limit: 150.0, default: -0.25, kp: 400.0, kd: 20.0}
+  - {name: left_knee_pitch, group: left_leg, lower: -0.09, upper: 1.92, velocity_limit: 12.0, effort_limit: 150.0, default: 0.5, kp: 600.0, kd: 20.0}
+  - {name: left_ankle_pitch, group: left_leg, lower: -1.05, upper: 0.52, velocity_limit: 12.0, effort_limit: 150.0, default: -0.25, kp: 800.0, kd: 20.0}
+  - {name: left_ankle_roll, group: left_leg, lower: -0.44, upper: 0.44, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 300.0, kd: 20.0}
+  - {name: right_hip_roll, group: right_leg, lower: -0.79, upper: 0.09, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 300.0, kd: 20.0}
+  - {name: right_hip_yaw, group: right_leg, lower: -0.7, upper: 0.7, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 200.0, kd: 20.0}
+  - {name: right_hip_pitch, group: right_leg, lower: -1.75, upper: 0.7, velocity_limit: 12.0, effort_limit: 150.0, default: -0.25, kp: 400.0, kd: 20.0}
+  - {name: right_knee_pitch, group: right_leg, lower: -0.09, upper: 1.92, velocity_limit: 12.0, effort_limit: 150.0, default: 0.5, kp: 600.0, kd: 20.0}
+  - {name: right_ankle_pitch, group: right_leg, lower: -1.05, upper: 0.52, velocity_limit: 12.0, effort_limit: 150.0, default: -0.25, kp: 800.0, kd: 20.0}
+  - {name: right_ankle_roll, group: right_leg, lower: -0.44, upper: 0.44, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 300.0, kd: 20.0}
+  - {name: waist_yaw, group: waist, lower: -1.05, upper: 1.05, velocity_limit: 4.0, effort_limit: 100.0, default: 0.0, kp: 500.0, kd: 10.0}
+  - {name: waist_pitch, group: waist, lower: -0.52, upper: 1.22, velocity_limit: 4.0, effort_limit: 100.0, default: 0.0, kp: 500.0, kd: 10.0}
+  - {name: waist_roll, group: waist, lower: -0.7, upper: 0.7, velocity_limit: 4.0, effort_limit: 100.0, default: 0.0, kp: 500.0, kd: 10.0}
   - {name: head_yaw, group: head, lower: -1.2, upper: 1.2, velocity_limit: 3.0, effort_limit: 10.0, default: 0.0, kp: 20.0, kd: 1.0}
   - {name: head_pitch, group: head, lower: -0.5, upper: 0.9, velocity_limit: 3.0, effort_limit: 10.0, default: 0.3, kp: 20.0, kd: 1.0}
   - {name: head_roll, group: head, lower: -0.35, upper: 0.35, velocity_limit: 3.0, effort_limit: 10.0, default: 0.0, kp: 20.0, kd: 1.0}

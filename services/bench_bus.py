@@ -1,0 +1,234 @@
+"""Bus benchmark: one-way latency and throughput of typed messages against raw Zenoh bytes of the same
+size, in the same run, through the same router, between separate processes.
+
+Typed: the publisher builds the pydantic message from numpy arrays, encodes and puts it; the subscriber
+decodes and validates it (dtype, shape, finiteness, spec hash). Raw: the same number of bytes, put and
+received as they are. The timestamp is taken before building (typed) or before the put (raw) and after
+decoding (typed) or receiving (raw), on the shared monotonic clock.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import struct
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from robots import default_spec
+from schemas.codec import decode, encode
+from schemas.messages import SCHEMA_VERSION, CameraFrame, Header, Imu, Intrinsics, Pose, RobotState
+from services.bus import Bus, BusConfig
+
+KEY = "chorus/bench/bus"
+STAMP = struct.Struct("<qq")  # (send time ns, index) at the front of a raw payload
+
+
+@dataclass(frozen=True)
+class Case:
+    payload: str  # "state" | "image"
+    typed: bool
+    latency_count: int
+    latency_rate_hz: float
+    burst_count: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.payload}/{'typed' if self.typed else 'raw'}"
+
+
+def _state_builder() -> Any:
+    spec = default_spec()
+    position, velocity, effort = spec.default_positions(), np.zeros(spec.num_joints), np.zeros(spec.num_joints)
+    imu = Imu(angular_velocity=np.zeros(3), orientation=np.array([1.0, 0.0, 0.0, 0.0]),
+              linear_acceleration=np.array([0.0, 0.0, 9.81]))
+    return RobotState, spec, lambda: dict(robot_spec_hash=spec.hash, position=position, velocity=velocity,
+                                          effort=effort, imu=imu)
+
+
+def _image_builder() -> Any:
+    image = np.random.default_rng(0).integers(0, 256, (224, 224, 3), dtype=np.uint8)
+    intrinsics = Intrinsics(width=224, height=224, fx=160.0, fy=160.0, cx=112.0, cy=112.0)
+    pose = Pose.identity()
+    return CameraFrame, None, lambda: dict(camera="head_rgb", encoding="rgb8", image=image,
+                                           intrinsics=intrinsics, world_T_camera=pose)
+
+
+BUILDERS = {"state": _state_builder, "image": _image_builder}
+
+
+def _sample_message(payload: str) -> Any:
+    cls, _, fields = BUILDERS[payload]()
+    return cls(header=Header(seq=0, stamp_ns=0, producer="bench", schema_version=SCHEMA_VERSION), **fields())
+
+
+def _payload_size(payload: str) -> int:
+    return len(encode(_sample_message(payload)))
+
+
+def codec_costs(repeats: int = 2000) -> list[dict[str, Any]]:
+    """In-process cost of building + encoding and of decoding + validating one message (hot loop)."""
+    rows = []
+    for payload in ("state", "image"):
+        cls, spec, fields = BUILDERS[payload]()
+        header = Header(seq=0, stamp_ns=0, producer="bench", schema_version=SCHEMA_VERSION)
+        payload_bytes = encode(cls(header=header, **fields()))
+        start = time.perf_counter()
+        for _ in range(repeats):
+            encode(cls(header=header, **fields()))
+        build_encode = (time.perf_counter() - start) / repeats
+        start = time.perf_counter()
+        for _ in range(repeats):
+            decode(payload_bytes, cls, spec)
+        rows.append({"payload": payload, "build_encode_us": build_encode * 1e6,
+                     "decode_validate_us": (time.perf_counter() - start) / repeats * 1e6})
+    return rows
+
+
+def run_publisher(case: Case, connect: str) -> None:
+    with Bus(BusConfig(connect=[connect]), producer="bench", clock_ns=time.monotonic_ns) as bus:
+        time.sleep(1.0)  # let the subscriber's interest reach this session through the router
+        if case.typed:
+            cls, _, fields = BUILDERS[case.payload]()
+            publisher = bus.publisher(KEY, cls)
+            send = lambda index: publisher.publish(stamp_ns=time.monotonic_ns(), **fields())  # noqa: E731
+        else:
+            buffer = bytearray(_payload_size(case.payload))
+            raw = bus.session.declare_publisher(KEY, congestion_control=zenoh.CongestionControl.DROP, express=True)
+
+            def send(index: int) -> None:
+                STAMP.pack_into(buffer, 0, time.monotonic_ns(), index)
+                raw.put(bytes(buffer))
+        period = 1.0 / case.latency_rate_hz
+        start = time.perf_counter()
+        for index in range(case.latency_count):
+            delay = start + index * period - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            send(index)
+        time.sleep(0.5)
+        for index in range(case.latency_count, case.latency_count + case.burst_count):
+            send(index)
+        time.sleep(0.5)
+
+
+def run_subscriber(case: Case, connect: str) -> dict[str, Any]:
+    latencies: list[int] = []
+    burst: list[int] = []  # receive times of the burst phase
+    lock = threading.Lock()
+    last_arrival = [time.monotonic()]
+
+    def record(index: int, sent_ns: int) -> None:
+        now = time.monotonic_ns()
+        with lock:
+            (latencies if index < case.latency_count else burst).append(now - sent_ns if index < case.latency_count else now)
+            last_arrival[0] = time.monotonic()
+
+    with Bus(BusConfig(connect=[connect]), producer="bench-sub") as bus:
+        if case.typed:
+            cls, spec, _ = BUILDERS[case.payload]()
+            bus.subscriber(KEY, cls, spec=spec, callback=lambda r: record(r.message.header.seq, r.message.header.stamp_ns))
+        else:
+            def on_sample(sample: zenoh.Sample) -> None:
+                data = sample.payload.to_bytes()
+                sent_ns, index = STAMP.unpack_from(data, 0)
+                record(index, sent_ns)
+            bus.raw_subscriber(KEY, on_sample)
+        print("ready", flush=True)
+        total = case.latency_count + case.burst_count
+        while True:
+            time.sleep(0.05)
+            with lock:
+                done = len(latencies) + len(burst) >= total
+                idle = time.monotonic() - last_arrival[0]
+            if done or (idle > 3.0 and (latencies or burst)) or idle > 15.0:
+                break
+    lat_us = np.array(latencies, dtype=np.float64) / 1e3
+    span = (burst[-1] - burst[0]) / 1e9 if len(burst) > 1 else float("nan")
+    return {
+        "case": case.name,
+        "bytes": _payload_size(case.payload),
+        "latency_received": len(latencies),
+        "latency_sent": case.latency_count,
+        "p50_us": float(np.percentile(lat_us, 50)) if lat_us.size else float("nan"),
+        "p99_us": float(np.percentile(lat_us, 99)) if lat_us.size else float("nan"),
+        "burst_received": len(burst),
+        "burst_sent": case.burst_count,
+        "throughput_msg_s": (len(burst) - 1) / span if len(burst) > 1 else float("nan"),
+    }
+
+
+def _case_args(case: Case) -> list[str]:
+    return [case.payload, "--typed" if case.typed else "--raw", "--latency-count", str(case.latency_count),
+            "--latency-rate", str(case.latency_rate_hz), "--burst-count", str(case.burst_count)]
+
+
+def run_case(case: Case, endpoint: str) -> dict[str, Any]:
+    module = [sys.executable, "-m", "services.bench_bus"]
+    sub = subprocess.Popen(module + ["sub", "--connect", endpoint] + _case_args(case), stdout=subprocess.PIPE, text=True)
+    try:
+        if sub.stdout.readline().strip() != "ready":
+            raise RuntimeError(f"bench subscriber for {case.name} did not start (exit {sub.poll()})")
+        subprocess.run(module + ["pub", "--connect", endpoint] + _case_args(case), check=True, timeout=300)
+        out, _ = sub.communicate(timeout=60)
+    finally:
+        if sub.poll() is None:
+            sub.kill()
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def run_benchmark(quick: bool = False, endpoint: str = "tcp/127.0.0.1:7460") -> list[dict[str, Any]]:
+    """All four cases through a router started here; returns one row per case."""
+    scale = 0.1 if quick else 1.0
+    cases = []
+    for payload, rate, burst in (("state", 500.0, 20000), ("image", 200.0, 3000)):
+        for typed in (False, True):
+            cases.append(Case(payload, typed, max(20, int(1000 * scale)), rate, max(50, int(burst * scale))))
+    with Bus(BusConfig(mode="router", listen=[endpoint]), producer="bench-router"):
+        return [run_case(case, endpoint) for case in cases]
+
+
+def ratios(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    by_case = {r["case"]: r for r in rows}
+    out = []
+    for payload in ("state", "image"):
+        raw, typed = by_case.get(f"{payload}/raw"), by_case.get(f"{payload}/typed")
+        if raw and typed:
+            out.append({
+                "payload": payload,
+                "p50_ratio": typed["p50_us"] / raw["p50_us"],
+                "p99_ratio": typed["p99_us"] / raw["p99_us"],
+                "throughput_ratio": typed["throughput_msg_s"] / raw["throughput_msg_s"],
+            })
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m services.bench_bus")
+    parser.add_argument("role", choices=["pub", "sub"])
+    parser.add_argument("payload", choices=sorted(BUILDERS))
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--typed", action="store_true")
+    group.add_argument("--raw", action="store_true")
+    parser.add_argument("--connect", required=True)
+    parser.add_argument("--latency-count", type=int, required=True)
+    parser.add_argument("--latency-rate", type=float, required=True)
+    parser.add_argument("--burst-count", type=int, required=True)
+    args = parser.parse_args(argv)
+    case = Case(args.payload, args.typed, args.latency_count, args.latency_rate, args.burst_count)
+    if args.role == "pub":
+        run_publisher(case, args.connect)
+    else:
+        print(json.dumps(run_subscriber(case, args.connect)), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

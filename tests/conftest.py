@@ -1,0 +1,71 @@
+"""Shared fixtures: free ports, a Zenoh router per test, and manifests that point at it."""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Iterator
+
+import pytest
+import yaml
+
+from services.bus import Bus, BusConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def router(endpoint: str) -> Iterator[str]:
+    """A Zenoh router in this process; yields its endpoint."""
+    bus = Bus(BusConfig(mode="router", listen=[endpoint]), producer="test-router")
+    try:
+        yield endpoint
+    finally:
+        bus.close()
+
+
+def client(endpoint: str, name: str = "test") -> Bus:
+    return Bus(BusConfig(mode="client", connect=[endpoint], listen=[]), producer=name)
+
+
+def peer(endpoint: str, name: str = "test") -> Bus:
+    return Bus(BusConfig(mode="peer", connect=[endpoint]), producer=name)
+
+
+def write_manifest(path: Path, endpoint: str, services: list[dict], robot: str = "sim0") -> Path:
+    path.write_text(yaml.safe_dump({
+        "robot": robot,
+        "hosts": {"local": {"zenoh": {"listen": [endpoint]}}},
+        "services": [{"host": "local", **s} for s in services],
+    }))
+    return path
+
+
+def chorus(*args: str, timeout: float = 60.0, **kwargs) -> subprocess.CompletedProcess:
+    """Run the CLI as a user would, in a fresh interpreter."""
+    return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT, **kwargs)
+
+
+def wait_for(predicate: Callable[[], object], timeout: float, interval: float = 0.1, what: str = "condition") -> object:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout}s waiting for {what}")

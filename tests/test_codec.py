@@ -1,0 +1,158 @@
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from robots import default_spec
+from schemas.codec import DecodeError, decode, encode, encoding_of, type_name_from_encoding
+from schemas.messages import (MESSAGE_TYPES, SCHEMA_VERSION, BaseCommand, BaseGroundTruth, BaseVelocity, CameraFrame,
+                              Clock, ControllerInput, Header, Heartbeat, Imu, Intrinsics, LegTargets, PolicyCommand,
+                              Pose, RobotState, TaskEvent, TeleopButtons, TeleopCommand, UpperBodyTargets)
+
+SPEC = default_spec()
+
+
+def header(seq: int = 0) -> Header:
+    return Header(seq=seq, stamp_ns=123_456_789, producer="test", schema_version=SCHEMA_VERSION)
+
+
+def pose() -> Pose:
+    return Pose(position=np.array([0.1, 0.2, 0.3]), orientation=np.array([0.0, 1.0, 0.0, 0.0]))
+
+
+def controller(trigger: float = 0.5) -> ControllerInput:
+    return ControllerInput(pose=pose(), trigger=trigger, grip=0.25, joystick=np.array([0.1, -0.9]),
+                           joystick_pressed=True)
+
+
+def robot_state() -> RobotState:
+    n = SPEC.num_joints
+    return RobotState(
+        header=header(), robot_spec_hash=SPEC.hash, position=SPEC.default_positions(), velocity=np.linspace(-1, 1, n),
+        effort=np.zeros(n),
+        imu=Imu(angular_velocity=np.array([0.01, 0.0, -0.02]), orientation=np.array([1.0, 0.0, 0.0, 0.0]),
+                linear_acceleration=np.array([0.0, 0.0, 9.81])),
+        ground_truth=BaseGroundTruth(world_T_base=pose(), linear_velocity=np.zeros(3), angular_velocity=np.zeros(3)),
+    )
+
+
+def one_of_each() -> list:
+    intrinsics = Intrinsics(width=4, height=3, fx=2.0, fy=2.0, cx=2.0, cy=1.5)
+    return [
+        robot_state(),
+        CameraFrame(header=header(), camera="head_rgb", encoding="rgb8", image=np.arange(36, dtype=np.uint8).reshape(3, 4, 3),
+                    intrinsics=intrinsics, world_T_camera=pose()),
+        CameraFrame(header=header(), camera="head_depth", encoding="depth32f", image=np.full((3, 4), 1.5, np.float32),
+                    intrinsics=intrinsics, world_T_camera=pose()),
+        CameraFrame(header=header(), camera="head_depth", encoding="depth16mm", image=np.full((3, 4), 1500, np.uint16),
+                    intrinsics=intrinsics, world_T_camera=pose()),
+        TeleopCommand(header=header(), device="quest", left=controller(), right=controller(1.0),
+                      buttons=TeleopButtons(head_track_left=True)),
+        PolicyCommand(header=header(), robot_spec_hash=SPEC.hash, policy="choice", version="v1",
+                      upper_body=np.zeros(SPEC.num_upper_body), base=BaseCommand(vx=0.3, vy=0.0, yaw_rate=0.1, move=True)),
+        UpperBodyTargets(header=header(), robot_spec_hash=SPEC.hash, source="teleop", position=np.zeros(SPEC.num_upper_body)),
+        BaseVelocity(header=header(), source="teleop", command=BaseCommand(vx=0.0, vy=0.0, yaw_rate=0.0, move=False)),
+        LegTargets(header=header(), robot_spec_hash=SPEC.hash, position=np.zeros(SPEC.num_legs)),
+        TaskEvent(header=header(), episode=3, task="dishwasher", kind="stage", stage="pickup", detail={"height_m": 0.07}),
+        Clock(header=header(), tick=10, sim_time_ns=100_000_000),
+        Heartbeat(header=header(), value=0.5),
+    ]
+
+
+def assert_same(a, b) -> None:
+    assert type(a) is type(b)
+    for name in type(a).model_fields:
+        x, y = getattr(a, name), getattr(b, name)
+        if isinstance(x, np.ndarray):
+            assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y)
+        elif hasattr(type(x), "model_fields"):
+            assert_same(x, y)
+        else:
+            assert x == y
+
+
+@pytest.mark.parametrize("message", one_of_each(), ids=lambda m: type(m).__name__)
+def test_every_message_round_trips(message):
+    back = decode(encode(message), type(message), SPEC)
+    assert_same(message, back)
+
+
+def test_every_message_type_is_covered():
+    assert {type(m).__name__ for m in one_of_each()} == set(MESSAGE_TYPES)
+
+
+def test_encoding_names_the_type():
+    assert type_name_from_encoding(encoding_of(RobotState)) == "RobotState"
+    assert type_name_from_encoding("application/json") is None
+
+
+def mutate(message, change) -> bytes:
+    data = msgpack.unpackb(encode(message))
+    change(data)
+    return msgpack.packb(data)
+
+
+@pytest.mark.parametrize("payload, reason, words", [
+    (b"\xc1\xc1", "malformed", "not msgpack"),
+    (msgpack.packb([1, 2, 3]), "malformed", "expected a map"),
+    (mutate(robot_state(), lambda d: d["header"].update(schema_version=SCHEMA_VERSION + 1)), "schema_version", "this build speaks"),
+    (mutate(robot_state(), lambda d: d.pop("imu")), "missing_field", "RobotState.imu"),
+    (mutate(robot_state(), lambda d: d.update(extra=1)), "unknown_field", "RobotState.extra"),
+    (mutate(robot_state(), lambda d: d["position"].update(data=np.full(44, np.nan).tobytes())), "not_finite", "RobotState.position"),
+    (mutate(robot_state(), lambda d: d["imu"]["orientation"].update(shape=[5], data=b"\0" * 40)), "shape", "imu.orientation"),
+    (mutate(robot_state(), lambda d: d["velocity"].update(dtype="float32", data=b"\0" * 176)), "dtype", "RobotState.velocity"),
+    (mutate(robot_state(), lambda d: d.update(robot_spec_hash="0" * 16)), "robot_spec", "is for robot spec 0000000000000000"),
+    (mutate(robot_state(), lambda d: [d[k].update(shape=[43], data=d[k]["data"][:344]) for k in ("position", "velocity", "effort")]),
+     "shape", "has 43 values; spec chorus_humanoid has 44"),
+    (mutate(robot_state(), lambda d: d["velocity"].update(shape=[43], data=d["velocity"]["data"][:344])), "invalid", "one length"),
+    (mutate(robot_state(), lambda d: d["header"].update(seq=-1)), "invalid", "header.seq"),
+])
+def test_bad_messages_are_rejected_with_a_reason(payload, reason, words):
+    with pytest.raises(DecodeError) as caught:
+        decode(payload, RobotState, SPEC)
+    assert caught.value.reason == reason
+    assert words in str(caught.value)
+
+
+def test_spec_check_is_optional_but_shapes_are_always_checked():
+    other = mutate(robot_state(), lambda d: d.update(robot_spec_hash="f" * 16))
+    assert decode(other, RobotState).robot_spec_hash == "f" * 16
+    with pytest.raises(DecodeError, match="robot_spec"):
+        decode(other, RobotState, SPEC)
+
+
+@pytest.mark.parametrize("build, words", [
+    (lambda: Pose(position=np.zeros(3), orientation=np.array([1.0, 1.0, 0.0, 0.0])), "unit quaternion"),
+    (lambda: controller(trigger=1.5), "less than or equal to 1"),
+    (lambda: ControllerInput(pose=pose(), trigger=0, grip=0, joystick=np.array([2.0, 0.0]), joystick_pressed=False),
+     "joystick axes"),
+    (lambda: CameraFrame(header=header(), camera="c", encoding="rgb8", image=np.zeros((3, 4), np.uint8),
+                         intrinsics=Intrinsics(width=4, height=3, fx=1, fy=1, cx=1, cy=1), world_T_camera=pose()),
+     r"rgb8 image must be uint8 of shape \(3, 4, 3\)"),
+    (lambda: CameraFrame(header=header(), camera="bad/name", encoding="rgb8", image=np.zeros((3, 4, 3), np.uint8),
+                         intrinsics=Intrinsics(width=4, height=3, fx=1, fy=1, cx=1, cy=1), world_T_camera=pose()),
+     "should match pattern"),
+    (lambda: BaseCommand(vx=float("nan"), vy=0, yaw_rate=0, move=True), "finite"),
+])
+def test_invalid_messages_cannot_be_built(build, words):
+    with pytest.raises(ValueError, match=words):
+        build()
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=512))
+def test_random_bytes_only_ever_raise_decode_error(payload):
+    with pytest.raises(DecodeError):
+        decode(payload, RobotState, SPEC)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 1499), st.integers(0, 255))
+def test_flipped_bytes_decode_or_fail_cleanly(position, value):
+    payload = bytearray(encode(robot_state()))
+    payload[position % len(payload)] = value
+    try:
+        decode(bytes(payload), RobotState, SPEC)
+    except DecodeError:
+        pass
