@@ -28,7 +28,7 @@ from services.supervisor import Supervisor
 
 app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
 console = Console()
-err = Console(stderr=True)
+err = Console(stderr=True, soft_wrap=True)
 
 ConnectOption = Annotated[str, typer.Option(
     "--connect", envvar="CHORUS_CONNECT", help="Zenoh endpoint of a router to reach (e.g. on another machine)")]
