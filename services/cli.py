@@ -62,8 +62,8 @@ def absolute_key(key: str, robot: str) -> str:
 
 def _status_table(supervisor: Supervisor, stats: dict[str, ServiceStats], title: str) -> Table:
     table = Table(title=title, title_justify="left")
-    for column in ("service", "kind", "state", "pid", "restarts", "uptime", "loop Hz", "missed", "rejected", "last event"):
-        table.add_column(column)
+    for column in ("service", "kind", "state", "pid", "restarts", "uptime", "loop Hz", "missed", "rejected"):
+        table.add_column(column, no_wrap=True)
     now = time.monotonic()
     for child in supervisor.children:
         s = stats.get(child.entry.name)
@@ -75,7 +75,6 @@ def _status_table(supervisor: Supervisor, stats: dict[str, ServiceStats], title:
             f"{child.uptime(now):.0f}s", f"{loop.measured_hz:.1f}/{loop.target_hz:g}" if loop else "-",
             str(loop.missed_ticks) if loop else "-",
             str(sum(sum(r.values()) for r in s.rejected.values())) if s else "-",
-            child.events[-1] if child.events else "",
         )
     return table
 
@@ -114,8 +113,9 @@ def up(
 
     signal.signal(signal.SIGTERM, _interrupt)
     endpoints = ", ".join(loaded.hosts[host_name].zenoh.listen)
-    title = f"chorus up · {loaded.path.name} · host {host_name} · router {endpoints} · logs {supervisor.log_dir}"
-    console.print(f"{title}\nCtrl-C stops everything. In another terminal: chorus list", highlight=False)
+    title = f"{loaded.path.name} · host {host_name} · router {endpoints}"
+    console.print(f"chorus up: {title}\nlogs in {supervisor.log_dir}; Ctrl-C stops everything; "
+                  "in another terminal: chorus list", highlight=False)
     started = time.monotonic()
     supervisor.start()
     stats: dict[str, ServiceStats] = {}
@@ -126,8 +126,7 @@ def up(
             live.start()
         while duration is None or time.monotonic() - started < duration:
             for line in supervisor.poll():
-                if not live:
-                    console.print(line, highlight=False)
+                console.print(line, highlight=False)  # above the live table when there is one
             if time.monotonic() - last_query > 1.0:
                 stats = _poll_stats(router, host_name)
                 last_query = time.monotonic()

@@ -17,10 +17,12 @@ cameras:
   - {name: head_depth, kind: depth, camera: head_camera, width: 128, height: 128, fovy_deg: 70.0, rate_hz: 20.0}
   - {name: left_wrist_rgb, kind: rgb, camera: left_wrist_camera, width: 128, height: 128, fovy_deg: 80.0, rate_hz: 20.0}
   - {name: right_wrist_rgb, kind: rgb, camera: right_wrist_camera, width: 128, height: 128, fovy_deg: 80.0, rate_hz: 20.0}
-# Gains: the leg and waist gains are what lets PD alone hold the free-standing robot at the default
-# pose (tests/test_robot_models.py): at 200 N·m/rad the two ankles (400 in all) are softer than the
-# body's inverted-pendulum stiffness m·g·h ≈ 510 N·m/rad and the knees sag until it falls; knee 600 /
-# ankle 800 with kd 20 stand and take a 0.3 m/s push. kd is the actuators' kv in the MJCF.
+# Gains: the leg gains are what lets PD alone hold the free-standing robot at the default pose
+# (tests/test_robot_models.py). With 200 / 6 on every leg joint it sank and fell over backwards within
+# 2-5 s: two 200 N·m/rad ankles are softer than the body pivoting on them (m·g·h ≈ 520 N·m/rad), and
+# in a sweep it needed knee >= ~500 and ankle pitch >= ~600. Knee 600 / ankle 800 / hip 400 with kd 20
+# leave a margin and take a 0.3 m/s push. Waist 500 / 10 keeps its gravity sag near 0.02 rad.
+# kd is the actuators' kv in the MJCF.
 joints:
   - {name: left_hip_roll, group: left_leg, lower: -0.09, upper: 0.79, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 300.0, kd: 20.0}
   - {name: left_hip_yaw, group: left_leg, lower: -0.7, upper: 0.7, velocity_limit: 12.0, effort_limit: 150.0, default: 0.0, kp: 200.0, kd: 20.0}

@@ -1,0 +1,24 @@
+# A workstation and a robot's own computer. Run `chorus up deploy/two_hosts.yaml --host robot` on the
+# robot and `chorus up deploy/two_hosts.yaml --host workstation` on the workstation (or name the machines
+# like the hosts and leave --host out). Each host runs its Zenoh router; the routers connect to each
+# other (by default each connects to every other host's listen endpoints); each service is a peer of
+# its own host's router. Edit the addresses to your network.
+robot: robot1
+hosts:
+  workstation:
+    description: teleoperation and policy inference (GPU if any)
+    zenoh:
+      listen: [tcp/192.168.1.10:7447]
+  robot:
+    description: the robot's computer, next to the hardware
+    zenoh:
+      listen: [tcp/192.168.1.20:7447]
+services:
+  - name: signal
+    kind: signal_generator
+    host: robot
+    rates: {loop: 100}
+  - name: state_monitor
+    kind: stream_monitor
+    host: workstation
+    params: {topic: state, stale_after_s: 0.2}

@@ -1,0 +1,449 @@
+<!-- GENERATED from src/shelf.xml by build_variants.py: do not edit. Edit the files in src/ and
+     rerun it (pinocchio's MJCF parser does not follow <include>, so this file is self-contained). -->
+<mujoco model="chorus_humanoid_shelf">
+  <!-- Manipulation variant: the pelvis is bolted to a stand (no freejoint, so the base is the world and
+       pinocchio builds a fixed-base model). The legs are present and PD-held at their default pose
+       with the soles 1 cm above the floor, so the upper body sees exactly the robot of free.xml. -->
+  <!-- ===== begin common.xml ===== -->
+  <!-- Everything both variants share except the kinematic tree: compiler, physics, rendering, classes. -->
+  <!-- Angles in radians everywhere so that spec.yaml limits can be copied verbatim into `range`. -->
+  <compiler angle="radian" autolimits="true"/>
+  <!-- 500 Hz physics (the sim service steps 5x per 10 ms control tick). implicitfast integrates the
+       actuator kv implicitly, which keeps the light fingers (kd 0.1 against a link inertia of ~5e-5 kg m^2
+       plus armature) stable at this step. Elliptic cones with impratio 10 make fingertip friction stiff enough to
+       hold a plate or an eraser without creeping. -->
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <!-- Sets the viewer's framing and, through extent, the cameras' near plane (0.01 * extent). -->
+  <statistic center="0 0 0.9" extent="1.8"/>
+  <visual>
+    <!-- CPU (llvmpipe) rendering: shadows and multisampling cost ~50 ms a frame, without them ~1-2 ms. -->
+    <quality shadowsize="0" offsamples="0"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+  </visual>
+
+  <default>
+    <default class="robot">
+      <!-- limited="true" is spelled out (autolimits would infer it) because pinocchio reads this flag.
+           Armature stands in for reflected rotor inertia: it is what real geared joints have, and it
+           keeps the PD loops well conditioned. kd lives in the actuators (kv), not here, so that the
+           whole PD torque is clipped by the effort limit like on a real drive. -->
+      <joint type="hinge" limited="true" armature="0.02" damping="0"/>
+      <!-- Robot links: contype 2 / conaffinity 1 collide with the world and objects (contype 1) but
+           never with each other, so adjacent links may overlap at the joints and the body costs no
+           self-collision checks. Hands and feet get their own bits below. -->
+      <geom contype="2" conaffinity="1" condim="3" friction="1 0.005 0.0001" material="shell"/>
+      <site group="4" size="0.01" rgba="1 0.2 0.2 1"/>
+      <default class="leg">
+        <joint armature="0.05"/>
+      </default>
+      <default class="foot">
+        <!-- Feet also collide with each other (bit 8), so a walking policy cannot cross its legs. -->
+        <geom contype="8" conaffinity="9" friction="1 0.01 0.001" material="sole"/>
+      </default>
+      <default class="waist">
+        <joint armature="0.05"/>
+      </default>
+      <default class="head">
+        <joint armature="0.005"/>
+      </default>
+      <default class="arm">
+        <joint armature="0.02"/>
+      </default>
+      <default class="hand">
+        <joint armature="0.0005"/>
+        <!-- Hand geoms (bit 4) touch the world, objects, the other hand and the other fingers of the
+             same hand (thumb against index is how a pinch closes); condim 4 adds torsional friction
+             so a pinched plate does not spin about the contact normal. -->
+        <geom contype="4" conaffinity="5" condim="4" friction="1 0.02 0.002" material="hand"/>
+      </default>
+    </default>
+    <!-- Static props (the shelf): drawn, never touched, massless in every parser. -->
+    <default class="prop">
+      <geom contype="0" conaffinity="0" mass="0" material="prop"/>
+    </default>
+  </default>
+
+  <asset>
+    <texture name="grid" type="2d" builtin="checker" width="256" height="256" rgb1="0.25 0.27 0.30" rgb2="0.38 0.40 0.43"/>
+    <material name="floor" texture="grid" texrepeat="10 10"/>
+    <material name="shell" rgba="0.82 0.83 0.85 1"/>
+    <material name="joint" rgba="0.25 0.26 0.28 1"/>
+    <material name="sole" rgba="0.12 0.12 0.12 1"/>
+    <material name="hand" rgba="0.30 0.31 0.34 1"/>
+    <material name="visor" rgba="0.05 0.05 0.08 1"/>
+    <material name="prop" rgba="0.45 0.35 0.25 1"/>
+  </asset>
+  <!-- ===== end common.xml ===== -->
+
+  <worldbody>
+    <light name="key" directional="true" pos="0 0 3" dir="0.3 0.2 -1" diffuse="0.6 0.6 0.6" castshadow="false"/>
+    <geom name="floor" type="plane" size="5 5 0.05" material="floor"/>
+    <!-- The stand, behind the robot: a post on a base plate and a bracket to the back of the pelvis.
+         It is a body at the origin, with the pelvis as its child, rather than geoms in the worldbody
+         plus a root pelvis at its height: pinocchio 4.1 drops the placement (and the sites) of a
+         joint-less root body, so a root pelvis would sit at z = 0 there and lose pelvis_site. A root
+         at the origin has no placement to lose, and the pelvis, one level down, keeps both. -->
+    <body name="shelf" childclass="prop">
+      <geom name="shelf_base" type="box" pos="-0.26 0 0.01" size="0.15 0.25 0.01"/>
+      <geom name="shelf_post" type="box" pos="-0.26 0 0.5" size="0.04 0.12 0.5"/>
+      <geom name="shelf_bracket" type="box" pos="-0.15 0 0.9952" size="0.07 0.06 0.04"/>
+      <!-- 0.9852 puts the soles on the floor at the default pose; 1 cm more keeps them off it. -->
+      <body name="pelvis" pos="0 0 0.9952" childclass="robot">
+        <!-- ===== begin pelvis_tree.xml ===== -->
+        <!-- The body of the robot below (and including) the pelvis: its inertia, sites and every child link.
+             It is included *inside* the variant's <body name="pelvis">, so a variant decides only how the
+             pelvis is held (welded on a shelf, or a freejoint) and the tree stays one text for both.
+
+             Conventions, all links at q = 0: standing straight, arms hanging, palms facing the thighs,
+             thumbs forward; every body frame parallel to the world (x forward, y left, z up), so every axis
+             below is a world axis at q = 0 and pinocchio gets axis-aligned revolute joints.
+             Signs (see spec.yaml): +pitch about +y bends the leg/arm/torso "forward-down": negative hip,
+             shoulder and elbow pitch swing the limb forward, positive knee pitch folds the shank back,
+             positive waist pitch leans forward, positive head pitch looks down; +yaw about +z turns left;
+             rolls are about +x for both sides (so the spec's left/right limits are mirror images).
+             Hands are mirror images of each other, so their axes are mirrored (see the hands below) and a
+             positive value closes a finger on either hand.
+             Masses are on the geoms (so mujoco and pinocchio compute the same inertias) and add up to ~55 kg:
+             pelvis 7, legs 2 x 10.4, waist and torso 15, head 2.1, arms 2 x 5.0 (of which the hand 0.5). -->
+        <geom name="pelvis" type="box" size="0.08 0.13 0.06" mass="7"/>
+        <!-- Base frame (spec base_frame) and the IMU, at the pelvis centre, axes as the pelvis. -->
+        <site name="pelvis_site" pos="0 0 0"/>
+        <site name="imu_site" pos="0 0 0"/>
+
+        <!-- ============================== left leg ============================== -->
+        <!-- Hip joints 0.20 m apart and 0.10 m wide feet: a 0.30 m wide support polygon lets the robot stand
+             on PD alone. Thigh 0.40, shank 0.40, ankle 0.06 above the sole; at the default pose (hip -0.25,
+             knee 0.5, ankle -0.25) the ankle is right under the hip and the sole is flat. -->
+        <body name="left_hip_roll_link" pos="0 0.10 -0.05" childclass="leg">
+          <joint name="left_hip_roll" axis="1 0 0" range="-0.09 0.79"/>
+          <geom type="cylinder" fromto="-0.05 0 0 0.05 0 0" size="0.045" mass="1.2" material="joint"/>
+          <body name="left_hip_yaw_link" pos="0 0 -0.06">
+            <joint name="left_hip_yaw" axis="0 0 1" range="-0.7 0.7"/>
+            <geom type="cylinder" fromto="0 0 0.03 0 0 -0.03" size="0.05" mass="1.2" material="joint"/>
+            <body name="left_thigh" pos="0 0 -0.04">
+              <joint name="left_hip_pitch" axis="0 1 0" range="-1.75 0.7"/>
+              <geom type="capsule" fromto="0 0 0 0 0 -0.40" size="0.06" mass="4.5"/>
+              <body name="left_shank" pos="0 0 -0.40">
+                <joint name="left_knee_pitch" axis="0 1 0" range="-0.09 1.92"/>
+                <geom type="capsule" fromto="0 0 -0.02 0 0 -0.37" size="0.05" mass="2.5"/>
+                <body name="left_ankle_pitch_link" pos="0 0 -0.40">
+                  <joint name="left_ankle_pitch" axis="0 1 0" range="-1.05 0.52"/>
+                  <geom type="sphere" size="0.03" mass="0.2" material="joint"/>
+                  <!-- Pitch and roll axes cross at the ankle, like a GR-1 ankle. -->
+                  <body name="left_foot" pos="0 0 0">
+                    <joint name="left_ankle_roll" axis="1 0 0" range="-0.44 0.44"/>
+                    <!-- 0.23 m long, toe 0.145 ahead of the ankle, heel 0.085 behind. -->
+                    <geom name="left_foot" class="foot" type="box" pos="0.03 0 -0.04" size="0.115 0.05 0.02" mass="0.8"/>
+                    <site name="left_foot_site" pos="0.03 0 -0.06"/>
+                  </body>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+
+        <!-- ============================== right leg (left mirrored in y) ============================== -->
+        <body name="right_hip_roll_link" pos="0 -0.10 -0.05" childclass="leg">
+          <joint name="right_hip_roll" axis="1 0 0" range="-0.79 0.09"/>
+          <geom type="cylinder" fromto="-0.05 0 0 0.05 0 0" size="0.045" mass="1.2" material="joint"/>
+          <body name="right_hip_yaw_link" pos="0 0 -0.06">
+            <joint name="right_hip_yaw" axis="0 0 1" range="-0.7 0.7"/>
+            <geom type="cylinder" fromto="0 0 0.03 0 0 -0.03" size="0.05" mass="1.2" material="joint"/>
+            <body name="right_thigh" pos="0 0 -0.04">
+              <joint name="right_hip_pitch" axis="0 1 0" range="-1.75 0.7"/>
+              <geom type="capsule" fromto="0 0 0 0 0 -0.40" size="0.06" mass="4.5"/>
+              <body name="right_shank" pos="0 0 -0.40">
+                <joint name="right_knee_pitch" axis="0 1 0" range="-0.09 1.92"/>
+                <geom type="capsule" fromto="0 0 -0.02 0 0 -0.37" size="0.05" mass="2.5"/>
+                <body name="right_ankle_pitch_link" pos="0 0 -0.40">
+                  <joint name="right_ankle_pitch" axis="0 1 0" range="-1.05 0.52"/>
+                  <geom type="sphere" size="0.03" mass="0.2" material="joint"/>
+                  <body name="right_foot" pos="0 0 0">
+                    <joint name="right_ankle_roll" axis="1 0 0" range="-0.44 0.44"/>
+                    <geom name="right_foot" class="foot" type="box" pos="0.03 0 -0.04" size="0.115 0.05 0.02" mass="0.8"/>
+                    <site name="right_foot_site" pos="0.03 0 -0.06"/>
+                  </body>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+
+        <!-- ============================== waist, torso ============================== -->
+        <body name="waist_yaw_link" pos="0 0 0.08" childclass="waist">
+          <joint name="waist_yaw" axis="0 0 1" range="-1.05 1.05"/>
+          <geom type="cylinder" fromto="0 0 -0.02 0 0 0.03" size="0.06" mass="1.0" material="joint"/>
+          <body name="waist_pitch_link" pos="0 0 0.05">
+            <joint name="waist_pitch" axis="0 1 0" range="-0.52 1.22"/>
+            <geom type="cylinder" fromto="0 -0.06 0 0 0.06 0" size="0.045" mass="1.0" material="joint"/>
+            <body name="torso" pos="0 0 0.03">
+              <joint name="waist_roll" axis="1 0 0" range="-0.7 0.7"/>
+              <!-- Shoulders 0.24 above the waist roll axis, 0.46 m apart (0.19 + 0.04 each side). -->
+              <geom name="torso" type="box" pos="0 0 0.15" size="0.09 0.14 0.14" mass="13"/>
+
+              <!-- ============================== head ============================== -->
+              <body name="neck" pos="0 0 0.29" childclass="head">
+                <joint name="head_yaw" axis="0 0 1" range="-1.2 1.2"/>
+                <geom type="capsule" fromto="0 0 0 0 0 0.04" size="0.03" mass="0.3" material="joint"/>
+                <body name="head_pitch_link" pos="0 0 0.05">
+                  <joint name="head_pitch" axis="0 1 0" range="-0.5 0.9"/>
+                  <geom type="cylinder" fromto="0 -0.035 0 0 0.035 0" size="0.025" mass="0.3" material="joint"/>
+                  <body name="head" pos="0 0 0">
+                    <joint name="head_roll" axis="1 0 0" range="-0.35 0.35"/>
+                    <geom name="head" type="sphere" pos="0 0 0.08" size="0.095" mass="1.4"/>
+                    <geom name="visor" type="box" pos="0.08 0 0.085" size="0.025 0.07 0.03" mass="0.1" material="visor"/>
+                    <!-- Head frame (spec head_frame): at the camera, x forward, z up, like the head. -->
+                    <site name="head_camera_site" pos="0.106 0 0.085"/>
+                    <!-- MJCF cameras look along their -z with +y up: x_cam = -y_head, y_cam = +z_head puts
+                         the optical axis on +x_head. fovy matches the spec's head cameras. -->
+                    <camera name="head_camera" pos="0.106 0 0.085" xyaxes="0 -1 0 0 0 1" fovy="70"/>
+                  </body>
+                </body>
+              </body>
+
+              <!-- ============================== left arm ============================== -->
+              <!-- Upper arm 0.28 (shoulder roll axis to elbow), forearm 0.25 (elbow to wrist). -->
+              <body name="left_shoulder_pitch_link" pos="0 0.19 0.24" childclass="arm">
+                <joint name="left_shoulder_pitch" axis="0 1 0" range="-2.79 1.92"/>
+                <geom type="cylinder" fromto="0 -0.04 0 0 0.02 0" size="0.045" mass="0.8" material="joint"/>
+                <body name="left_shoulder_roll_link" pos="0 0.04 0">
+                  <joint name="left_shoulder_roll" axis="1 0 0" range="-0.57 3.27"/>
+                  <geom type="cylinder" fromto="-0.04 0 0 0.04 0 0" size="0.04" mass="0.8" material="joint"/>
+                  <body name="left_upper_arm" pos="0 0 -0.06">
+                    <joint name="left_shoulder_yaw" axis="0 0 1" range="-2.97 2.97"/>
+                    <geom type="capsule" fromto="0 0 0 0 0 -0.18" size="0.045" mass="1.5"/>
+                    <body name="left_forearm" pos="0 0 -0.22">
+                      <joint name="left_elbow_pitch" axis="0 1 0" range="-2.27 2.27"/>
+                      <geom type="capsule" fromto="0 0 0 0 0 -0.14" size="0.04" mass="1.0"/>
+                      <body name="left_wrist_yaw_link" pos="0 0 -0.15">
+                        <joint name="left_wrist_yaw" axis="0 0 1" range="-2.97 2.97"/>
+                        <geom type="capsule" fromto="0 0 0 0 0 -0.07" size="0.035" mass="0.25"/>
+                        <body name="left_wrist_roll_link" pos="0 0 -0.10">
+                          <joint name="left_wrist_roll" axis="1 0 0" range="-0.96 0.87"/>
+                          <geom type="cylinder" fromto="-0.02 0 0 0.02 0 0" size="0.025" mass="0.15" material="joint"/>
+                          <!-- ============ left hand: palm faces -y, thumb on +x, fingers along -z ============ -->
+                          <body name="left_hand" pos="0 0 0" childclass="hand">
+                            <joint name="left_wrist_pitch" axis="0 1 0" range="-0.61 0.61"/>
+                            <geom name="left_palm" type="box" pos="0 0 -0.06" size="0.04 0.015 0.045" mass="0.35"/>
+                            <!-- Grasp frame, 2 cm in front of the palm centre: x along the fingers, z out of
+                                 the palm (the approach direction), y towards the thumb. -->
+                            <site name="left_hand_ee" pos="0 -0.035 -0.075" xyaxes="0 0 -1 1 0 0"/>
+                            <!-- On the palm side of the wrist, 3 cm off the palm, looking along the fingers
+                                 and tilted 0.3 rad away from the palm: the grasp region (between the fingers
+                                 and the thumb) is mid-image and the fingers show at the image's left edge. On
+                                 the back of the hand it would see mostly the hand. Image up is the thumb. -->
+                            <camera name="left_wrist_camera" pos="0 -0.045 0.005" xyaxes="0 -0.95534 0.29552 1 0 0" fovy="80"/>
+                            <!-- Fingers: one actuated hinge each (rotation about -x closes towards -y, the
+                                 palm), two capsules fixed 0.35 rad apart, like an Ability hand's linked
+                                 phalanges frozen at a mid bend. Knuckles 19 mm apart, 2 mm clearance. -->
+                            <body name="left_index_link" pos="0.0285 -0.003 -0.105">
+                              <joint name="left_index" axis="-1 0 0" range="0 1.65"/>
+                              <geom type="capsule" fromto="0 0 0 0 0 -0.045" size="0.0085" mass="0.015"/>
+                              <geom name="left_index_tip" type="capsule" fromto="0 0 -0.045 0 -0.0120 -0.0779" size="0.008" mass="0.01"/>
+                            </body>
+                            <body name="left_middle_link" pos="0.0095 -0.003 -0.105">
+                              <joint name="left_middle" axis="-1 0 0" range="0 1.65"/>
+                              <geom type="capsule" fromto="0 0 0 0 0 -0.05" size="0.0085" mass="0.015"/>
+                              <geom name="left_middle_tip" type="capsule" fromto="0 0 -0.05 0 -0.0130 -0.0857" size="0.008" mass="0.01"/>
+                            </body>
+                            <body name="left_ring_link" pos="-0.0095 -0.003 -0.105">
+                              <joint name="left_ring" axis="-1 0 0" range="0 1.65"/>
+                              <geom type="capsule" fromto="0 0 0 0 0 -0.045" size="0.0085" mass="0.015"/>
+                              <geom name="left_ring_tip" type="capsule" fromto="0 0 -0.045 0 -0.0120 -0.0779" size="0.008" mass="0.01"/>
+                            </body>
+                            <body name="left_pinky_link" pos="-0.0285 -0.003 -0.105">
+                              <joint name="left_pinky" axis="-1 0 0" range="0 1.65"/>
+                              <geom type="capsule" fromto="0 0 0 0 0 -0.038" size="0.0085" mass="0.015"/>
+                              <geom name="left_pinky_tip" type="capsule" fromto="0 0 -0.038 0 -0.0103 -0.0662" size="0.008" mass="0.01"/>
+                            </body>
+                            <!-- Thumb: thumb_yaw swings it about the palm's long axis from beside the palm
+                                 (0) round in front of it (-2.09, opposition); thumb_pitch then flexes it
+                                 towards the fingertips. -->
+                            <body name="left_thumb_yaw_link" pos="0.032 -0.01 -0.045">
+                              <joint name="left_thumb_yaw" axis="0 0 1" range="-2.09 0"/>
+                              <geom type="capsule" fromto="0 0 0 0.018 0 0" size="0.011" mass="0.012"/>
+                              <body name="left_thumb_link" pos="0.02 0 0">
+                                <joint name="left_thumb_pitch" axis="0 1 0" range="0 1.0"/>
+                                <geom type="capsule" fromto="0 0 0 0.0395 0 -0.0216" size="0.0095" mass="0.025"/>
+                                <geom name="left_thumb_tip" type="capsule" fromto="0.0395 0 -0.0216 0.0674 0 -0.0503" size="0.009" mass="0.013"/>
+                              </body>
+                            </body>
+                          </body>
+                        </body>
+                      </body>
+                    </body>
+                  </body>
+                </body>
+              </body>
+
+              <!-- ============================== right arm (left mirrored in y) ============================== -->
+              <body name="right_shoulder_pitch_link" pos="0 -0.19 0.24" childclass="arm">
+                <joint name="right_shoulder_pitch" axis="0 1 0" range="-2.79 1.92"/>
+                <geom type="cylinder" fromto="0 0.04 0 0 -0.02 0" size="0.045" mass="0.8" material="joint"/>
+                <body name="right_shoulder_roll_link" pos="0 -0.04 0">
+                  <joint name="right_shoulder_roll" axis="1 0 0" range="-3.27 0.57"/>
+                  <geom type="cylinder" fromto="-0.04 0 0 0.04 0 0" size="0.04" mass="0.8" material="joint"/>
+                  <body name="right_upper_arm" pos="0 0 -0.06">
+                    <joint name="right_shoulder_yaw" axis="0 0 1" range="-2.97 2.97"/>
+                    <geom type="capsule" fromto="0 0 0 0 0 -0.18" size="0.045" mass="1.5"/>
+                    <body name="right_forearm" pos="0 0 -0.22">
+                      <joint name="right_elbow_pitch" axis="0 1 0" range="-2.27 2.27"/>
+                      <geom type="capsule" fromto="0 0 0 0 0 -0.14" size="0.04" mass="1.0"/>
+                      <body name="right_wrist_yaw_link" pos="0 0 -0.15">
+                        <joint name="right_wrist_yaw" axis="0 0 1" range="-2.97 2.97"/>
+                        <geom type="capsule" fromto="0 0 0 0 0 -0.07" size="0.035" mass="0.25"/>
+                        <body name="right_wrist_roll_link" pos="0 0 -0.10">
+                          <joint name="right_wrist_roll" axis="1 0 0" range="-0.87 0.96"/>
+                          <geom type="cylinder" fromto="-0.02 0 0 0.02 0 0" size="0.025" mass="0.15" material="joint"/>
+                          <!-- ============ right hand: palm faces +y, thumb on +x, fingers along -z ============
+                               Mirror of the left hand: y negated, and rotations about x and z reverse under
+                               the mirror, so the finger axes are +x and the thumb yaw axis is -z. -->
+                          <body name="right_hand" pos="0 0 0" childclass="hand">
+                            <joint name="right_wrist_pitch" axis="0 1 0" range="-0.61 0.61"/>
+                            <geom name="right_palm" type="box" pos="0 0 -0.06" size="0.04 0.015 0.045" mass="0.35"/>
+                            <!-- x along the fingers, z out of the palm, so y points to the little finger. -->
+                            <site name="right_hand_ee" pos="0 0.035 -0.075" xyaxes="0 0 -1 -1 0 0"/>
+                            <camera name="right_wrist_camera" pos="0 0.045 0.005" xyaxes="0 -0.95534 -0.29552 1 0 0" fovy="80"/>
+                            <body name="right_index_link" pos="0.0285 0.003 -0.105">
+                              <joint name="right_index" axis="1 0 0" range="0 1.65"/>
+                              <geom type="capsule" fromto="0 0 0 0 0 -0.045" size="0.0085" mass="0.015"/>
+                              <geom name="right_index_tip" type="capsule" fromto="0 0 -0.045 0 0.0120 -0.0779" size="0.008" mass="0.01"/>
+                            </body>
+                            <body name="right_middle_link" pos="0.0095 0.003 -0.105">
+                              <joint name="right_middle" axis="1 0 0" range="0 1.65"/>
+                              <geom type="capsule" fromto="0 0 0 0 0 -0.05" size="0.0085" mass="0.015"/>
+                              <geom name="right_middle_tip" type="capsule" fromto="0 0 -0.05 0 0.0130 -0.0857" size="0.008" mass="0.01"/>
+                            </body>
+                            <body name="right_ring_link" pos="-0.0095 0.003 -0.105">
+                              <joint name="right_ring" axis="1 0 0" range="0 1.65"/>
+                              <geom type="capsule" fromto="0 0 0 0 0 -0.045" size="0.0085" mass="0.015"/>
+                              <geom name="right_ring_tip" type="capsule" fromto="0 0 -0.045 0 0.0120 -0.0779" size="0.008" mass="0.01"/>
+                            </body>
+                            <body name="right_pinky_link" pos="-0.0285 0.003 -0.105">
+                              <joint name="right_pinky" axis="1 0 0" range="0 1.65"/>
+                              <geom type="capsule" fromto="0 0 0 0 0 -0.038" size="0.0085" mass="0.015"/>
+                              <geom name="right_pinky_tip" type="capsule" fromto="0 0 -0.038 0 0.0103 -0.0662" size="0.008" mass="0.01"/>
+                            </body>
+                            <body name="right_thumb_yaw_link" pos="0.032 0.01 -0.045">
+                              <joint name="right_thumb_yaw" axis="0 0 -1" range="-2.09 0"/>
+                              <geom type="capsule" fromto="0 0 0 0.018 0 0" size="0.011" mass="0.012"/>
+                              <body name="right_thumb_link" pos="0.02 0 0">
+                                <joint name="right_thumb_pitch" axis="0 1 0" range="0 1.0"/>
+                                <geom type="capsule" fromto="0 0 0 0.0395 0 -0.0216" size="0.0095" mass="0.025"/>
+                                <geom name="right_thumb_tip" type="capsule" fromto="0.0395 0 -0.0216 0.0674 0 -0.0503" size="0.009" mass="0.013"/>
+                              </body>
+                            </body>
+                          </body>
+                        </body>
+                      </body>
+                    </body>
+                  </body>
+                </body>
+              </body>
+            </body>
+          </body>
+        </body>
+        <!-- ===== end pelvis_tree.xml ===== -->
+      </body>
+    </body>
+  </worldbody>
+
+  <!-- ===== begin control.xml ===== -->
+  <!-- Contacts the collision bits in common.xml leave on but that only fight the actuators: the thumb's
+       flexing link rests against the palm it is mounted on (its grandparent, which mujoco's
+       parent-child filter does not cover). -->
+  <contact>
+    <exclude body1="left_hand" body2="left_thumb_link"/>
+    <exclude body1="right_hand" body2="right_thumb_link"/>
+  </contact>
+
+  <!-- One position actuator per joint, named like its joint, in spec.yaml order: actuator i is joint i
+       of every joint vector on the bus, so ctrl can be written straight from a target vector.
+       kp, kv (= the spec's kd), ctrlrange (= the joint limits) and forcerange (= the effort limit)
+       are the spec's numbers; tests/test_robot_models.py checks them. -->
+  <actuator>
+    <!-- left_leg -->
+    <position name="left_hip_roll" joint="left_hip_roll" kp="300" kv="20" ctrlrange="-0.09 0.79" forcerange="-150 150"/>
+    <position name="left_hip_yaw" joint="left_hip_yaw" kp="200" kv="20" ctrlrange="-0.7 0.7" forcerange="-150 150"/>
+    <position name="left_hip_pitch" joint="left_hip_pitch" kp="400" kv="20" ctrlrange="-1.75 0.7" forcerange="-150 150"/>
+    <position name="left_knee_pitch" joint="left_knee_pitch" kp="600" kv="20" ctrlrange="-0.09 1.92" forcerange="-150 150"/>
+    <position name="left_ankle_pitch" joint="left_ankle_pitch" kp="800" kv="20" ctrlrange="-1.05 0.52" forcerange="-150 150"/>
+    <position name="left_ankle_roll" joint="left_ankle_roll" kp="300" kv="20" ctrlrange="-0.44 0.44" forcerange="-150 150"/>
+    <!-- right_leg -->
+    <position name="right_hip_roll" joint="right_hip_roll" kp="300" kv="20" ctrlrange="-0.79 0.09" forcerange="-150 150"/>
+    <position name="right_hip_yaw" joint="right_hip_yaw" kp="200" kv="20" ctrlrange="-0.7 0.7" forcerange="-150 150"/>
+    <position name="right_hip_pitch" joint="right_hip_pitch" kp="400" kv="20" ctrlrange="-1.75 0.7" forcerange="-150 150"/>
+    <position name="right_knee_pitch" joint="right_knee_pitch" kp="600" kv="20" ctrlrange="-0.09 1.92" forcerange="-150 150"/>
+    <position name="right_ankle_pitch" joint="right_ankle_pitch" kp="800" kv="20" ctrlrange="-1.05 0.52" forcerange="-150 150"/>
+    <position name="right_ankle_roll" joint="right_ankle_roll" kp="300" kv="20" ctrlrange="-0.44 0.44" forcerange="-150 150"/>
+    <!-- waist -->
+    <position name="waist_yaw" joint="waist_yaw" kp="500" kv="10" ctrlrange="-1.05 1.05" forcerange="-100 100"/>
+    <position name="waist_pitch" joint="waist_pitch" kp="500" kv="10" ctrlrange="-0.52 1.22" forcerange="-100 100"/>
+    <position name="waist_roll" joint="waist_roll" kp="500" kv="10" ctrlrange="-0.7 0.7" forcerange="-100 100"/>
+    <!-- head -->
+    <position name="head_yaw" joint="head_yaw" kp="20" kv="1" ctrlrange="-1.2 1.2" forcerange="-10 10"/>
+    <position name="head_pitch" joint="head_pitch" kp="20" kv="1" ctrlrange="-0.5 0.9" forcerange="-10 10"/>
+    <position name="head_roll" joint="head_roll" kp="20" kv="1" ctrlrange="-0.35 0.35" forcerange="-10 10"/>
+    <!-- left_arm -->
+    <position name="left_shoulder_pitch" joint="left_shoulder_pitch" kp="120" kv="4" ctrlrange="-2.79 1.92" forcerange="-60 60"/>
+    <position name="left_shoulder_roll" joint="left_shoulder_roll" kp="120" kv="4" ctrlrange="-0.57 3.27" forcerange="-60 60"/>
+    <position name="left_shoulder_yaw" joint="left_shoulder_yaw" kp="120" kv="4" ctrlrange="-2.97 2.97" forcerange="-60 60"/>
+    <position name="left_elbow_pitch" joint="left_elbow_pitch" kp="120" kv="4" ctrlrange="-2.27 2.27" forcerange="-60 60"/>
+    <position name="left_wrist_yaw" joint="left_wrist_yaw" kp="120" kv="4" ctrlrange="-2.97 2.97" forcerange="-60 60"/>
+    <position name="left_wrist_roll" joint="left_wrist_roll" kp="120" kv="4" ctrlrange="-0.96 0.87" forcerange="-60 60"/>
+    <position name="left_wrist_pitch" joint="left_wrist_pitch" kp="120" kv="4" ctrlrange="-0.61 0.61" forcerange="-60 60"/>
+    <!-- right_arm -->
+    <position name="right_shoulder_pitch" joint="right_shoulder_pitch" kp="120" kv="4" ctrlrange="-2.79 1.92" forcerange="-60 60"/>
+    <position name="right_shoulder_roll" joint="right_shoulder_roll" kp="120" kv="4" ctrlrange="-3.27 0.57" forcerange="-60 60"/>
+    <position name="right_shoulder_yaw" joint="right_shoulder_yaw" kp="120" kv="4" ctrlrange="-2.97 2.97" forcerange="-60 60"/>
+    <position name="right_elbow_pitch" joint="right_elbow_pitch" kp="120" kv="4" ctrlrange="-2.27 2.27" forcerange="-60 60"/>
+    <position name="right_wrist_yaw" joint="right_wrist_yaw" kp="120" kv="4" ctrlrange="-2.97 2.97" forcerange="-60 60"/>
+    <position name="right_wrist_roll" joint="right_wrist_roll" kp="120" kv="4" ctrlrange="-0.87 0.96" forcerange="-60 60"/>
+    <position name="right_wrist_pitch" joint="right_wrist_pitch" kp="120" kv="4" ctrlrange="-0.61 0.61" forcerange="-60 60"/>
+    <!-- left_hand -->
+    <position name="left_index" joint="left_index" kp="3" kv="0.1" ctrlrange="0 1.65" forcerange="-2 2"/>
+    <position name="left_middle" joint="left_middle" kp="3" kv="0.1" ctrlrange="0 1.65" forcerange="-2 2"/>
+    <position name="left_ring" joint="left_ring" kp="3" kv="0.1" ctrlrange="0 1.65" forcerange="-2 2"/>
+    <position name="left_pinky" joint="left_pinky" kp="3" kv="0.1" ctrlrange="0 1.65" forcerange="-2 2"/>
+    <position name="left_thumb_yaw" joint="left_thumb_yaw" kp="3" kv="0.1" ctrlrange="-2.09 0" forcerange="-2 2"/>
+    <position name="left_thumb_pitch" joint="left_thumb_pitch" kp="3" kv="0.1" ctrlrange="0 1" forcerange="-2 2"/>
+    <!-- right_hand -->
+    <position name="right_index" joint="right_index" kp="3" kv="0.1" ctrlrange="0 1.65" forcerange="-2 2"/>
+    <position name="right_middle" joint="right_middle" kp="3" kv="0.1" ctrlrange="0 1.65" forcerange="-2 2"/>
+    <position name="right_ring" joint="right_ring" kp="3" kv="0.1" ctrlrange="0 1.65" forcerange="-2 2"/>
+    <position name="right_pinky" joint="right_pinky" kp="3" kv="0.1" ctrlrange="0 1.65" forcerange="-2 2"/>
+    <position name="right_thumb_yaw" joint="right_thumb_yaw" kp="3" kv="0.1" ctrlrange="-2.09 0" forcerange="-2 2"/>
+    <position name="right_thumb_pitch" joint="right_thumb_pitch" kp="3" kv="0.1" ctrlrange="0 1" forcerange="-2 2"/>
+  </actuator>
+
+  <!-- The pelvis IMU, as a real robot's state estimator would read it (body frame of imu_site). -->
+  <sensor>
+    <gyro name="imu_gyro" site="imu_site"/>
+    <accelerometer name="imu_accel" site="imu_site"/>
+    <framequat name="imu_quat" objtype="site" objname="imu_site"/>
+  </sensor>
+  <!-- ===== end control.xml ===== -->
+
+  <keyframe>
+    <!-- The spec's default pose. qpos is in tree order (left leg, right leg, waist, head, left arm,
+         left hand, right arm, right hand), which differs from the spec's order: map by joint name.
+         ctrl is in actuator = spec order. -->
+    <key name="home"
+         qpos="0 0 -0.25 0.5 -0.25 0
+               0 0 -0.25 0.5 -0.25 0
+               0 0 0
+               0 0.3 0
+               -0.3 0.2 0 -0.9 0 0 0
+               0 0 0 0 0 0
+               -0.3 -0.2 0 -0.9 0 0 0
+               0 0 0 0 0 0"
+         ctrl="0 0 -0.25 0.5 -0.25 0
+               0 0 -0.25 0.5 -0.25 0
+               0 0 0
+               0 0.3 0
+               -0.3 0.2 0 -0.9 0 0 0
+               -0.3 -0.2 0 -0.9 0 0 0
+               0 0 0 0 0 0
+               0 0 0 0 0 0"/>
+  </keyframe>
+</mujoco>
