@@ -85,6 +85,9 @@ class RobotState(RobotStateMixin, Message):
     velocity: JointVector
     effort: JointVector
     imu: Imu
+    base_mode: Literal["fixed", "floating", "kinematic"] = Field(
+        description="fixed: mounted; floating: physics moves the base; kinematic: the base follows the "
+                    "velocity command exactly (simulation without a locomotion policy)")
     ground_truth: BaseGroundTruth | None = None
 
     @model_validator(mode="after")
@@ -208,10 +211,29 @@ class TaskEvent(Message):
 
 
 class Clock(Message):
-    """Lockstep: the simulator finished control tick ``tick`` at ``sim_time_ns``."""
+    """Lockstep: control tick ``tick`` at ``sim_time_ns`` starts. ``expect`` lists what the services in
+    the loop published at the previous tick (producer -> key -> last sequence number): a service waits
+    until it holds those of its inputs before it steps, whatever order the network delivered them in."""
 
     tick: int = Field(ge=0)
     sim_time_ns: int = Field(ge=0)
+    expect: dict[str, dict[str, int]] = {}
+
+
+class TickDone(Message):
+    """Lockstep: ``service`` has published its outputs for control tick ``tick``: key -> the last sequence
+    number it published there during that tick."""
+
+    service: str = Field(min_length=1, max_length=64)
+    tick: int = Field(ge=0)
+    outputs: dict[str, int] = {}
+
+
+class ResetRequest(Message):
+    """Ask the simulator to start a new episode."""
+
+    seed: int = Field(ge=0, lt=2**32)
+    out_of_distribution: bool | None = Field(default=None, description="None keeps the configured setting")
 
 
 class Heartbeat(Message):
@@ -223,5 +245,5 @@ class Heartbeat(Message):
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.type_name(): cls
     for cls in (RobotState, CameraFrame, TeleopCommand, PolicyCommand, UpperBodyTargets, BaseVelocity,
-                LegTargets, TaskEvent, Clock, Heartbeat)
+                LegTargets, TaskEvent, Clock, TickDone, ResetRequest, Heartbeat)
 }

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import zenoh
 
 from schemas.messages import (BaseVelocity, CameraFrame, Clock, Heartbeat, LegTargets, Message, PolicyCommand,
-                              RobotState, TaskEvent, TeleopCommand, UpperBodyTargets)
+                              RobotState, TaskEvent, TeleopCommand, TickDone, UpperBodyTargets)
 
 ROOT = "chorus"
 SERVICES = f"{ROOT}/services"
@@ -23,6 +23,7 @@ _TOPIC_TYPES: tuple[tuple[str, type[Message]], ...] = (
     ("cmd/legs", LegTargets),
     ("task/events", TaskEvent),
     ("clock", Clock),
+    ("clock/done/*", TickDone),
     ("heartbeat/*", Heartbeat),
 )
 
@@ -82,6 +83,14 @@ class Topics:
     @property
     def clock(self) -> str:
         return f"{self.prefix}/clock"
+
+    def clock_done(self, service: str) -> str:
+        return f"{self.prefix}/clock/done/{check_chunk(service, 'service')}"
+
+    @property
+    def sim_reset(self) -> str:
+        """Queryable of the simulator: a ResetRequest starts a new episode."""
+        return f"{self.prefix}/sim/reset"
 
     def heartbeat(self, name: str) -> str:
         return f"{self.prefix}/heartbeat/{check_chunk(name, 'heartbeat')}"

@@ -50,7 +50,7 @@ def _state_builder() -> Any:
     imu = Imu(angular_velocity=np.zeros(3), orientation=np.array([1.0, 0.0, 0.0, 0.0]),
               linear_acceleration=np.array([0.0, 0.0, 9.81]))
     return RobotState, spec, lambda: dict(robot_spec_hash=spec.hash, position=position, velocity=velocity,
-                                          effort=effort, imu=imu)
+                                          effort=effort, imu=imu, base_mode="fixed")
 
 
 def _image_builder() -> Any:

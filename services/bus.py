@@ -120,6 +120,11 @@ class Publisher(Generic[M]):
             express=express, priority=priority,
         )
 
+    @property
+    def last_seq(self) -> int:
+        """Sequence number of the last message built here; -1 before the first."""
+        return self._seq - 1
+
     def header(self, stamp_ns: int | None = None) -> Header:
         with self._lock:
             seq = self._seq
@@ -198,6 +203,12 @@ class Subscriber(Generic[M]):
                 self._rejections.log((key, "handler_error"), logging.ERROR, "handler.error",
                                      topic=key, error=repr(error))
 
+    def wait_for_seq(self, key: str, producer: str, seq: int, timeout: float) -> bool:
+        """Block until a message with sequence number >= ``seq`` from ``producer`` on ``key`` has been
+        received (lockstep: "I hold the outputs of that tick"). False on timeout."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self._last_seq.get((key, producer), -1) >= seq, timeout)
+
     def latest(self) -> Received[M] | None:
         """The newest message received (it stays available), or None."""
         with self._cond:
@@ -231,6 +242,8 @@ class Bus:
         self.stats = BusStats()
         self.rejection_log = RateLimitedLog(get_logger(f"bus.{producer}"))
         self._declared: list[Any] = []
+        self.publishers: list[Publisher] = []
+        self.subscribers: list[Subscriber] = []
         self._lock = threading.Lock()
         self._closed = False
         self.session = zenoh.open(self.config.to_zenoh())
@@ -242,11 +255,15 @@ class Bus:
 
     def publisher(self, key: str, cls: type[M], express: bool = True,
                   priority: zenoh.Priority = zenoh.Priority.DATA) -> Publisher[M]:
-        return self._keep(Publisher(self, key, cls, self.producer, self.clock_ns, express, priority))
+        publisher = self._keep(Publisher(self, key, cls, self.producer, self.clock_ns, express, priority))
+        self.publishers.append(publisher)
+        return publisher
 
     def subscriber(self, key: str, cls: type[M], spec: RobotSpec | None = None, depth: int = 1,
                    callback: Callable[[Received[M]], None] | None = None) -> Subscriber[M]:
-        return self._keep(Subscriber(self, key, cls, spec, depth, callback))
+        subscriber = self._keep(Subscriber(self, key, cls, spec, depth, callback))
+        self.subscribers.append(subscriber)
+        return subscriber
 
     def raw_subscriber(self, key: str, callback: Callable[[zenoh.Sample], None]) -> Any:
         """Undecoded samples, for tools that read any topic (echo, hz, recorders)."""
@@ -266,6 +283,34 @@ class Bus:
             query.reply(key, encode(reply), encoding=zenoh.Encoding(encoding_of(type(reply))))
 
         return self._keep(self.session.declare_queryable(key, on_query))
+
+    def requests(self, key: str, capacity: int = 16) -> Any:
+        """A queryable whose queries wait in a ring buffer for the owner's loop to take them with
+        ``try_recv()`` and answer with ``reply_to``: for requests that must be served between two ticks
+        (a reset), not in Zenoh's thread."""
+        return self._keep(self.session.declare_queryable(key, zenoh.handlers.RingChannel(capacity)))
+
+    @staticmethod
+    def request_payload(query: zenoh.Query, cls: type[M]) -> M:
+        """The typed request a query carries; DecodeError when it is missing or invalid."""
+        if query.payload is None:
+            raise DecodeError("missing_payload", f"the request needs a {cls.type_name()} payload")
+        return decode(query.payload.to_bytes(), cls)
+
+    @staticmethod
+    def reply_to(query: zenoh.Query, message: Message) -> None:
+        query.reply(query.key_expr, encode(message), encoding=zenoh.Encoding(encoding_of(type(message))))
+
+    def request(self, key: str, message: Message, timeout: float = 5.0) -> list[tuple[str, Message]]:
+        """Send a typed request to a queryable; its decoded replies."""
+        out = []
+        for reply in self.session.get(key, payload=encode(message), timeout=timeout):
+            if reply.ok is None:
+                raise RuntimeError(f"{key}: {reply.err.payload.to_bytes().decode(errors='replace')}")
+            cls = message_class(str(reply.ok.encoding))
+            if cls is not None:
+                out.append((str(reply.ok.key_expr), decode(reply.ok.payload.to_bytes(), cls)))
+        return out
 
     def query(self, key: str, timeout: float = 1.0) -> list[tuple[str, Message]]:
         """All replies to a query, decoded by their encoding; undecodable replies are skipped and logged."""

@@ -98,13 +98,14 @@ def up(
     try:
         loaded = load_manifest(manifest)
         host_name = loaded.local_host(host)
-        router = Bus(loaded.router_config(host_name), producer=f"router-{host_name}")
     except ConfigError as error:
         fail(str(error))
     except KeyError as error:
         fail(error.args[0])
-    except Exception as error:
-        fail(f"cannot start the router of host {host!r} on {loaded.hosts[host_name].zenoh.listen}: {error}")
+    try:
+        router = Bus(loaded.router_config(host_name), producer=f"router-{host_name}")
+    except Exception as error:  # zenoh's ZError says why (address in use, bad endpoint)
+        fail(f"cannot start the router of host {host_name} on {loaded.hosts[host_name].zenoh.listen}: {error}")
     try:
         supervisor = Supervisor(loaded, host_name, only.split(",") if only else None, log_dir)
     except KeyError as error:

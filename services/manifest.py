@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from robots import default_spec, load_spec
+from robots import DEFAULT_SPEC_PATH, load_spec
 from schemas.config_files import ConfigError, problems_of, read_yaml
 from schemas.robot_spec import RobotSpec
 from services.bus import BusConfig
@@ -75,11 +75,23 @@ class ServiceEntry(BaseModel):
         return rates
 
 
+class Timing(BaseModel):
+    """How the services of a manifest keep time (DESIGN §5a). Real time: each service runs its own
+    wall-clock loop. Lockstep: the simulator is the clock and waits every tick for the services in the
+    loop, so a seed gives the same trajectory bit for bit."""
+
+    model_config = ConfigDict(extra="forbid")
+    mode: Literal["realtime", "lockstep"] = "realtime"
+    control_hz: float = Field(default=100.0, gt=0, le=MAX_RATE_HZ, description="the simulator's control tick")
+    lockstep_timeout_s: float = Field(default=5.0, gt=0, description="how long the clock waits for a late service")
+
+
 class Manifest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     robot: str = Field(default="sim0", pattern=CHUNK, description="robot id: topics live under chorus/<robot>/")
     robot_spec: str | None = Field(default=None, description="path to a spec.yaml, relative to the manifest")
+    timing: Timing = Timing()
     hosts: dict[str, HostEntry] = Field(min_length=1)
     services: list[ServiceEntry] = []
     path: Path | None = Field(default=None, exclude=True)
@@ -103,16 +115,28 @@ class Manifest(BaseModel):
 
     @cached_property
     def spec(self) -> RobotSpec:
-        if self.robot_spec is None:
-            return default_spec()
-        base = self.path.parent if self.path else Path.cwd()
-        return load_spec(base / self.robot_spec)
+        return load_spec(self.spec_path)
 
     def service(self, name: str) -> ServiceEntry:
         for entry in self.services:
             if entry.name == name:
                 return entry
         raise KeyError(f"no service {name!r} in the manifest; services are {', '.join(s.name for s in self.services)}")
+
+    @property
+    def spec_path(self) -> Path:
+        if self.robot_spec is None:
+            return DEFAULT_SPEC_PATH
+        return (self.path.parent if self.path else Path.cwd()) / self.robot_spec
+
+    def lockstep_followers(self) -> dict[str, float]:
+        """Services the lockstep clock waits for, with the rate at which each acts."""
+        followers = {}
+        for entry in self.services:
+            cls = service_class(entry.kind)
+            if entry.enabled and cls.lockstep_role == "follow":
+                followers[entry.name] = {**cls.default_rates, **entry.rates}["loop"]
+        return followers
 
     def services_on(self, host: str) -> list[ServiceEntry]:
         return [s for s in self.services if s.host == host and s.enabled]
@@ -146,10 +170,16 @@ class Manifest(BaseModel):
                          overrides=dict(settings.overrides))
 
 
-def validate_service_settings(entry: ServiceEntry, index: int) -> list[tuple[str, str]]:
+def validate_service_settings(entry: ServiceEntry, index: int, timing: Timing) -> list[tuple[str, str]]:
     """Check rates and params against what the service kind declares."""
     cls = service_class(entry.kind)
     problems = []
+    loop_hz = {**cls.default_rates, **entry.rates}["loop"]
+    if timing.mode == "lockstep" and cls.lockstep_role == "follow":
+        ticks = timing.control_hz / loop_hz
+        if abs(ticks - round(ticks)) > 1e-9:
+            problems.append((f"services[{index}].rates.loop", f"{loop_hz} Hz must divide the lockstep control rate "
+                             f"{timing.control_hz:g} Hz (the service acts every whole number of ticks)"))
     for name in entry.rates:
         if name not in cls.default_rates:
             problems.append((f"services[{index}].rates.{name}",
@@ -179,7 +209,8 @@ def load_manifest(path: str | Path) -> Manifest:
                 problems.append((field, message.removeprefix("Value error, ")))
         raise ConfigError(path, problems) from None
     manifest.path = path.resolve()
-    problems = [p for index, entry in enumerate(manifest.services) for p in validate_service_settings(entry, index)]
+    problems = [p for index, entry in enumerate(manifest.services)
+                for p in validate_service_settings(entry, index, manifest.timing)]
     if problems:
         raise ConfigError(path, problems)
     try:

@@ -6,7 +6,9 @@ from __future__ import annotations
 import importlib
 
 SERVICE_KINDS: dict[str, str] = {
+    "sim": "sim_service.service:SimService",
     "signal_generator": "services.builtin.signal_generator:SignalGenerator",
+    "joint_exerciser": "services.builtin.joint_exerciser:JointExerciser",
     "stream_monitor": "services.builtin.stream_monitor:StreamMonitor",
 }
 

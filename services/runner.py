@@ -44,7 +44,10 @@ def main(argv: list[str] | None = None) -> int:
     host = args.host or entry.host
     context = ServiceContext(
         name=entry.name, kind=entry.kind, host=host, robot=manifest.robot, spec=manifest.spec,
+        spec_path=manifest.spec_path,
         bus_config=manifest.service_bus_config(host), version=entry.version, rates=entry.rates, params=entry.params,
+        timing=manifest.timing.mode, control_hz=manifest.timing.control_hz,
+        lockstep_timeout_s=manifest.timing.lockstep_timeout_s, lockstep_followers=manifest.lockstep_followers(),
     )
     service = service_class(entry.kind)(context)
     if args.parent_pid is not None:

@@ -15,7 +15,8 @@ import signal
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from pathlib import Path
+from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict
 
@@ -24,6 +25,7 @@ from schemas.robot_spec import RobotSpec
 from schemas.service_info import ServiceConfig, ServiceInfo, ServiceStats, schema_hash
 from schemas.topics import Topics, service_query, service_token
 from services.bus import Bus, BusConfig
+from services.lockstep import ClockFollower
 from services.logs import get_logger, log_event
 from services.rate_loop import RateLoop, Tick
 
@@ -42,15 +44,23 @@ class ServiceContext:
     robot: str
     spec: RobotSpec
     bus_config: BusConfig
+    spec_path: Path | None = None  # where the spec was loaded from (MJCF paths are relative to it)
     version: str = "0.1.0"
     rates: dict[str, float] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
+    timing: Literal["realtime", "lockstep"] = "realtime"
+    control_hz: float = 100.0
+    lockstep_timeout_s: float = 5.0
+    lockstep_followers: dict[str, float] = field(default_factory=dict)  # the clock waits for these
 
 
 class Service:
     kind: ClassVar[str] = "service"
     Params: ClassVar[type[BaseModel]] = NoParams
     default_rates: ClassVar[dict[str, float]] = {"loop": 100.0}
+    # In lockstep, "clock" keeps time for everyone (the simulator), "follow" steps on the clock and the
+    # clock waits for it (controllers), "observe" runs on the wall clock and is never waited for.
+    lockstep_role: ClassVar[Literal["clock", "follow", "observe"]] = "observe"
 
     def __init__(self, context: ServiceContext) -> None:
         self.context = context
@@ -64,7 +74,18 @@ class Service:
         self.stop_event = threading.Event()
         self.started_ns = time.time_ns()
         self.bus: Bus | None = None
+        self.follower: ClockFollower | None = None
         self._introspection_seq = 0
+
+    @property
+    def lockstep(self) -> bool:
+        return self.context.timing == "lockstep" and self.lockstep_role != "observe"
+
+    def now_ns(self) -> int:
+        """Time for message stamps: sim time when the simulator keeps the clock, wall time otherwise."""
+        if self.lockstep and self.lockstep_role == "follow":
+            return self.follower.sim_time_ns if self.follower is not None else 0
+        return time.time_ns()
 
     # -- to implement -------------------------------------------------------------------------------------
 
@@ -79,6 +100,16 @@ class Service:
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
         return {}
+
+    def drive(self, max_ticks: int | None) -> None:
+        """Run ``step`` until stopped: on the wall clock, or on the simulator's clock in lockstep.
+        The simulator overrides this: it is the clock."""
+        if self.lockstep and self.lockstep_role == "follow":
+            self.follower = ClockFollower(self.bus, self.topics, self.name, self.rates["loop"], self.context.control_hz,
+                                          self.context.lockstep_timeout_s)
+            self.follower.run(self.step, self.stop_event)
+        else:
+            self.loop.run(self.step, self.stop_event, max_ticks=max_ticks)
 
     # -- introspection ------------------------------------------------------------------------------------
 
@@ -117,7 +148,7 @@ class Service:
         if install_signal_handlers:
             signal.signal(signal.SIGINT, self.request_stop)
             signal.signal(signal.SIGTERM, self.request_stop)
-        self.bus = Bus(self.context.bus_config, producer=self.name)
+        self.bus = Bus(self.context.bus_config, producer=self.name, clock_ns=self.now_ns)
         try:
             host, name = self.context.host, self.name
             for what, answer in (("info", self.info), ("stats", self.stats), ("config", self.config)):
@@ -125,8 +156,8 @@ class Service:
             self.setup()
             self.bus.declare_token(service_token(host, name, self.context.version, os.getpid(), schema_hash()))
             log_event(self.log, logging.INFO, "service.started", kind=self.kind, pid=os.getpid(),
-                      rate_hz=self.rates["loop"])
-            self.loop.run(self.step, self.stop_event, max_ticks=max_ticks)
+                      rate_hz=self.rates["loop"], timing=self.context.timing)
+            self.drive(max_ticks)
         finally:
             try:
                 self.teardown()

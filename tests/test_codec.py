@@ -8,7 +8,8 @@ from robots import default_spec
 from schemas.codec import DecodeError, decode, encode, encoding_of, type_name_from_encoding
 from schemas.messages import (MESSAGE_TYPES, SCHEMA_VERSION, BaseCommand, BaseGroundTruth, BaseVelocity, CameraFrame,
                               Clock, ControllerInput, Header, Heartbeat, Imu, Intrinsics, LegTargets, PolicyCommand,
-                              Pose, RobotState, TaskEvent, TeleopButtons, TeleopCommand, UpperBodyTargets)
+                              Pose, ResetRequest, RobotState, TaskEvent, TeleopButtons, TeleopCommand, TickDone,
+                              UpperBodyTargets)
 
 SPEC = default_spec()
 
@@ -33,6 +34,7 @@ def robot_state() -> RobotState:
         effort=np.zeros(n),
         imu=Imu(angular_velocity=np.array([0.01, 0.0, -0.02]), orientation=np.array([1.0, 0.0, 0.0, 0.0]),
                 linear_acceleration=np.array([0.0, 0.0, 9.81])),
+        base_mode="floating",
         ground_truth=BaseGroundTruth(world_T_base=pose(), linear_velocity=np.zeros(3), angular_velocity=np.zeros(3)),
     )
 
@@ -56,6 +58,8 @@ def one_of_each() -> list:
         LegTargets(header=header(), robot_spec_hash=SPEC.hash, position=np.zeros(SPEC.num_legs)),
         TaskEvent(header=header(), episode=3, task="dishwasher", kind="stage", stage="pickup", detail={"height_m": 0.07}),
         Clock(header=header(), tick=10, sim_time_ns=100_000_000),
+        TickDone(header=header(), service="wbc", tick=10),
+        ResetRequest(header=header(), seed=7),
         Heartbeat(header=header(), value=0.5),
     ]
 

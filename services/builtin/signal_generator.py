@@ -40,4 +40,4 @@ class SignalGenerator(Service):
                            self.lower, self.upper)
         velocity = self.params.amplitude * omega * np.cos(omega * t + self.phase)
         self.publisher.publish(robot_spec_hash=self.spec.hash, position=position, velocity=velocity,
-                               effort=self.zeros, imu=self.imu)
+                               effort=self.zeros, imu=self.imu, base_mode="fixed")

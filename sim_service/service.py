@@ -1,0 +1,219 @@
+"""The simulator on the bus: joint targets in (cmd/upper, cmd/legs, and cmd/base_velocity for a kinematic
+base), RobotState, camera frames and task events out, in real time or as the lockstep clock."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+import sim_service  # noqa: F401  (sets MUJOCO_GL before MuJoCo is imported)
+from robots import DEFAULT_SPEC_PATH
+from schemas.codec import DecodeError
+from schemas.messages import (BaseGroundTruth, BaseVelocity, CameraFrame, Imu, Intrinsics, LegTargets, Pose,
+                              ResetRequest, RobotState, TaskEvent, UpperBodyTargets)
+from services.lockstep import ClockLeader
+from services.logs import log_event
+from services.rate_loop import Tick
+from services.service import Service
+from sim_service.simulation import Simulation
+from sim_service.tasks import TASKS
+
+
+STARTUP_TIMEOUT_S = 120.0  # services in the loop load models and networks before they answer
+
+
+class SimParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    task: Literal["dishwasher", "wiping", "none"] = "dishwasher"
+    variant: Literal["shelf", "free"] | None = Field(default=None, description="default: the task's")
+    seed: int = Field(default=0, ge=0, lt=2**32)
+    out_of_distribution: bool = False
+    kinematic_base: bool = Field(default=False, description="the base follows cmd/base_velocity exactly")
+    cameras: list[str] | None = Field(default=None, description="spec camera names; default all")
+    camera_resolution: tuple[int, int] | None = Field(default=None, description="(width, height) for every camera")
+    ground_truth: bool = Field(default=True, description="publish the base's world pose (simulation only)")
+
+    @model_validator(mode="after")
+    def _variant_fits_task(self) -> SimParams:
+        if self.task != "none" and self.variant is not None and self.variant != TASKS[self.task].variant:
+            raise ValueError(f"task {self.task} needs variant {TASKS[self.task].variant!r}, not {self.variant!r}")
+        return self
+
+
+class SimService(Service):
+    kind = "sim"
+    Params = SimParams
+    default_rates = {"loop": 100.0, "physics": 500.0, "state": 100.0, "camera": 20.0}
+    lockstep_role = "clock"
+
+    def setup(self) -> None:
+        params = self.params
+        control_hz = self.rates["loop"]
+        self.state_every = _ticks_per(control_hz, self.rates["state"], "state")
+        self.camera_every = _ticks_per(control_hz, self.rates["camera"], "camera")
+        task = TASKS[params.task](self.spec, params.out_of_distribution) if params.task != "none" else None
+        variant = params.variant or (task.variant if task else "shelf")
+        self.sim = Simulation(self.spec, self.context.spec_path or DEFAULT_SPEC_PATH,
+                              variant, task, physics_hz=self.rates["physics"], control_hz=control_hz,
+                              kinematic_base=params.kinematic_base)
+        known = {c.name: c for c in self.spec.cameras}
+        unknown = sorted(set(params.cameras or []) - set(known))
+        if unknown:
+            raise ValueError(f"cameras {unknown} are not in robot spec {self.spec.name}; it has {sorted(known)}")
+        self.cameras = [known[n] for n in (params.cameras if params.cameras is not None else known)]
+        if params.camera_resolution:
+            width, height = params.camera_resolution
+            self.cameras = [c.model_copy(update={"width": width, "height": height}) for c in self.cameras]
+        # Each MJCF camera renders on its own tick of the camera period, so that no control tick pays for
+        # every render at once; the RGB and depth images of one camera stay on the same tick.
+        mjcf_cameras = list(dict.fromkeys(c.camera for c in self.cameras))
+        self.camera_phase = {c.name: mjcf_cameras.index(c.camera) % self.camera_every for c in self.cameras}
+        bus, topics = self.bus, self.topics
+        self.state_pub = bus.publisher(topics.state, RobotState)
+        self.camera_pubs = {c.name: bus.publisher(topics.camera(c.name), CameraFrame) for c in self.cameras}
+        self.event_pub = bus.publisher(topics.task_events, TaskEvent)
+        self.upper_sub = bus.subscriber(topics.cmd_upper, UpperBodyTargets, spec=self.spec)
+        self.legs_sub = bus.subscriber(topics.cmd_legs, LegTargets, spec=self.spec)
+        self.base_sub = bus.subscriber(topics.cmd_base_velocity, BaseVelocity)
+        self.reset_requests = bus.requests(topics.sim_reset)
+        self.leader = ClockLeader(bus, topics, self.context.lockstep_followers, control_hz,
+                                  self.context.lockstep_timeout_s) if self.context.timing == "lockstep" else None
+        self.task_name = params.task
+        self.tick_index = 0
+        self.episode = -1
+        self.out_of_distribution = params.out_of_distribution
+        self._applied: dict[str, int] = {}
+        self._pending_events = []
+        self._progress: deque[tuple[float, int]] = deque(maxlen=400)
+        self._start_episode(params.seed)
+
+    def now_ns(self) -> int:
+        # Sim time from the tick count: monotonic across episode resets, unlike MuJoCo's data.time.
+        return int(round(self.tick_index * 1e9 / self.rates["loop"]))
+
+    # -- episodes -----------------------------------------------------------------------------------------
+
+    def _start_episode(self, seed: int) -> dict:
+        if self.sim.task is not None:
+            self.sim.task.out_of_distribution = self.out_of_distribution
+        info = self.sim.reset(seed)
+        self.episode += 1
+        self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_start",
+                               detail={k: v for k, v in info.items() if isinstance(v, (bool, int, float, str))})
+        log_event(self.log, logging.INFO, "episode.start", episode=self.episode, seed=seed)
+        return info
+
+    def _serve_resets(self) -> None:
+        while (query := self.reset_requests.try_recv()) is not None:
+            try:
+                request = self.bus.request_payload(query, ResetRequest)
+            except DecodeError as error:
+                self.bus.stats.count_rejected(self.topics.sim_reset, error.reason)
+                query.reply_err(f"bad reset request: {error}".encode())
+                continue
+            if request.out_of_distribution is not None:
+                self.out_of_distribution = request.out_of_distribution
+            self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_end")
+            self._start_episode(request.seed)
+            self.bus.reply_to(query, TaskEvent(header=self.event_pub.header(), episode=self.episode,
+                                               task=self.task_name, kind="episode_start",
+                                               detail={k: v for k, v in self.sim.episode_info.items()
+                                                       if isinstance(v, (bool, int, float, str))}))
+
+    # -- one control tick ---------------------------------------------------------------------------------
+
+    def _publish_outputs(self) -> None:
+        tick = self.tick_index
+        if tick % self.state_every == 0:
+            self._publish_state()
+        for camera in self.cameras:
+            if tick % self.camera_every == self.camera_phase[camera.name]:
+                self._publish_camera(camera)
+        for event in self._pending_events:
+            self.event_pub.publish(episode=self.episode, task=self.task_name, kind=event.kind, stage=event.stage,
+                                   success=True if event.kind == "success" else None, detail=event.detail)
+        self._pending_events = []
+
+    def _publish_state(self) -> None:
+        position, velocity, effort = self.sim.joint_state()
+        gyro, orientation, accel = self.sim.imu()
+        ground_truth = None
+        if self.params.ground_truth and self.sim.base_mode != "fixed":
+            world_position, world_orientation, linear, angular = self.sim.base_ground_truth()
+            ground_truth = BaseGroundTruth(world_T_base=Pose(position=world_position, orientation=world_orientation),
+                                           linear_velocity=linear, angular_velocity=angular)
+        self.state_pub.publish(robot_spec_hash=self.spec.hash, position=position, velocity=velocity, effort=effort,
+                               imu=Imu(angular_velocity=gyro, orientation=orientation, linear_acceleration=accel),
+                               base_mode=self.sim.base_mode, ground_truth=ground_truth)
+
+    def _publish_camera(self, camera) -> None:
+        rendered = self.sim.render_spec_camera(camera)
+        intrinsics = Intrinsics(width=camera.width, height=camera.height, fx=rendered.fx, fy=rendered.fy,
+                                cx=camera.width / 2, cy=camera.height / 2)
+        self.camera_pubs[camera.name].publish(
+            camera=camera.name, encoding="depth32f" if camera.kind == "depth" else "rgb8", image=rendered.image,
+            intrinsics=intrinsics,
+            world_T_camera=Pose(position=rendered.world_position, orientation=rendered.world_orientation))
+
+    def _apply_inputs(self) -> None:
+        """The newest target of each stream; a stream that stops leaves its last target in force."""
+        for name, subscriber, indices in (("upper", self.upper_sub, self.spec.upper_body_indices),
+                                          ("legs", self.legs_sub, self.spec.leg_indices)):
+            latest = subscriber.latest()
+            if latest is not None and self._applied.get(name) is not latest:
+                self.sim.set_targets(indices, latest.message.position)
+                self._applied[name] = latest
+        base = self.base_sub.latest()
+        if base is not None:
+            command = base.message.command
+            self.sim.base_command = np.array([command.vx, command.vy, command.yaw_rate]) if command.move else np.zeros(3)
+
+    def _advance(self) -> None:
+        self._apply_inputs()
+        self._pending_events = self.sim.step()
+        for event in self._pending_events:
+            log_event(self.log, logging.INFO, f"task.{event.kind}", episode=self.episode, stage=event.stage)
+        self.tick_index += 1
+        self._progress.append((time.monotonic(), self.tick_index))
+
+    def step(self, tick: Tick) -> None:
+        """Real time: one control tick per wall-clock period."""
+        self._serve_resets()
+        self._publish_outputs()
+        self._advance()
+
+    def drive(self, max_ticks: int | None) -> None:
+        if self.leader is None:
+            return super().drive(max_ticks)
+        # Lockstep: as fast as the slowest service in the loop allows.
+        self.leader.wait_for_followers(STARTUP_TIMEOUT_S, self.stop_event)
+        while not self.stop_event.is_set() and (max_ticks is None or self.tick_index < max_ticks):
+            self._serve_resets()
+            self._publish_outputs()
+            self.leader.tick(self.tick_index, self.now_ns(), self.stop_event)
+            self._advance()
+
+    def custom_stats(self) -> dict[str, float | int | str | bool]:
+        if len(self._progress) > 1:
+            (t0, k0), (t1, k1) = self._progress[0], self._progress[-1]
+            rtf = (k1 - k0) / self.rates["loop"] / (t1 - t0) if t1 > t0 else 0.0
+        else:
+            rtf = 0.0
+        return {"real_time_factor": rtf, "sim_time_s": self.now_ns() / 1e9, "episode": self.episode,
+                "task": self.task_name, "base_mode": self.sim.base_mode, "timing": self.context.timing}
+
+    def teardown(self) -> None:
+        if hasattr(self, "sim"):
+            self.sim.close()
+
+
+def _ticks_per(control_hz: float, rate_hz: float, what: str) -> int:
+    ticks = control_hz / rate_hz
+    if rate_hz > control_hz or abs(ticks - round(ticks)) > 1e-9:
+        raise ValueError(f"{what} rate {rate_hz:g} Hz must divide the control rate {control_hz:g} Hz")
+    return int(round(ticks))

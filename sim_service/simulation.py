@@ -1,0 +1,224 @@
+"""The simulated robot: MuJoCo physics of a robot variant and a task scene, joint targets in and robot
+state, camera images and task events out. No transport here: the service shell puts it on the bus.
+
+Joint vectors follow the robot spec's order; MuJoCo's own orders (qpos follows the body tree) are mapped
+by name once, at load. Grasping is physics: position actuators drive the fingers and objects move only
+by contact and friction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import mujoco
+import numpy as np
+
+from robots import variant_path
+from schemas.robot_spec import CameraSpec, RobotSpec
+from sim_service.tasks.base import StageEvent, Task
+
+BaseMode = Literal["fixed", "floating", "kinematic"]
+# MuJoCo cameras look along -z with y up; the bus uses the optical convention (+z forward, y down).
+MJ_CAMERA_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
+KINEMATIC_LIFT_M = 0.02
+
+
+@dataclass(frozen=True)
+class RenderedImage:
+    image: np.ndarray
+    fx: float
+    fy: float
+    world_position: np.ndarray
+    world_orientation: np.ndarray  # (w, x, y, z) of the optical frame
+
+
+def _quat_from_matrix(matrix: np.ndarray) -> np.ndarray:
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(matrix).reshape(-1))
+    return quat
+
+
+class Simulation:
+    def __init__(self, spec: RobotSpec, spec_path: Path, variant: str, task: Task | None = None,
+                 physics_hz: float = 500.0, control_hz: float = 100.0, kinematic_base: bool = False) -> None:
+        substeps = physics_hz / control_hz
+        if abs(substeps - round(substeps)) > 1e-9 or substeps < 1:
+            raise ValueError(f"physics rate {physics_hz} Hz must be a whole multiple of the control rate {control_hz} Hz")
+        self.spec = spec
+        self.task = task
+        self.substeps = int(round(substeps))
+        self.control_dt = 1.0 / control_hz
+        robot = mujoco.MjSpec.from_file(str(variant_path(spec_path, spec, variant)))
+        home = self._home_pose(robot)
+        if task is not None:
+            task.add_to_scene(robot)
+        self.model = robot.compile()
+        self.model.opt.timestep = 1.0 / physics_hz
+        self._fast_rendering()
+        self.data = mujoco.MjData(self.model)
+        self._bind(home)
+        self.kinematic_base = kinematic_base
+        if kinematic_base and not self.floating:
+            raise ValueError(f"a kinematic base needs a free-standing variant; {variant!r} is fixed")
+        self.base_mode: BaseMode = "kinematic" if kinematic_base else ("floating" if self.floating else "fixed")
+        self.base_command = np.zeros(3)  # vx, vy (heading frame), yaw rate
+        self._renderers: dict[tuple[int, int, bool], mujoco.Renderer] = {}
+        if task is not None:
+            task.bind(self.model, self.data)
+        self.episode_info: dict = {}
+        self.reset(0)
+
+    # -- set-up -------------------------------------------------------------------------------------------
+
+    @staticmethod
+    def _home_pose(robot: mujoco.MjSpec) -> dict[str, np.ndarray]:
+        """The robot's home keyframe by joint name, read before a task adds bodies (which would make the
+        keyframe's qpos the wrong length)."""
+        model = robot.compile()
+        data = mujoco.MjData(model)
+        key = model.key("home").id if "home" in [model.key(i).name for i in range(model.nkey)] else None
+        if key is not None:
+            mujoco.mj_resetDataKeyframe(model, data, key)
+        return {model.joint(j).name: data.qpos[model.jnt_qposadr[j]:model.jnt_qposadr[j] + _qpos_size(model, j)].copy()
+                for j in range(model.njnt)}
+
+    def _fast_rendering(self) -> None:
+        # With MuJoCo's defaults a CPU frame costs ~55 ms whatever its size; without multisampling and
+        # shadows it costs ~2 ms at 128x128.
+        self.model.vis.quality.offsamples = 0
+        self.model.vis.quality.shadowsize = 0
+        self.model.light_castshadow[:] = 0
+
+    def _bind(self, home: dict[str, np.ndarray]) -> None:
+        model = self.model
+        names = self.spec.joint_names
+        missing = [n for n in names if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n) < 0]
+        if missing:
+            raise ValueError(f"the MJCF has no actuator for spec joints {missing}")
+        self.actuator_ids = np.array([model.actuator(n).id for n in names])
+        self.qpos_ids = np.array([model.jnt_qposadr[model.joint(n).id] for n in names])
+        self.qvel_ids = np.array([model.jnt_dofadr[model.joint(n).id] for n in names])
+        self.lower, self.upper = self.spec.limits()
+        self.home = home
+        self.base_body = model.body("pelvis").id
+        root_joint = model.body_jntadr[self.base_body]
+        self.floating = root_joint >= 0 and model.jnt_type[root_joint] == mujoco.mjtJoint.mjJNT_FREE
+        self.base_qpos = model.jnt_qposadr[root_joint] if self.floating else None
+        self.base_qvel = model.jnt_dofadr[root_joint] if self.floating else None
+
+        def sensor(name: str) -> slice:
+            sensor_id = model.sensor(name).id
+            return slice(model.sensor_adr[sensor_id], model.sensor_adr[sensor_id] + model.sensor_dim[sensor_id])
+
+        self.gyro, self.accel, self.imu_quat = sensor("imu_gyro"), sensor("imu_accel"), sensor("imu_quat")
+
+    # -- episode ------------------------------------------------------------------------------------------
+
+    def reset(self, seed: int) -> dict:
+        """Default pose, then the task's randomisation for ``seed``; returns the episode's metadata."""
+        mujoco.mj_resetData(self.model, self.data)
+        for j in range(self.model.njnt):
+            name = self.model.joint(j).name
+            if name in self.home:
+                adr = self.model.jnt_qposadr[j]
+                self.data.qpos[adr:adr + len(self.home[name])] = self.home[name]
+        self.targets = self.spec.default_positions()
+        self.data.ctrl[self.actuator_ids] = self.targets
+        self.base_command = np.zeros(3)
+        mujoco.mj_forward(self.model, self.data)
+        info = {"seed": seed, "base_mode": self.base_mode}
+        if self.task is not None:
+            info.update(self.task.reset(self.model, self.data, np.random.default_rng(seed)))
+            mujoco.mj_forward(self.model, self.data)
+        if self.kinematic_base:
+            self._hold_base_for_kinematic_motion()
+        self.episode_info = info
+        return info
+
+    # -- control ------------------------------------------------------------------------------------------
+
+    def set_targets(self, indices: np.ndarray, positions: np.ndarray) -> None:
+        """Position targets for the spec joints ``indices``, clamped to their limits."""
+        self.targets[indices] = np.clip(positions, self.lower[indices], self.upper[indices])
+        self.data.ctrl[self.actuator_ids[indices]] = self.targets[indices]
+
+    def step(self) -> list[StageEvent]:
+        """One control tick: the physics substeps, then the task's stage detectors."""
+        for _ in range(self.substeps):
+            mujoco.mj_step(self.model, self.data)
+            if self.kinematic_base:
+                self._move_base_kinematically(self.model.opt.timestep)
+        if self.kinematic_base:
+            mujoco.mj_forward(self.model, self.data)  # observations see the base where it was put
+        return self.task.update(self.model, self.data) if self.task is not None else []
+
+    def _hold_base_for_kinematic_motion(self) -> None:
+        qpos = self.data.qpos[self.base_qpos:self.base_qpos + 7]
+        w, x, y, z = qpos[3:]
+        yaw = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+        # Lifted so the feet clear the floor: the legs are carried, not walked.
+        self._kinematic_pose = np.array([qpos[0], qpos[1], qpos[2] + KINEMATIC_LIFT_M, yaw])
+
+    def _move_base_kinematically(self, dt: float) -> None:
+        """The base follows the commanded velocity exactly (no locomotion policy yet), overriding what
+        physics did to it. Labelled 'kinematic' in every state message and episode."""
+        x, y, height, yaw = self._kinematic_pose
+        vx, vy, yaw_rate = self.base_command
+        world_velocity = np.array([vx * np.cos(yaw) - vy * np.sin(yaw), vx * np.sin(yaw) + vy * np.cos(yaw), 0.0])
+        x, y, yaw = x + world_velocity[0] * dt, y + world_velocity[1] * dt, yaw + yaw_rate * dt
+        self._kinematic_pose = np.array([x, y, height, yaw])
+        self.data.qpos[self.base_qpos:self.base_qpos + 7] = [x, y, height, np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        self.data.qvel[self.base_qvel:self.base_qvel + 6] = [*world_velocity, 0.0, 0.0, yaw_rate]
+
+    # -- observation --------------------------------------------------------------------------------------
+
+    @property
+    def time_ns(self) -> int:
+        return int(round(self.data.time * 1e9))
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return (self.data.qpos[self.qpos_ids].copy(), self.data.qvel[self.qvel_ids].copy(),
+                self.data.actuator_force[self.actuator_ids].copy())
+
+    def imu(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Angular velocity (base frame), orientation (w, x, y, z), linear acceleration (base frame)."""
+        sensordata = self.data.sensordata
+        return sensordata[self.gyro].copy(), sensordata[self.imu_quat].copy(), sensordata[self.accel].copy()
+
+    def base_ground_truth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """World position, orientation (w, x, y, z), linear and angular velocity of the base."""
+        velocity = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.base_body, velocity, 0)
+        return (self.data.xpos[self.base_body].copy(), self.data.xquat[self.base_body].copy(),
+                velocity[3:].copy(), velocity[:3].copy())
+
+    def render(self, camera: str, width: int, height: int, depth: bool = False) -> RenderedImage:
+        key = (width, height, depth)
+        renderer = self._renderers.get(key)
+        if renderer is None:
+            renderer = mujoco.Renderer(self.model, height, width)
+            if depth:
+                renderer.enable_depth_rendering()
+            self._renderers[key] = renderer
+        renderer.update_scene(self.data, camera=camera)
+        image = renderer.render()
+        camera_id = self.model.camera(camera).id
+        fy = 0.5 * height / np.tan(np.deg2rad(self.model.cam_fovy[camera_id]) / 2)
+        world_R_optical = self.data.cam_xmat[camera_id].reshape(3, 3) @ MJ_CAMERA_TO_OPTICAL
+        return RenderedImage(image=image.astype(np.float32) if depth else image, fx=fy, fy=fy,
+                             world_position=self.data.cam_xpos[camera_id].copy(),
+                             world_orientation=_quat_from_matrix(world_R_optical))
+
+    def render_spec_camera(self, camera: CameraSpec) -> RenderedImage:
+        return self.render(camera.camera, camera.width, camera.height, depth=camera.kind == "depth")
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+
+def _qpos_size(model: mujoco.MjModel, joint: int) -> int:
+    return {mujoco.mjtJoint.mjJNT_FREE: 7, mujoco.mjtJoint.mjJNT_BALL: 4}.get(model.jnt_type[joint], 1)

@@ -1,0 +1,50 @@
+"""What a task is to the simulator: it adds its objects to the scene before compilation, randomises them
+at reset, and detects its stages from physics state after every control tick (never from what a
+controller intended)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import mujoco
+import numpy as np
+
+from schemas.robot_spec import RobotSpec
+
+
+@dataclass(frozen=True)
+class StageEvent:
+    """A stage reached (or the task succeeded or failed) at the current simulation time."""
+
+    kind: str  # "stage" | "success" | "failure"
+    stage: str | None = None
+    detail: dict[str, float | int | str | bool] = field(default_factory=dict)
+
+
+class Task:
+    name: ClassVar[str]
+    variant: ClassVar[str]  # robot variant the task needs: "shelf" (fixed base) or "free"
+    stages: ClassVar[tuple[str, ...]]
+
+    def __init__(self, spec: RobotSpec, out_of_distribution: bool = False) -> None:
+        self.spec = spec
+        self.out_of_distribution = out_of_distribution
+
+    def add_to_scene(self, scene: mujoco.MjSpec) -> None:
+        """Add bodies, geoms, sites, lights and third-person cameras to the scene, before it compiles."""
+        raise NotImplementedError
+
+    def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        """Look up the ids this task needs in the compiled model."""
+        raise NotImplementedError
+
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> dict[str, float | int | str | bool]:
+        """Randomise the scene (object poses, colours, the robot's initial pose where the task asks) for a
+        new episode, after the robot was put at its default pose; return what was drawn (episode metadata)."""
+        raise NotImplementedError
+
+    def update(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[StageEvent]:
+        """Called after every control tick: the stage events reached since the last call (each stage is
+        reported once per episode, in order), and success when the last stage is reached."""
+        raise NotImplementedError

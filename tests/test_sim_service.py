@@ -1,0 +1,176 @@
+"""The simulator: physics core without the bus, and the service as a process over Zenoh, in real time
+and in lockstep."""
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
+from robots import DEFAULT_SPEC_PATH, default_spec
+from schemas.messages import CameraFrame, ResetRequest, RobotState, TaskEvent, UpperBodyTargets
+from schemas.service_info import ServiceStats
+from schemas.topics import Topics
+from sim_service.simulation import Simulation
+from tests.conftest import ROOT, client, wait_for, write_manifest
+from tests.test_codec import header
+
+SPEC = default_spec()
+
+
+@pytest.fixture(scope="module")
+def shelf() -> Simulation:
+    sim = Simulation(SPEC, DEFAULT_SPEC_PATH, "shelf")
+    yield sim
+    sim.close()
+
+
+def test_pd_holds_the_default_pose_on_the_shelf_for_10_s(shelf):
+    shelf.reset(0)
+    errors = []
+    for tick in range(1000):
+        shelf.step()
+        if tick % 100 == 99:
+            errors.append(np.abs(shelf.joint_state()[0] - SPEC.default_positions()).max())
+    assert max(errors) < 0.05
+    assert abs(errors[-1] - errors[1]) < 1e-3  # settled: no drift between 2 s and 10 s
+
+
+def test_targets_are_clamped_to_the_spec_limits(shelf):
+    shelf.reset(0)
+    lower, upper = SPEC.limits()
+    indices = SPEC.upper_body_indices
+    shelf.set_targets(indices, upper[indices] + 1.0)
+    assert np.array_equal(shelf.targets[indices], upper[indices])
+    assert np.array_equal(shelf.data.ctrl[shelf.actuator_ids[indices]], upper[indices])
+
+
+def test_head_pitch_target_moves_the_head_and_its_camera_down(shelf):
+    shelf.reset(0)
+    before = shelf.render("head_camera", 32, 32).world_orientation
+    pitch = SPEC.joint_names.index("head_pitch")
+    shelf.set_targets(np.array([pitch]), np.array([0.8]))
+    for _ in range(100):
+        shelf.step()
+    assert abs(shelf.joint_state()[0][pitch] - 0.8) < 0.05
+    after = shelf.render("head_camera", 32, 32).world_orientation
+    assert not np.allclose(before, after)
+
+
+def test_cameras_render_rgb_and_depth_with_intrinsics(shelf):
+    shelf.reset(0)
+    rgb = shelf.render("head_camera", 64, 48)
+    depth = shelf.render("head_camera", 64, 48, depth=True)
+    assert rgb.image.shape == (48, 64, 3) and rgb.image.dtype == np.uint8 and rgb.image.std() > 0
+    assert depth.image.shape == (48, 64) and depth.image.dtype == np.float32 and depth.image.min() > 0
+    assert np.isclose(rgb.fy, 24 / np.tan(np.deg2rad(70) / 2))
+    assert np.isclose(np.linalg.norm(rgb.world_orientation), 1.0)
+
+
+def test_a_kinematic_base_follows_the_velocity_command():
+    sim = Simulation(SPEC, DEFAULT_SPEC_PATH, "free", kinematic_base=True)
+    start = sim.base_ground_truth()[0]
+    sim.base_command = np.array([0.5, 0.0, 0.0])
+    for _ in range(100):
+        sim.step()
+    moved = sim.base_ground_truth()[0] - start
+    assert sim.base_mode == "kinematic"
+    assert abs(moved[0] - 0.5) < 0.01 and abs(moved[1]) < 0.01
+    sim.close()
+
+
+def test_a_fixed_robot_cannot_have_a_kinematic_base():
+    with pytest.raises(ValueError, match="needs a free-standing variant"):
+        Simulation(SPEC, DEFAULT_SPEC_PATH, "shelf", kinematic_base=True)
+
+
+# -- the service over Zenoh --------------------------------------------------------------------------------
+
+def start_service(manifest, name: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), name], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def stop(process: subprocess.Popen) -> str:
+    process.terminate()
+    out, _ = process.communicate(timeout=20)
+    return out
+
+
+@pytest.mark.integration
+def test_sim_publishes_state_cameras_and_rejects_bad_targets(tmp_path, router):
+    manifest = write_manifest(tmp_path / "sim.yaml", router, [{
+        "name": "sim", "kind": "sim", "params": {"task": "none", "camera_resolution": [64, 64]}}])
+    topics = Topics("sim0")
+    with client(router, "test") as bus:
+        states = bus.subscriber(topics.state, RobotState, spec=SPEC)
+        frames = bus.subscriber(topics.camera("head_rgb"), CameraFrame)
+        depth = bus.subscriber(topics.camera("head_depth"), CameraFrame)
+        events = bus.subscriber(topics.task_events, TaskEvent, depth=100)
+        sim = start_service(manifest, "sim")
+        try:
+            wait_for(lambda: states.latest() and frames.latest() and depth.latest(), 60, what="state and images")
+            state = states.latest().message
+            assert state.base_mode == "fixed" and state.ground_truth is None and len(state.position) == 44
+            assert frames.latest().message.image.shape == (64, 64, 3)
+            assert depth.latest().message.encoding == "depth32f"
+            assert events.get(timeout=5).message.kind == "episode_start"
+
+            targets = bus.publisher(topics.cmd_upper, UpperBodyTargets)
+            good = np.array(SPEC.default_positions()[SPEC.upper_body_indices])
+            pitch = list(SPEC.joint_names[i] for i in SPEC.upper_body_indices).index("head_pitch")
+            good[pitch] = 0.7
+            bad = [
+                dict(robot_spec_hash=SPEC.hash, source="t", position=np.zeros(28)),
+                dict(robot_spec_hash="0" * 16, source="t", position=np.zeros(29)),
+            ]
+            for fields in bad:
+                targets.publish(**fields)
+            bus.session.put(topics.cmd_upper, b"\x93garbage")
+            targets.publish(robot_spec_hash=SPEC.hash, source="t", position=good)
+            head_pitch = SPEC.joint_names.index("head_pitch")
+            wait_for(lambda: abs(states.latest().message.position[head_pitch] - 0.7) < 0.05, 20,
+                     what="the head to pitch to the commanded target")
+
+            stats = bus.query("chorus/services/local/sim/stats")[0][1]
+            assert isinstance(stats, ServiceStats)
+            assert stats.rejected[topics.cmd_upper] == {"shape": 1, "robot_spec": 1, "malformed": 1}
+            assert stats.custom["real_time_factor"] > 0
+
+            [(_, started)] = bus.request(topics.sim_reset, ResetRequest(header=header(), seed=3))
+            assert started.kind == "episode_start" and started.episode == 1 and started.detail["seed"] == 3
+        finally:
+            out = stop(sim)
+    assert "service.stopped" in out
+
+
+def lockstep_run(tmp_path, router, amplitude: float, ticks: int) -> np.ndarray:
+    manifest = write_manifest(tmp_path / f"lockstep{amplitude}.yaml", router, [
+        {"name": "sim", "kind": "sim", "params": {"task": "none", "cameras": []}},
+        {"name": "exerciser", "kind": "joint_exerciser", "params": {"amplitude": amplitude}},
+    ])
+    manifest.write_text(manifest.read_text() + "timing: {mode: lockstep, control_hz: 100}\n")
+    topics = Topics("sim0")
+    with client(router, "collector") as bus:
+        states = bus.subscriber(topics.state, RobotState, depth=ticks * 2)
+        processes = [start_service(manifest, "exerciser"), start_service(manifest, "sim")]
+        try:
+            wait_for(lambda: bus.stats.received.get(topics.state, 0) >= ticks, 120, what=f"{ticks} lockstep states")
+        finally:
+            for process in processes:
+                stop(process)
+        received = states.drain()[:ticks]
+    assert [r.message.header.seq for r in received] == list(range(ticks))
+    assert [r.message.header.stamp_ns for r in received] == [k * 10_000_000 for k in range(ticks)]
+    return np.stack([np.concatenate([r.message.position, r.message.velocity]) for r in received])
+
+
+@pytest.mark.integration
+def test_lockstep_is_deterministic_bit_for_bit(tmp_path, router):
+    first = lockstep_run(tmp_path, router, amplitude=0.2, ticks=150)
+    second = lockstep_run(tmp_path, router, amplitude=0.2, ticks=150)
+    assert np.array_equal(first, second)
+    other = lockstep_run(tmp_path, router, amplitude=0.3, ticks=150)
+    assert not np.array_equal(first, other)  # the follower's targets really drive the trajectory
