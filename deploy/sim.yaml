@@ -1,18 +1,18 @@
 # Everything on one machine, in simulation: the default of `chorus up` and `make demo`.
-# Until the simulator and controllers join it, a signal generator stands in for the robot's state
-# stream and a monitor watches it.
+# The simulator runs the dishwasher scene in real time; a monitor watches its state stream.
 robot: sim0
+timing: {mode: realtime, control_hz: 100}
 hosts:
   local:
     description: this machine
     zenoh:
       listen: [tcp/127.0.0.1:7447]
 services:
-  - name: signal
-    kind: signal_generator
+  - name: sim
+    kind: sim
     host: local
-    rates: {loop: 100}
-    params: {amplitude: 0.1, frequency_hz: 0.5}
+    rates: {loop: 100, physics: 500, state: 100, camera: 20}
+    params: {task: dishwasher, seed: 0}
   - name: state_monitor
     kind: stream_monitor
     host: local

@@ -375,6 +375,15 @@ def bench_bus(
     console.print(codec_table)
 
 
+def _register_subcommands() -> None:
+    from sim_service.cli import register as register_sim
+
+    register_sim(app, bench_app)
+
+
+_register_subcommands()
+
+
 def main() -> None:
     app()
 

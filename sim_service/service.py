@@ -127,7 +127,8 @@ class SimService(Service):
 
     # -- one control tick ---------------------------------------------------------------------------------
 
-    def _publish_outputs(self) -> None:
+    def publish_outputs(self) -> None:
+        """State, the cameras due at this tick, and the task events of the last step."""
         tick = self.tick_index
         if tick % self.state_every == 0:
             self._publish_state()
@@ -173,7 +174,8 @@ class SimService(Service):
             command = base.message.command
             self.sim.base_command = np.array([command.vx, command.vy, command.yaw_rate]) if command.move else np.zeros(3)
 
-    def _advance(self) -> None:
+    def advance(self) -> None:
+        """Apply the newest targets and run one control tick of physics."""
         self._apply_inputs()
         self._pending_events = self.sim.step()
         for event in self._pending_events:
@@ -184,8 +186,8 @@ class SimService(Service):
     def step(self, tick: Tick) -> None:
         """Real time: one control tick per wall-clock period."""
         self._serve_resets()
-        self._publish_outputs()
-        self._advance()
+        self.publish_outputs()
+        self.advance()
 
     def drive(self, max_ticks: int | None) -> None:
         if self.leader is None:
@@ -194,9 +196,9 @@ class SimService(Service):
         self.leader.wait_for_followers(STARTUP_TIMEOUT_S, self.stop_event)
         while not self.stop_event.is_set() and (max_ticks is None or self.tick_index < max_ticks):
             self._serve_resets()
-            self._publish_outputs()
+            self.publish_outputs()
             self.leader.tick(self.tick_index, self.now_ns(), self.stop_event)
-            self._advance()
+            self.advance()
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
         if len(self._progress) > 1:

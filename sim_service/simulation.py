@@ -194,7 +194,7 @@ class Simulation:
         return (self.data.xpos[self.base_body].copy(), self.data.xquat[self.base_body].copy(),
                 velocity[3:].copy(), velocity[:3].copy())
 
-    def render(self, camera: str, width: int, height: int, depth: bool = False) -> RenderedImage:
+    def _renderer(self, width: int, height: int, depth: bool) -> mujoco.Renderer:
         key = (width, height, depth)
         renderer = self._renderers.get(key)
         if renderer is None:
@@ -202,6 +202,29 @@ class Simulation:
             if depth:
                 renderer.enable_depth_rendering()
             self._renderers[key] = renderer
+        return renderer
+
+    @property
+    def camera_names(self) -> list[str]:
+        return [self.model.camera(i).name for i in range(self.model.ncam)]
+
+    def render_view(self, view: str, width: int, height: int) -> np.ndarray:
+        """An RGB picture from a named MJCF camera, or 'overview': a free camera in front of the robot,
+        to its left, looking at it."""
+        renderer = self._renderer(width, height, False)
+        if view == "overview":
+            camera = mujoco.MjvCamera()
+            camera.lookat[:] = self.data.xpos[self.base_body] + np.array([0.3, 0.0, -0.1])
+            camera.distance, camera.azimuth, camera.elevation = 3.2, 210.0, -20.0
+            renderer.update_scene(self.data, camera=camera)
+        elif view in self.camera_names:
+            renderer.update_scene(self.data, camera=view)
+        else:
+            raise ValueError(f"no camera {view!r}; cameras are overview, {', '.join(self.camera_names)}")
+        return renderer.render()
+
+    def render(self, camera: str, width: int, height: int, depth: bool = False) -> RenderedImage:
+        renderer = self._renderer(width, height, depth)
         renderer.update_scene(self.data, camera=camera)
         image = renderer.render()
         camera_id = self.model.camera(camera).id

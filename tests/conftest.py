@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -56,9 +57,11 @@ def write_manifest(path: Path, endpoint: str, services: list[dict], robot: str =
 
 
 def chorus(*args: str, timeout: float = 60.0, **kwargs) -> subprocess.CompletedProcess:
-    """Run the CLI as a user would, in a fresh interpreter."""
+    """Run the CLI as a user would, in a fresh interpreter (on a wide terminal, so that messages are
+    not wrapped)."""
+    env = {**os.environ, "COLUMNS": "250"}
     return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT, **kwargs)
+                          timeout=timeout, cwd=ROOT, env=env, **kwargs)
 
 
 def wait_for(predicate: Callable[[], object], timeout: float, interval: float = 0.1, what: str = "condition") -> object:

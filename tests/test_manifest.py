@@ -28,7 +28,7 @@ def write(tmp_path, text: str):
 def test_default_manifest_is_valid_and_runs_on_one_host():
     manifest = load_manifest(DEFAULT_MANIFEST)
     assert list(manifest.hosts) == ["local"] and manifest.local_host() == "local"
-    assert {s.kind for s in manifest.services} >= {"signal_generator", "stream_monitor"}
+    assert {s.kind for s in manifest.services} >= {"sim", "stream_monitor"}
     bus = manifest.service_bus_config("local")
     assert bus.mode == "peer" and bus.multicast is False and bus.connect == ["tcp/127.0.0.1:7447"]
 
