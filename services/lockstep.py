@@ -3,9 +3,9 @@
 Before control tick k the simulator publishes its state and ``clock`` (k, sim time). A service in the loop
 steps on it and publishes its outputs, then ``clock/done/<name>`` listing the sequence numbers of what it
 published. Zenoh does not promise an order between different keys, so nobody trusts arrival order: the
-simulator waits until it holds the outputs every TickDone announced before it applies them, and the next
-clock carries the whole tick's announcements, so a service likewise waits for the outputs of other
-services it consumes. A service at rate r acts on every (control rate / r)-th tick.
+simulator waits until it holds the outputs every TickDone announced before it applies them, and each
+clock announces what the simulator published for that tick and what the services published at the
+previous one, so a service likewise waits until it holds the inputs it consumes. A service at rate r acts on every (control rate / r)-th tick.
 """
 
 from __future__ import annotations
@@ -85,6 +85,7 @@ class ClockLeader:
         self._done = bus.subscriber(f"{topics.prefix}/clock/done/*", TickDone, depth=100_000)
         self._pending: dict[int, dict[str, TickDone]] = {}
         self._expect: dict[str, dict[str, int]] = {}
+        self._announced: dict[str, int] = {}
 
     def wait_for_followers(self, timeout_s: float, stop: threading.Event) -> None:
         """Before tick 0: every follower is up (its liveliness token is declared after its subscribers)."""
@@ -107,7 +108,12 @@ class ClockLeader:
         waiting = self.due(tick)
         if self._pending:  # answers to repeats of ticks already done
             self._pending = {t: done for t, done in self._pending.items() if t >= tick}
-        clock = self._clock.publish(stamp_ns=sim_time_ns, tick=tick, sim_time_ns=sim_time_ns, expect=self._expect)
+        # What the clock itself published for this tick (state, images) is announced like any output.
+        own = {p.key: p.last_seq for p in self._bus.publishers
+               if p is not self._clock and p.last_seq != self._announced.get(p.key, -1)}
+        self._announced.update(own)
+        expect = {**self._expect, self._clock.producer: own} if own else self._expect
+        clock = self._clock.publish(stamp_ns=sim_time_ns, tick=tick, sim_time_ns=sim_time_ns, expect=expect)
         started = time.monotonic()
         deadline, repeat_at = started + self.timeout_s, started + self.REPEAT_S
         answers: dict[str, TickDone] = {}
