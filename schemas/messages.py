@@ -236,6 +236,19 @@ class ResetRequest(Message):
     out_of_distribution: bool | None = Field(default=None, description="None keeps the configured setting")
 
 
+class SwitchSource(Message):
+    """Ask the whole-body controller to take its commands from ``source``: 'teleop' or
+    'policy:NAME@VERSION'. The reply is a SourceState."""
+
+    source: str = Field(pattern=r"^(teleop|policy:[A-Za-z0-9_.\-]+@[A-Za-z0-9_.\-]+)$")
+
+
+class SourceState(Message):
+    active: str
+    previous: str
+    switched: bool
+
+
 class Heartbeat(Message):
     """A small periodic message for bring-up and tests; carries the phase of a reference signal."""
 
@@ -245,5 +258,5 @@ class Heartbeat(Message):
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.type_name(): cls
     for cls in (RobotState, CameraFrame, TeleopCommand, PolicyCommand, UpperBodyTargets, BaseVelocity,
-                LegTargets, TaskEvent, Clock, TickDone, ResetRequest, Heartbeat)
+                LegTargets, TaskEvent, Clock, TickDone, ResetRequest, SwitchSource, SourceState, Heartbeat)
 }

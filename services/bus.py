@@ -158,7 +158,7 @@ class Subscriber(Generic[M]):
     """
 
     def __init__(self, bus: Bus, key: str, cls: type[M], spec: RobotSpec | None, depth: int,
-                 callback: Callable[[Received[M]], None] | None) -> None:
+                 callback: Callable[[Received[M]], None] | None, check: Callable[[M], None] | None) -> None:
         if depth < 1:
             raise ValueError(f"subscriber depth must be >= 1, got {depth}")
         self.key = key
@@ -167,6 +167,7 @@ class Subscriber(Generic[M]):
         self._stats = bus.stats
         self._rejections = bus.rejection_log
         self._callback = callback
+        self._check = check
         self._buffer: deque[Received[M]] = deque(maxlen=depth)
         self._cond = threading.Condition()
         self._last_seq: dict[tuple[str, str], int] = {}
@@ -177,6 +178,8 @@ class Subscriber(Generic[M]):
         key = str(sample.key_expr)
         try:
             message = decode(sample.payload.to_bytes(), self.cls, self._spec)
+            if self._check is not None:
+                self._check(message)
         except DecodeError as error:
             self._stats.count_rejected(key, error.reason)
             self._rejections.log((key, error.reason), logging.WARNING, "message.rejected",
@@ -260,8 +263,10 @@ class Bus:
         return publisher
 
     def subscriber(self, key: str, cls: type[M], spec: RobotSpec | None = None, depth: int = 1,
-                   callback: Callable[[Received[M]], None] | None = None) -> Subscriber[M]:
-        subscriber = self._keep(Subscriber(self, key, cls, spec, depth, callback))
+                   callback: Callable[[Received[M]], None] | None = None,
+                   check: Callable[[M], None] | None = None) -> Subscriber[M]:
+        """``check`` may refuse a decoded message by raising DecodeError (counted like a decoding failure)."""
+        subscriber = self._keep(Subscriber(self, key, cls, spec, depth, callback, check))
         self.subscribers.append(subscriber)
         return subscriber
 

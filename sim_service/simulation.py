@@ -42,7 +42,8 @@ def _quat_from_matrix(matrix: np.ndarray) -> np.ndarray:
 
 class Simulation:
     def __init__(self, spec: RobotSpec, spec_path: Path, variant: str, task: Task | None = None,
-                 physics_hz: float = 500.0, control_hz: float = 100.0, kinematic_base: bool = False) -> None:
+                 physics_hz: float = 500.0, control_hz: float = 100.0, kinematic_base: bool = False,
+                 gravity_compensation: bool = True) -> None:
         substeps = physics_hz / control_hz
         if abs(substeps - round(substeps)) > 1e-9 or substeps < 1:
             raise ValueError(f"physics rate {physics_hz} Hz must be a whole multiple of the control rate {control_hz} Hz")
@@ -51,6 +52,8 @@ class Simulation:
         self.substeps = int(round(substeps))
         self.control_dt = 1.0 / control_hz
         robot = mujoco.MjSpec.from_file(str(variant_path(spec_path, spec, variant)))
+        if gravity_compensation:
+            self._compensate_gravity(robot, spec)
         home = self._home_pose(robot)
         if task is not None:
             task.add_to_scene(robot)
@@ -83,6 +86,19 @@ class Simulation:
             mujoco.mj_resetDataKeyframe(model, data, key)
         return {model.joint(j).name: data.qpos[model.jnt_qposadr[j]:model.jnt_qposadr[j] + _qpos_size(model, j)].copy()
                 for j in range(model.njnt)}
+
+    @staticmethod
+    def _compensate_gravity(robot: mujoco.MjSpec, spec: RobotSpec) -> None:
+        """Model the upper body's joint controllers as PD plus gravity feedforward, as real humanoids run
+        them: each link's own weight is carried through its actuators (within their force limits), so a
+        position target is reached without sagging. Only the robot's links: a held object still weighs
+        on the hand. The legs stay pure PD: balancing is the locomotion policy's job."""
+        upper = set(spec.upper_body_groups) | {"waist"}
+        for joint in spec.joints:
+            if joint.group in upper:
+                mj_joint = robot.joint(joint.name)
+                mj_joint.actgravcomp = True
+                mj_joint.parent.gravcomp = 1.0
 
     def _fast_rendering(self) -> None:
         # With MuJoCo's defaults a CPU frame costs ~55 ms whatever its size; without multisampling and

@@ -8,7 +8,8 @@ from robots import default_spec
 from schemas.codec import DecodeError, decode, encode, encoding_of, type_name_from_encoding
 from schemas.messages import (MESSAGE_TYPES, SCHEMA_VERSION, BaseCommand, BaseGroundTruth, BaseVelocity, CameraFrame,
                               Clock, ControllerInput, Header, Heartbeat, Imu, Intrinsics, LegTargets, PolicyCommand,
-                              Pose, ResetRequest, RobotState, TaskEvent, TeleopButtons, TeleopCommand, TickDone,
+                              Pose, ResetRequest, RobotState, SourceState, SwitchSource, TaskEvent, TeleopButtons, TeleopCommand,
+                              TickDone,
                               UpperBodyTargets)
 
 SPEC = default_spec()
@@ -60,6 +61,8 @@ def one_of_each() -> list:
         Clock(header=header(), tick=10, sim_time_ns=100_000_000),
         TickDone(header=header(), service="wbc", tick=10),
         ResetRequest(header=header(), seed=7),
+        SwitchSource(header=header(), source="policy:choice@v2"),
+        SourceState(header=header(), active="teleop", previous="policy:bc@1", switched=True),
         Heartbeat(header=header(), value=0.5),
     ]
 
