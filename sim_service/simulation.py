@@ -18,6 +18,7 @@ import numpy as np
 from robots import variant_path
 from schemas.robot_spec import CameraSpec, RobotSpec
 from sim_service.tasks.base import StageEvent, Task
+from sim_service.tasks.scene_utils import apply_default_pose
 
 BaseMode = Literal["fixed", "floating", "kinematic"]
 # MuJoCo cameras look along -z with y up; the bus uses the optical convention (+z forward, y down).
@@ -54,14 +55,13 @@ class Simulation:
         robot = mujoco.MjSpec.from_file(str(variant_path(spec_path, spec, variant)))
         if gravity_compensation:
             self._compensate_gravity(robot, spec)
-        home = self._home_pose(robot)
         if task is not None:
             task.add_to_scene(robot)
         self.model = robot.compile()
         self.model.opt.timestep = 1.0 / physics_hz
         self._fast_rendering()
         self.data = mujoco.MjData(self.model)
-        self._bind(home)
+        self._bind()
         self.kinematic_base = kinematic_base
         if kinematic_base and not self.floating:
             raise ValueError(f"a kinematic base needs a free-standing variant; {variant!r} is fixed")
@@ -74,18 +74,6 @@ class Simulation:
         self.reset(0)
 
     # -- set-up -------------------------------------------------------------------------------------------
-
-    @staticmethod
-    def _home_pose(robot: mujoco.MjSpec) -> dict[str, np.ndarray]:
-        """The robot's home keyframe by joint name, read before a task adds bodies (which would make the
-        keyframe's qpos the wrong length)."""
-        model = robot.compile()
-        data = mujoco.MjData(model)
-        key = model.key("home").id if "home" in [model.key(i).name for i in range(model.nkey)] else None
-        if key is not None:
-            mujoco.mj_resetDataKeyframe(model, data, key)
-        return {model.joint(j).name: data.qpos[model.jnt_qposadr[j]:model.jnt_qposadr[j] + _qpos_size(model, j)].copy()
-                for j in range(model.njnt)}
 
     @staticmethod
     def _compensate_gravity(robot: mujoco.MjSpec, spec: RobotSpec) -> None:
@@ -107,7 +95,7 @@ class Simulation:
         self.model.vis.quality.shadowsize = 0
         self.model.light_castshadow[:] = 0
 
-    def _bind(self, home: dict[str, np.ndarray]) -> None:
+    def _bind(self) -> None:
         model = self.model
         names = self.spec.joint_names
         missing = [n for n in names if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n) < 0]
@@ -117,7 +105,6 @@ class Simulation:
         self.qpos_ids = np.array([model.jnt_qposadr[model.joint(n).id] for n in names])
         self.qvel_ids = np.array([model.jnt_dofadr[model.joint(n).id] for n in names])
         self.lower, self.upper = self.spec.limits()
-        self.home = home
         self.base_body = model.body("pelvis").id
         root_joint = model.body_jntadr[self.base_body]
         self.floating = root_joint >= 0 and model.jnt_type[root_joint] == mujoco.mjtJoint.mjJNT_FREE
@@ -134,16 +121,9 @@ class Simulation:
 
     def reset(self, seed: int) -> dict:
         """Default pose, then the task's randomisation for ``seed``; returns the episode's metadata."""
-        mujoco.mj_resetData(self.model, self.data)
-        for j in range(self.model.njnt):
-            name = self.model.joint(j).name
-            if name in self.home:
-                adr = self.model.jnt_qposadr[j]
-                self.data.qpos[adr:adr + len(self.home[name])] = self.home[name]
+        apply_default_pose(self.model, self.data, self.spec)
         self.targets = self.spec.default_positions()
-        self.data.ctrl[self.actuator_ids] = self.targets
         self.base_command = np.zeros(3)
-        mujoco.mj_forward(self.model, self.data)
         info = {"seed": seed, "base_mode": self.base_mode}
         if self.task is not None:
             info.update(self.task.reset(self.model, self.data, np.random.default_rng(seed)))
@@ -258,6 +238,3 @@ class Simulation:
             renderer.close()
         self._renderers.clear()
 
-
-def _qpos_size(model: mujoco.MjModel, joint: int) -> int:
-    return {mujoco.mjtJoint.mjJNT_FREE: 7, mujoco.mjtJoint.mjJNT_BALL: 4}.get(model.jnt_type[joint], 1)

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import os
+
+# Offscreen rendering on the CPU; MuJoCo picks its GL backend when first imported, by any test module.
+os.environ.setdefault("MUJOCO_GL", "egl")
 import socket
 import subprocess
 import sys

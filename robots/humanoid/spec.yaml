@@ -40,7 +40,7 @@ joints:
   - {name: waist_pitch, group: waist, lower: -0.52, upper: 1.22, velocity_limit: 4.0, effort_limit: 100.0, default: 0.0, kp: 500.0, kd: 10.0}
   - {name: waist_roll, group: waist, lower: -0.7, upper: 0.7, velocity_limit: 4.0, effort_limit: 100.0, default: 0.0, kp: 500.0, kd: 10.0}
   - {name: head_yaw, group: head, lower: -1.2, upper: 1.2, velocity_limit: 3.0, effort_limit: 10.0, default: 0.0, kp: 20.0, kd: 1.0}
-  - {name: head_pitch, group: head, lower: -0.5, upper: 0.9, velocity_limit: 3.0, effort_limit: 10.0, default: 0.3, kp: 20.0, kd: 1.0}
+  - {name: head_pitch, group: head, lower: -0.5, upper: 0.9, velocity_limit: 3.0, effort_limit: 10.0, default: 0.7, kp: 20.0, kd: 1.0}
   - {name: head_roll, group: head, lower: -0.35, upper: 0.35, velocity_limit: 3.0, effort_limit: 10.0, default: 0.0, kp: 20.0, kd: 1.0}
   - {name: left_shoulder_pitch, group: left_arm, lower: -2.79, upper: 1.92, velocity_limit: 4.0, effort_limit: 60.0, default: -0.3, kp: 120.0, kd: 4.0}
   - {name: left_shoulder_roll, group: left_arm, lower: -0.57, upper: 3.27, velocity_limit: 4.0, effort_limit: 60.0, default: 0.2, kp: 120.0, kd: 4.0}
