@@ -10,6 +10,7 @@ import pytest
 
 import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
 from robots import DEFAULT_SPEC_PATH, default_spec
+from schemas.codec import encode
 from schemas.messages import CameraFrame, ResetRequest, RobotState, TaskEvent, UpperBodyTargets
 from schemas.service_info import ServiceStats
 from schemas.topics import Topics
@@ -128,6 +129,9 @@ def test_sim_publishes_state_cameras_and_rejects_bad_targets(tmp_path, router):
             ]
             for fields in bad:
                 targets.publish(**fields)
+            nan = encode(UpperBodyTargets(header=header(), robot_spec_hash=SPEC.hash, source="t", position=np.zeros(29)))
+            nan = nan.replace(np.zeros(29).tobytes(), np.full(29, np.nan).tobytes())
+            bus.session.put(topics.cmd_upper, nan)
             bus.session.put(topics.cmd_upper, b"\x93garbage")
             targets.publish(robot_spec_hash=SPEC.hash, source="t", position=good)
             head_pitch = SPEC.joint_names.index("head_pitch")
@@ -136,7 +140,7 @@ def test_sim_publishes_state_cameras_and_rejects_bad_targets(tmp_path, router):
 
             stats = bus.query("chorus/services/local/sim/stats")[0][1]
             assert isinstance(stats, ServiceStats)
-            assert stats.rejected[topics.cmd_upper] == {"shape": 1, "robot_spec": 1, "malformed": 1}
+            assert stats.rejected[topics.cmd_upper] == {"shape": 1, "robot_spec": 1, "not_finite": 1, "malformed": 1}
             assert stats.custom["real_time_factor"] > 0
 
             [(_, started)] = bus.request(topics.sim_reset, ResetRequest(header=header(), seed=3))
