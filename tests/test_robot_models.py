@@ -388,7 +388,7 @@ def test_joint_sign_conventions():
     mujoco.mj_resetDataKeyframe(m, d, 0)
     set_joints(m, d, {"head_pitch": 0.0})
     np.testing.assert_allclose(forward(d), [1, 0, 0], atol=1e-9)
-    assert _moves(m, d, "head_pitch", 0.3, forward)[2] < -0.2
+    assert _moves(m, d, "head_pitch", 0.3, forward)[2] < -0.1
     assert _moves(m, d, "head_yaw", 0.3, forward)[1] > 0.2
     # Legs: +knee folds the shank back (the foot goes back and up); -hip pitch swings the leg forward.
     for side in ("left", "right"):

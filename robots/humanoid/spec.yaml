@@ -45,14 +45,14 @@ joints:
   - {name: left_shoulder_pitch, group: left_arm, lower: -2.79, upper: 1.92, velocity_limit: 4.0, effort_limit: 60.0, default: -0.3, kp: 120.0, kd: 4.0}
   - {name: left_shoulder_roll, group: left_arm, lower: -0.57, upper: 3.27, velocity_limit: 4.0, effort_limit: 60.0, default: 0.2, kp: 120.0, kd: 4.0}
   - {name: left_shoulder_yaw, group: left_arm, lower: -2.97, upper: 2.97, velocity_limit: 4.0, effort_limit: 60.0, default: 0.0, kp: 120.0, kd: 4.0}
-  - {name: left_elbow_pitch, group: left_arm, lower: -2.27, upper: 2.27, velocity_limit: 4.0, effort_limit: 60.0, default: -0.9, kp: 120.0, kd: 4.0}
+  - {name: left_elbow_pitch, group: left_arm, lower: -2.27, upper: 0.1, velocity_limit: 4.0, effort_limit: 60.0, default: -0.9, kp: 120.0, kd: 4.0}
   - {name: left_wrist_yaw, group: left_arm, lower: -2.97, upper: 2.97, velocity_limit: 4.0, effort_limit: 60.0, default: 0.0, kp: 120.0, kd: 4.0}
   - {name: left_wrist_roll, group: left_arm, lower: -0.96, upper: 0.87, velocity_limit: 4.0, effort_limit: 60.0, default: 0.0, kp: 120.0, kd: 4.0}
   - {name: left_wrist_pitch, group: left_arm, lower: -0.61, upper: 0.61, velocity_limit: 4.0, effort_limit: 60.0, default: 0.0, kp: 120.0, kd: 4.0}
   - {name: right_shoulder_pitch, group: right_arm, lower: -2.79, upper: 1.92, velocity_limit: 4.0, effort_limit: 60.0, default: -0.3, kp: 120.0, kd: 4.0}
   - {name: right_shoulder_roll, group: right_arm, lower: -3.27, upper: 0.57, velocity_limit: 4.0, effort_limit: 60.0, default: -0.2, kp: 120.0, kd: 4.0}
   - {name: right_shoulder_yaw, group: right_arm, lower: -2.97, upper: 2.97, velocity_limit: 4.0, effort_limit: 60.0, default: 0.0, kp: 120.0, kd: 4.0}
-  - {name: right_elbow_pitch, group: right_arm, lower: -2.27, upper: 2.27, velocity_limit: 4.0, effort_limit: 60.0, default: -0.9, kp: 120.0, kd: 4.0}
+  - {name: right_elbow_pitch, group: right_arm, lower: -2.27, upper: 0.1, velocity_limit: 4.0, effort_limit: 60.0, default: -0.9, kp: 120.0, kd: 4.0}
   - {name: right_wrist_yaw, group: right_arm, lower: -2.97, upper: 2.97, velocity_limit: 4.0, effort_limit: 60.0, default: 0.0, kp: 120.0, kd: 4.0}
   - {name: right_wrist_roll, group: right_arm, lower: -0.87, upper: 0.96, velocity_limit: 4.0, effort_limit: 60.0, default: 0.0, kp: 120.0, kd: 4.0}
   - {name: right_wrist_pitch, group: right_arm, lower: -0.61, upper: 0.61, velocity_limit: 4.0, effort_limit: 60.0, default: 0.0, kp: 120.0, kd: 4.0}

@@ -38,7 +38,7 @@
     <position name="left_shoulder_pitch" joint="left_shoulder_pitch" kp="120" kv="4" ctrlrange="-2.79 1.92" forcerange="-60 60"/>
     <position name="left_shoulder_roll" joint="left_shoulder_roll" kp="120" kv="4" ctrlrange="-0.57 3.27" forcerange="-60 60"/>
     <position name="left_shoulder_yaw" joint="left_shoulder_yaw" kp="120" kv="4" ctrlrange="-2.97 2.97" forcerange="-60 60"/>
-    <position name="left_elbow_pitch" joint="left_elbow_pitch" kp="120" kv="4" ctrlrange="-2.27 2.27" forcerange="-60 60"/>
+    <position name="left_elbow_pitch" joint="left_elbow_pitch" kp="120" kv="4" ctrlrange="-2.27 0.1" forcerange="-60 60"/>
     <position name="left_wrist_yaw" joint="left_wrist_yaw" kp="120" kv="4" ctrlrange="-2.97 2.97" forcerange="-60 60"/>
     <position name="left_wrist_roll" joint="left_wrist_roll" kp="120" kv="4" ctrlrange="-0.96 0.87" forcerange="-60 60"/>
     <position name="left_wrist_pitch" joint="left_wrist_pitch" kp="120" kv="4" ctrlrange="-0.61 0.61" forcerange="-60 60"/>
@@ -46,7 +46,7 @@
     <position name="right_shoulder_pitch" joint="right_shoulder_pitch" kp="120" kv="4" ctrlrange="-2.79 1.92" forcerange="-60 60"/>
     <position name="right_shoulder_roll" joint="right_shoulder_roll" kp="120" kv="4" ctrlrange="-3.27 0.57" forcerange="-60 60"/>
     <position name="right_shoulder_yaw" joint="right_shoulder_yaw" kp="120" kv="4" ctrlrange="-2.97 2.97" forcerange="-60 60"/>
-    <position name="right_elbow_pitch" joint="right_elbow_pitch" kp="120" kv="4" ctrlrange="-2.27 2.27" forcerange="-60 60"/>
+    <position name="right_elbow_pitch" joint="right_elbow_pitch" kp="120" kv="4" ctrlrange="-2.27 0.1" forcerange="-60 60"/>
     <position name="right_wrist_yaw" joint="right_wrist_yaw" kp="120" kv="4" ctrlrange="-2.97 2.97" forcerange="-60 60"/>
     <position name="right_wrist_roll" joint="right_wrist_roll" kp="120" kv="4" ctrlrange="-0.87 0.96" forcerange="-60 60"/>
     <position name="right_wrist_pitch" joint="right_wrist_pitch" kp="120" kv="4" ctrlrange="-0.61 0.61" forcerange="-60 60"/>

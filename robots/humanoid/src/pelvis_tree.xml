@@ -122,7 +122,7 @@
               <joint name="left_shoulder_yaw" axis="0 0 1" range="-2.97 2.97"/>
               <geom type="capsule" fromto="0 0 0 0 0 -0.18" size="0.045" mass="1.5"/>
               <body name="left_forearm" pos="0 0 -0.22">
-                <joint name="left_elbow_pitch" axis="0 1 0" range="-2.27 2.27"/>
+                <joint name="left_elbow_pitch" axis="0 1 0" range="-2.27 0.1"/>
                 <geom type="capsule" fromto="0 0 0 0 0 -0.14" size="0.04" mass="1.0"/>
                 <body name="left_wrist_yaw_link" pos="0 0 -0.15">
                   <joint name="left_wrist_yaw" axis="0 0 1" range="-2.97 2.97"/>
@@ -196,7 +196,7 @@
               <joint name="right_shoulder_yaw" axis="0 0 1" range="-2.97 2.97"/>
               <geom type="capsule" fromto="0 0 0 0 0 -0.18" size="0.045" mass="1.5"/>
               <body name="right_forearm" pos="0 0 -0.22">
-                <joint name="right_elbow_pitch" axis="0 1 0" range="-2.27 2.27"/>
+                <joint name="right_elbow_pitch" axis="0 1 0" range="-2.27 0.1"/>
                 <geom type="capsule" fromto="0 0 0 0 0 -0.14" size="0.04" mass="1.0"/>
                 <body name="right_wrist_yaw_link" pos="0 0 -0.15">
                   <joint name="right_wrist_yaw" axis="0 0 1" range="-2.97 2.97"/>

@@ -1,0 +1,102 @@
+"""The whole-body controller as a process over Zenoh, driving the simulator."""
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
+from schemas.messages import (PolicyCommand, RobotState, SourceState, SwitchSource, TeleopButtons, TeleopCommand,
+                              UpperBodyTargets)
+from schemas.topics import Topics
+from tests.conftest import ROOT, client, wait_for, write_manifest
+from tests.test_codec import header
+from tests.test_wbc_logic import controller_input
+from wbc_service.head import look_at
+from wbc_service.ik import ArmIK
+
+pytestmark = pytest.mark.integration
+SPEC = default_spec()
+TOPICS = Topics("sim0")
+
+
+def start(manifest, name):
+    return subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), name], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.fixture
+def stack(tmp_path, router):
+    manifest = write_manifest(tmp_path / "wbc.yaml", router, [
+        {"name": "sim", "kind": "sim", "params": {"task": "none", "cameras": []}},
+        {"name": "wbc", "kind": "wbc", "params": {"device_frame": "robot"}},
+    ])
+    processes = [start(manifest, "sim"), start(manifest, "wbc")]
+    try:
+        yield router
+    finally:
+        for process in processes:
+            process.terminate()
+            process.communicate(timeout=20)
+
+
+def test_teleop_brings_the_simulated_hand_to_a_target_and_the_head_follows(stack):
+    ik = ArmIK(SPEC, variant_path(DEFAULT_SPEC_PATH, SPEC, "shelf"))
+    with client(stack, "operator") as bus:
+        states = bus.subscriber(TOPICS.state, RobotState, spec=SPEC)
+        targets = bus.subscriber(TOPICS.cmd_upper, UpperBodyTargets, spec=SPEC)
+        wait_for(lambda: states.latest() and targets.latest(), 60, what="the controller's first targets")
+        start_hand = ik.forward(states.latest().message.position)["left_hand"][:3, 3]
+        teleop = bus.publisher(TOPICS.teleop_command, TeleopCommand)
+        offset = np.array([0.06, 0.04, 0.08])
+
+        def send_for(seconds: float, position, buttons=TeleopButtons()) -> None:
+            for _ in range(int(seconds * 20)):
+                teleop.publish(device="script", left=controller_input(position, trigger=1.0),
+                               right=controller_input((0, 0, 0)), buttons=buttons)
+                time.sleep(0.05)
+
+        send_for(0.5, (0, 0, 0))  # engage: latch
+        send_for(0.2, (0, 0, 0), TeleopButtons(head_track_left=True))
+        for step in np.linspace(0, 1, 20):
+            send_for(0.05, offset * step)
+        send_for(2.0, offset)
+        measured = states.latest().message.position
+        frames = ik.forward(measured)
+        hand = frames["left_hand"][:3, 3]
+        assert np.linalg.norm(hand - (start_hand + offset)) < 0.02, hand - start_hand
+        yaw, pitch, _ = look_at(hand, frames[SPEC.head_frame][:3, 3])
+        head = measured[SPEC.indices(("head",))]
+        assert abs(head[0] - yaw) < 0.05 and abs(head[1] - pitch) < 0.05
+
+        time.sleep(0.5)  # the operator stops sending: the watchdog holds the arm where it is
+        [(_, stats)] = bus.query("chorus/services/local/wbc/stats")
+        assert stats.custom["stale"] is True and stats.custom["watchdog_trips"] >= 1
+
+
+def test_switching_to_a_policy_by_query_and_rejecting_its_bad_targets(stack):
+    with client(stack, "operator") as bus:
+        targets = bus.subscriber(TOPICS.cmd_upper, UpperBodyTargets, spec=SPEC, depth=10_000)
+        wait_for(lambda: targets.latest(), 60, what="the controller's first targets")
+        [(_, reply)] = bus.request("chorus/services/local/wbc/source", SwitchSource(header=header(), source="policy:bc@1"))
+        assert isinstance(reply, SourceState) and reply.switched and reply.previous == "teleop"
+        policy = bus.publisher(TOPICS.policy_command("bc", "1"), PolicyCommand)
+        goal = SPEC.default_positions()[SPEC.upper_body_indices].copy()
+        pitch = [SPEC.joint_names[i] for i in SPEC.upper_body_indices].index("head_pitch")
+        goal[pitch] = 0.8
+        crazy = goal.copy()
+        crazy[pitch] = 3.0
+        policy.publish(robot_spec_hash=SPEC.hash, policy="bc", version="1", upper_body=crazy)
+        targets.drain()
+        for _ in range(40):
+            policy.publish(robot_spec_hash=SPEC.hash, policy="bc", version="1", upper_body=goal)
+            time.sleep(0.05)
+        seen = [r.message for r in targets.drain()]
+        assert all(m.source == "policy:bc@1" for m in seen[-10:])
+        assert abs(seen[-1].position[pitch] - 0.8) < 1e-6
+        steps = np.abs(np.diff([m.position for m in seen], axis=0)).max()
+        assert steps < 0.05  # blended and rate-limited: no jump
+        [(_, stats)] = bus.query("chorus/services/local/wbc/stats")
+        assert stats.rejected[TOPICS.policy_command("bc", "1")] == {"out_of_range": 1}

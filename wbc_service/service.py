@@ -1,0 +1,150 @@
+"""The whole-body controller on the bus: TeleopCommand, PolicyCommand and RobotState in; UpperBodyTargets
+and BaseVelocity out at 100 Hz; the command source switched by a query or the teleop takeover button."""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from robots import DEFAULT_SPEC_PATH, variant_path
+from schemas.codec import DecodeError
+from schemas.messages import (BaseVelocity, PolicyCommand, RobotState, SourceState, SwitchSource, TeleopCommand,
+                              UpperBodyTargets)
+from schemas.topics import service_query
+from services.bus import Received
+from services.logs import log_event
+from services.rate_loop import Tick
+from services.service import Service
+from wbc_service.controller import ControllerConfig, WholeBodyController
+from wbc_service.hands import WalkLimits
+from wbc_service.ik import ArmIK
+from wbc_service.mux import TELEOP, parse_source
+
+# Controller frames into the robot's base frame (x forward, y left, z up).
+DEVICE_FRAMES = {
+    "robot": np.eye(3),
+    # WebXR / OpenXR: x right, y up, z toward the operator.
+    "webxr": np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
+}
+
+
+class WbcParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    source: str = Field(default=TELEOP, description="teleop or policy:NAME@VERSION")
+    variant: Literal["shelf", "free"] = "shelf"
+    device_frame: Literal["robot", "webxr"] = "webxr"
+    arm_motion_scale: float = Field(default=1.0, gt=0, le=5)
+    head_max_speed: float = Field(default=2.0, gt=0, le=10, description="rad/s")
+    blend_s: float = Field(default=0.5, ge=0, le=5)
+    watchdog_s: float = Field(default=0.2, gt=0, le=5)
+    walk_dead_zone: float = Field(default=0.15, ge=0, lt=1)
+    max_vx: float = Field(default=0.6, gt=0, le=2)
+    max_vy: float = Field(default=0.3, gt=0, le=2)
+    max_yaw_rate: float = Field(default=0.6, gt=0, le=3)
+    policy_limit_margin: float = Field(default=0.05, ge=0, description="rad a policy target may exceed a limit")
+
+    @field_validator("source")
+    @classmethod
+    def _source(cls, source: str) -> str:
+        parse_source(source)
+        return source
+
+
+class WbcService(Service):
+    kind = "wbc"
+    Params = WbcParams
+    default_rates = {"loop": 100.0}
+    lockstep_role = "follow"
+
+    def setup(self) -> None:
+        params, spec, topics = self.params, self.spec, self.topics
+        spec_path = self.context.spec_path or DEFAULT_SPEC_PATH
+        self.ik = ArmIK(spec, variant_path(spec_path, spec, params.variant))
+        config = ControllerConfig(
+            robot_R_device=DEVICE_FRAMES[params.device_frame], arm_motion_scale=params.arm_motion_scale,
+            head_max_speed=params.head_max_speed, blend_s=params.blend_s, watchdog_s=params.watchdog_s,
+            command_period_s=1.0 / 20.0,
+            walk=WalkLimits(params.walk_dead_zone, params.max_vx, params.max_vy, params.max_yaw_rate))
+        self.config_ = config
+        self.controller: WholeBodyController | None = None
+        self.initial_source = params.source
+        self.teleop = self.bus.subscriber(topics.teleop_command, TeleopCommand)
+        self.state = self.bus.subscriber(topics.state, RobotState, spec=spec)
+        self._policy_latest: dict[tuple[str, str], Received] = {}
+        self.bus.subscriber(f"{topics.prefix}/policy/*/*/command", PolicyCommand, spec=spec,
+                            check=self._check_policy, callback=self._keep_policy)
+        self.upper_pub = self.bus.publisher(topics.cmd_upper, UpperBodyTargets)
+        self.base_pub = self.bus.publisher(topics.cmd_base_velocity, BaseVelocity)
+        self.switch_requests = self.bus.requests(service_query(self.context.host, self.name, "source"))
+        self.lower, self.upper = spec.limits()
+
+    def _check_policy(self, command: PolicyCommand) -> None:
+        """Refuse policy targets beyond the joint limits (by more than a margin): a broken policy, not noise."""
+        indices, margin = self.spec.upper_body_indices, self.params.policy_limit_margin
+        outside = (command.upper_body < self.lower[indices] - margin) | (command.upper_body > self.upper[indices] + margin)
+        if outside.any():
+            names = [self.spec.joint_names[i] for i in indices[outside]]
+            raise DecodeError("out_of_range", f"{command.policy}@{command.version}: targets outside the limits of {names}")
+
+    def _keep_policy(self, received: Received) -> None:
+        """The newest command of each policy version (two versions may run side by side during a swap)."""
+        command = received.message
+        self._policy_latest[(command.policy, command.version)] = received
+
+    def _age_s(self, received: Received | None) -> float:
+        if received is None:
+            return float("inf")
+        if self.lockstep:  # sim time: both stamps come from the simulator's clock
+            return (self.now_ns() - received.message.header.stamp_ns) / 1e9
+        return (time.time_ns() - received.received_ns) / 1e9
+
+    def _serve_switches(self) -> None:
+        while (query := self.switch_requests.try_recv()) is not None:
+            try:
+                request = self.bus.request_payload(query, SwitchSource)
+            except DecodeError as error:
+                query.reply_err(f"bad source switch: {error}".encode())
+                continue
+            previous = self.controller.mux.active if self.controller else self.initial_source
+            switched = self.controller.switch_source(request.source) if self.controller else False
+            if self.controller is None:
+                self.initial_source = request.source
+            log_event(self.log, logging.INFO, "source.switch", previous=previous, active=request.source)
+            self.bus.reply_to(query, SourceState(header=self.upper_pub.header(), active=request.source,
+                                                 previous=previous, switched=switched))
+
+    def step(self, tick: Tick) -> None:
+        if self.controller is None:
+            state = self.state.latest()
+            if state is None:
+                return  # nothing to hold yet: the robot holds its own last targets
+            # Start from where the robot is, so that starting the controller moves nothing.
+            self.controller = WholeBodyController(self.spec, self.ik, self.config_, state.message.position,
+                                                  self.initial_source)
+        self._serve_switches()
+        dt = 1.0 / self.rates["loop"]
+        teleop = self.teleop.latest()
+        policy_key = self.controller.active_policy
+        policy = self._policy_latest.get(policy_key) if policy_key else None
+        out = self.controller.step(dt, teleop.message if teleop else None, self._age_s(teleop),
+                                   policy.message if policy else None, self._age_s(policy))
+        for event in out.events:
+            level = logging.WARNING if event.startswith("watchdog.tripped") else logging.INFO
+            log_event(self.log, level, event, source=self.controller.mux.active)
+        source = self.controller.mux.active
+        self.upper_pub.publish(robot_spec_hash=self.spec.hash, source=source, position=out.upper_body)
+        self.base_pub.publish(command=out.base, source=source)
+
+    def custom_stats(self) -> dict[str, float | int | str | bool]:
+        if self.controller is None:
+            return {"active_source": self.initial_source, "started": False}
+        c = self.controller
+        return {"active_source": c.mux.active, "started": True, "stale": c.stale, "watchdog_trips": c.watchdog_trips,
+                "walking": c.joystick.walking, "head_mode": c.head.mode, "clamped_ticks": c.limiter.clamped,
+                "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches}
+
+
