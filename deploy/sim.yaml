@@ -18,3 +18,9 @@ services:
     host: local
     rates: {loop: 10}
     params: {topic: state, stale_after_s: 0.2}
+  - name: wbc
+    kind: wbc
+    host: local
+    rates: {loop: 100}
+    # Until a teleop device or a policy is active the controller holds the robot where it is.
+    params: {source: teleop, variant: shelf, device_frame: webxr}

@@ -377,11 +377,16 @@ def bench_bus(
 
 def _register_subcommands() -> None:
     from sim_service.cli import register as register_sim
+    from wbc_service.cli import register as register_wbc
 
     register_sim(app, bench_app)
+    register_wbc(bench_app)
 
 
 _register_subcommands()
+
+from services import cli_data  # noqa: E402  (record, replay, export, data; bench recorder/dataset)
+cli_data.register(app)
 
 
 def main() -> None:
