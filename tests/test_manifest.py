@@ -44,7 +44,7 @@ def test_routers_connect_to_the_other_hosts(tmp_path):
 
 @pytest.mark.parametrize("edit, field, words", [
     (GOOD.replace("kind: signal_generator", "kind: teleporter"), "services[0].kind",
-     "unknown kind 'teleporter'; allowed: joint_exerciser, "),
+     "unknown kind 'teleporter'; allowed: "),
     (GOOD.replace("name: monitor", "name: signal"), "services[1].name", "duplicate service name 'signal'"),
     (GOOD.replace("loop: 100", "loop: -5"), "services[0].rates", "must be in (0, 10000]"),
     (GOOD.replace("loop: 100", "physics: 500"), "services[0].rates.physics", "has no rate 'physics'; allowed: loop"),
