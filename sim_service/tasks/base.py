@@ -5,7 +5,7 @@ controller intended)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Callable, ClassVar
 
 import mujoco
 import numpy as np
@@ -30,6 +30,35 @@ class Task:
     def __init__(self, spec: RobotSpec, out_of_distribution: bool = False) -> None:
         self.spec = spec
         self.out_of_distribution = out_of_distribution
+        self.next_stage = 0  # index into stages of the stage not reached yet
+        self.done = False  # success or failure reported: nothing more this episode
+
+    def start_episode(self) -> None:
+        self.next_stage = 0
+        self.done = False
+
+    def sequence_stages(self, model: mujoco.MjModel, data: mujoco.MjData,
+                        detectors: tuple[Callable[[mujoco.MjModel, mujoco.MjData], dict | None], ...],
+                        success_detail: Callable[[], dict], failure_reason: str | None) -> list[StageEvent]:
+        """Stage events from the task's detectors (one per stage, in order: each returns its details
+        once its stage is reached, else None): every stage once, then success; or a failure."""
+        if self.done:
+            return []
+        now = {"sim_time": float(data.time)}
+        events: list[StageEvent] = []
+        while self.next_stage < len(self.stages):
+            detail = detectors[self.next_stage](model, data)
+            if detail is None:
+                break
+            events.append(StageEvent(kind="stage", stage=self.stages[self.next_stage], detail={**detail, **now}))
+            self.next_stage += 1
+        if self.next_stage == len(self.stages):
+            events.append(StageEvent(kind="success", detail={**success_detail(), **now}))
+            self.done = True
+        elif failure_reason is not None:
+            events.append(StageEvent(kind="failure", detail={"reason": failure_reason, **now}))
+            self.done = True
+        return events
 
     def add_to_scene(self, scene: mujoco.MjSpec) -> None:
         """Add bodies, geoms, sites, lights and third-person cameras to the scene, before it compiles."""

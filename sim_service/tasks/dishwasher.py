@@ -144,9 +144,8 @@ class DishwasherTask(Task):
         self._reset_progress()
 
     def _reset_progress(self) -> None:
-        self.next_stage = 0
+        self.start_episode()
         self.pickup_hand: str | None = None
-        self.done = False
 
     # -- episode ------------------------------------------------------------------------------------------
 
@@ -220,23 +219,9 @@ class DishwasherTask(Task):
         return None
 
     def update(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[StageEvent]:
-        if self.done:
-            return []
-        events: list[StageEvent] = []
-        detectors = (self._pickup, self._handover, self._insertion)
-        while self.next_stage < len(self.stages):
-            detail = detectors[self.next_stage](model, data)
-            if detail is None:
-                break
-            events.append(StageEvent(kind="stage", stage=self.stages[self.next_stage], detail={**detail, "sim_time": float(data.time)}))
-            self.next_stage += 1
-        if self.next_stage == len(self.stages):
-            events.append(StageEvent(kind="success", detail={"sim_time": float(data.time)}))
-            self.done = True
-        elif data.xpos[self.plate_body][2] < DROPPED_Z:
-            events.append(StageEvent(kind="failure", detail={"reason": "plate on the floor", "sim_time": float(data.time)}))
-            self.done = True
-        return events
+        dropped = data.xpos[self.plate_body][2] < DROPPED_Z
+        return self.sequence_stages(model, data, (self._pickup, self._handover, self._insertion), dict,
+                                    "plate on the floor" if dropped else None)
 
     # -- for tests and renders ----------------------------------------------------------------------------
 

@@ -143,8 +143,7 @@ class WipingTask(Task):
         self._reset_progress(model)
 
     def _reset_progress(self, model: mujoco.MjModel) -> None:
-        self.next_stage = 0
-        self.done = False
+        self.start_episode()
         self.cleared = np.zeros(len(self.cells), bool)
         model.geom_rgba[self.ink_geoms] = self.ink_rgba
 
@@ -226,20 +225,7 @@ class WipingTask(Task):
 
     def update(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[StageEvent]:
         self.wipe(model, data)  # the eraser wipes whatever stage the episode is at
-        if self.done:
-            return []
-        events: list[StageEvent] = []
-        detectors = (self._move_head, self._pickup, self._walk, self._wiping)
-        while self.next_stage < len(self.stages):
-            detail = detectors[self.next_stage](model, data)
-            if detail is None:
-                break
-            events.append(StageEvent(kind="stage", stage=self.stages[self.next_stage], detail={**detail, "sim_time": float(data.time)}))
-            self.next_stage += 1
-        if self.next_stage == len(self.stages):
-            events.append(StageEvent(kind="success", detail={"cleared": round(self.cleared_fraction, 4), "sim_time": float(data.time)}))
-            self.done = True
-        elif data.xpos[self.eraser_body][2] < DROPPED_Z:
-            events.append(StageEvent(kind="failure", detail={"reason": "eraser on the floor", "sim_time": float(data.time)}))
-            self.done = True
-        return events
+        dropped = data.xpos[self.eraser_body][2] < DROPPED_Z
+        return self.sequence_stages(model, data, (self._move_head, self._pickup, self._walk, self._wiping),
+                                    lambda: {"cleared": round(self.cleared_fraction, 4)},
+                                    "eraser on the floor" if dropped else None)
