@@ -7,9 +7,12 @@ import importlib
 
 SERVICE_KINDS: dict[str, str] = {
     "sim": "sim_service.service:SimService",
+    "wbc": "wbc_service.service:WbcService",
     "signal_generator": "services.builtin.signal_generator:SignalGenerator",
     "joint_exerciser": "services.builtin.joint_exerciser:JointExerciser",
     "stream_monitor": "services.builtin.stream_monitor:StreamMonitor",
+    "recorder": "services.recording.service:RecorderService",
+    "episode_recorder": "services.recording.service:EpisodeRecorderService",
 }
 
 
