@@ -105,7 +105,7 @@ class Publisher(Generic[M]):
     """Publishes one message type on one key, stamping the header (sequence number, time, producer)."""
 
     def __init__(self, bus: Bus, key: str, cls: type[M], producer: str, clock_ns: Callable[[], int],
-                 express: bool, priority: zenoh.Priority) -> None:
+                 express: bool, priority: zenoh.Priority, block_when_congested: bool) -> None:
         self.key = key
         self.cls = cls
         self.producer = producer
@@ -113,10 +113,12 @@ class Publisher(Generic[M]):
         self._stats = bus.stats
         self._seq = 0
         self._lock = threading.Lock()
-        # DROP: a congested link loses samples instead of blocking the loop (a blocked publisher is
-        # disconnected after a few seconds, which is worse).
+        # DROP by default: a congested link loses samples instead of blocking a control loop (a blocked
+        # publisher is disconnected after a few seconds, which is worse). Tools that must deliver every
+        # message and have no loop to keep (replay) block instead.
+        congestion = zenoh.CongestionControl.BLOCK if block_when_congested else zenoh.CongestionControl.DROP
         self._publisher = bus.session.declare_publisher(
-            key, encoding=zenoh.Encoding(encoding_of(cls)), congestion_control=zenoh.CongestionControl.DROP,
+            key, encoding=zenoh.Encoding(encoding_of(cls)), congestion_control=congestion,
             express=express, priority=priority,
         )
 
@@ -256,9 +258,10 @@ class Bus:
             self._declared.append(entity)
         return entity
 
-    def publisher(self, key: str, cls: type[M], express: bool = True,
-                  priority: zenoh.Priority = zenoh.Priority.DATA) -> Publisher[M]:
-        publisher = self._keep(Publisher(self, key, cls, self.producer, self.clock_ns, express, priority))
+    def publisher(self, key: str, cls: type[M], express: bool = True, priority: zenoh.Priority = zenoh.Priority.DATA,
+                  block_when_congested: bool = False) -> Publisher[M]:
+        publisher = self._keep(Publisher(self, key, cls, self.producer, self.clock_ns, express, priority,
+                                         block_when_congested))
         self.publishers.append(publisher)
         return publisher
 

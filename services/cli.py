@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Annotated, Any, Optional
 
 import typer
-from rich.console import Console
 from rich.live import Live
 from rich.table import Table
 
@@ -21,37 +20,13 @@ from schemas.config_files import ConfigError
 from schemas.service_info import ServiceInfo, ServiceStats
 from schemas.topics import SERVICES, message_type_of, parse_service_token, service_query
 from services.bus import Bus, BusConfig, message_class
+from services.cli_common import ConnectOption, JsonOption, RobotOption, console, fail, interrupt, tool_bus
 from services.inspect import RateMeter, summarize
 from services.logs import setup_logging
 from services.manifest import DEFAULT_ROUTER_ENDPOINT, load_manifest
 from services.supervisor import Supervisor
 
 app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
-console = Console()
-err = Console(stderr=True, soft_wrap=True)
-
-ConnectOption = Annotated[str, typer.Option(
-    "--connect", envvar="CHORUS_CONNECT", help="Zenoh endpoint of a router to reach (e.g. on another machine)")]
-JsonOption = Annotated[bool, typer.Option("--json", help="machine-readable output")]
-RobotOption = Annotated[str, typer.Option("--robot", help="robot id for keys given relative to chorus/<robot>/")]
-
-
-def fail(message: str, code: int = 2) -> None:
-    err.print(f"[bold red]error:[/] {message}", highlight=False)
-    raise typer.Exit(code)
-
-
-def tool_bus(connect: str) -> Bus:
-    """A short-lived session for a CLI verb: a client of the given router, multicast off."""
-    try:
-        return Bus(BusConfig(mode="client", connect=[connect], listen=[]), producer="chorus-cli")
-    except Exception as error:  # zenoh raises ZError with the reason (unreachable, malformed endpoint)
-        fail(f"cannot reach a Zenoh router at {connect}: {error}. Is `chorus up` (or `chorus router`) running?")
-
-
-def _interrupt(*_: Any) -> None:
-    """SIGTERM handler: stop the way Ctrl-C does."""
-    raise KeyboardInterrupt
 
 
 def absolute_key(key: str, robot: str) -> str:
@@ -112,7 +87,7 @@ def up(
         router.close()
         fail(error.args[0])
 
-    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
     endpoints = ", ".join(loaded.hosts[host_name].zenoh.listen)
     title = f"{loaded.path.name} · host {host_name} · router {endpoints}"
     console.print(f"chorus up: {title}\nlogs in {supervisor.log_dir}; Ctrl-C stops everything; "
@@ -158,7 +133,7 @@ def router(
     except Exception as error:
         fail(f"cannot start a router listening on {listen}: {error}")
     console.print(f"router listening on {', '.join(listen)}; connecting to {', '.join(connect) or 'nothing'}. Ctrl-C stops it.")
-    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
     try:
         while True:
             time.sleep(1.0)

@@ -11,38 +11,29 @@ import os
 import signal
 import socket
 import threading
+import time
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
 import typer
 from pydantic import ValidationError
-from rich.console import Console
 from rich.table import Table
 
 from robots import default_spec, load_spec
 from schemas.config_files import ConfigError, problems_of
-from schemas.messages import Message
+from schemas.messages import MESSAGE_TYPES, Message
 from schemas.robot_spec import RobotSpec
-from services.bus import Bus, BusConfig, Publisher
+from services.bus import BusConfig, Publisher
+from services.cli_common import ConnectOption, JsonOption, RobotOption, console, err, fail, interrupt, tool_bus
 from services.logs import setup_logging
 from services.manifest import DEFAULT_ROUTER_ENDPOINT
 
-console = Console()
-err = Console(stderr=True, soft_wrap=True)
+REPLAY_SETTLE_S = 0.5
 
-ConnectOption = Annotated[str, typer.Option(
-    "--connect", envvar="CHORUS_CONNECT", help="Zenoh endpoint of a router to reach (e.g. on another machine)")]
-JsonOption = Annotated[bool, typer.Option("--json", help="machine-readable output")]
-RobotOption = Annotated[str, typer.Option("--robot", help="robot id for keys given relative to chorus/<robot>/")]
 SpecOption = Annotated[Optional[Path], typer.Option("--spec", help="robot spec.yaml (default: the built-in humanoid)")]
 
 export_app = typer.Typer(help="Re-encode a recording for other tools.", no_args_is_help=True)
 data_app = typer.Typer(help="Episode datasets: build from a recording, inspect, view, export.", no_args_is_help=True)
-
-
-def fail(message: str, code: int = 2) -> None:
-    err.print(f"[bold red]error:[/] {message}", highlight=False)
-    raise typer.Exit(code)
 
 
 def _spec(path: Path | None) -> RobotSpec:
@@ -50,10 +41,6 @@ def _spec(path: Path | None) -> RobotSpec:
         return load_spec(path) if path is not None else default_spec()
     except ConfigError as error:
         fail(str(error))
-
-
-def _interrupt(*_: Any) -> None:
-    raise KeyboardInterrupt
 
 
 # -- chorus record -------------------------------------------------------------------------------------------
@@ -145,14 +132,9 @@ def replay(
     if not rate > 0:
         fail(f"--rate must be positive, got {rate}")
     publishers: dict[str, Publisher] = {}
-    try:
-        bus = Bus(BusConfig(mode="client", connect=[connect], listen=[]), producer="chorus-replay")
-    except Exception as error:
-        fail(f"cannot reach a Zenoh router at {connect}: {error}. Is `chorus up` (or `chorus router`) running?")
+    bus = tool_bus(connect, producer="chorus-replay")
 
     def publish(key: str, cls: type[Message], payload: bytes) -> None:
-        if key not in publishers:
-            publishers[key] = bus.publisher(key, cls)
         publishers[key].send_bytes(payload)
 
     stop = threading.Event()
@@ -161,7 +143,12 @@ def replay(
             replayer = Replayer(str(file), publish, rate=rate, loop=loop, topics=topics)
         except RecordingError as error:
             fail(str(error))
-        signal.signal(signal.SIGTERM, _interrupt)
+        # Every publisher declared, and its subscribers' interest arrived, before the first message: a
+        # sample put on a just-declared publisher can miss subscribers the router has not told it about.
+        for key, type_name in replayer.key_types().items():
+            publishers[key] = bus.publisher(key, MESSAGE_TYPES[type_name], block_when_congested=True)
+        time.sleep(REPLAY_SETTLE_S)
+        signal.signal(signal.SIGTERM, interrupt)
         try:
             stats = replayer.run(stop)
         except KeyboardInterrupt:

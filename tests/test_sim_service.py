@@ -3,7 +3,6 @@ and in lockstep."""
 
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest

@@ -14,7 +14,7 @@ from wbc_service.head import HeadTracker, look_at
 from wbc_service.ik import ArmIK
 from wbc_service.mux import SourceMux, parse_source
 from wbc_service.safety import TargetLimiter
-from wbc_service.transforms import matrix_to_quat, quat_to_matrix, rotation_about
+from wbc_service.transforms import matrix_to_quat, rotation_about
 
 SPEC = default_spec()
 

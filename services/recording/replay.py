@@ -51,6 +51,15 @@ class Replayer:
         self.loop = loop
         self.clock = clock
 
+    def key_types(self) -> dict[str, str]:
+        """Each key that will be replayed, with its message type name."""
+        types = {}
+        for message in self.reader.messages(self.keys):
+            types.setdefault(message.key, message.type_name)
+            if len(types) == len(self.keys or self.summary.counts):
+                break
+        return types
+
     def run(self, stop: threading.Event) -> ReplayStats:
         """Publish until the end (or forever with ``loop``) or until ``stop`` is set."""
         stats = ReplayStats()
