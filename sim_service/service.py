@@ -103,6 +103,7 @@ class SimService(Service):
             self.sim.task.out_of_distribution = self.out_of_distribution
         info = self.sim.reset(seed)
         self.episode += 1
+        self.episode_success: bool | None = None  # unknown until the task succeeds or fails
         self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_start",
                                detail={k: v for k, v in info.items() if isinstance(v, (bool, int, float, str))})
         log_event(self.log, logging.INFO, "episode.start", episode=self.episode, seed=seed)
@@ -118,7 +119,8 @@ class SimService(Service):
                 continue
             if request.out_of_distribution is not None:
                 self.out_of_distribution = request.out_of_distribution
-            self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_end")
+            self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_end",
+                                   success=self.episode_success)
             self._start_episode(request.seed)
             self.bus.reply_to(query, TaskEvent(header=self.event_pub.header(), episode=self.episode,
                                                task=self.task_name, kind="episode_start",
@@ -179,6 +181,8 @@ class SimService(Service):
         self._apply_inputs()
         self._pending_events = self.sim.step()
         for event in self._pending_events:
+            if event.kind in ("success", "failure"):
+                self.episode_success = event.kind == "success"
             log_event(self.log, logging.INFO, f"task.{event.kind}", episode=self.episode, stage=event.stage)
         self.tick_index += 1
         self._progress.append((time.monotonic(), self.tick_index))
