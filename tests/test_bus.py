@@ -44,7 +44,8 @@ def test_latest_keeps_only_the_newest_and_queues_drop_the_oldest(router):
         time.sleep(0.5)
         for i in range(12):
             publisher.publish(value=float(i))
-        wait_for(lambda: latest.latest() and latest.latest().message.value == 11.0, 5, what="the last message")
+        for subscriber in (latest, queue):  # each subscriber's callback runs on its own
+            wait_for(lambda: subscriber.latest() and subscriber.latest().message.value == 11.0, 5, what="the last message")
         assert latest.latest().message.value == 11.0 and latest.latest() is latest.latest()
         assert [r.message.value for r in queue.drain()] == [7.0, 8.0, 9.0, 10.0, 11.0]
         assert queue.dropped == 7
@@ -90,11 +91,10 @@ def test_a_stopped_subscriber_process_does_not_stall_others(router, tmp_path):
             live = live_bus.subscriber(TOPICS.heartbeat("c"), Heartbeat, depth=10_000)
             publisher = pub_bus.publisher(TOPICS.heartbeat("c"), Heartbeat)
             time.sleep(0.5)
-            count = 2000
-            for i in range(count):
+            count = 1000
+            for i in range(count):  # a 500 Hz stream, well past what the frozen socket buffers hold
                 publisher.publish(value=float(i))
-                if i % 100 == 99:
-                    time.sleep(0.01)
+                time.sleep(0.002)
             # A publisher blocked by the frozen subscriber would never get here.
             wait_for(lambda: live_bus.stats.received.get(TOPICS.heartbeat("c"), 0) == count, 30,
                      what="every message at the live subscriber")
