@@ -352,10 +352,12 @@ def bench_bus(
 
 def _register_subcommands() -> None:
     from sim_service.cli import register as register_sim
+    from teleop_service.cli import register as register_teleop
     from wbc_service.cli import register as register_wbc
 
     register_sim(app, bench_app)
     register_wbc(bench_app)
+    register_teleop(app)
 
 
 _register_subcommands()

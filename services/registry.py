@@ -8,6 +8,7 @@ import importlib
 SERVICE_KINDS: dict[str, str] = {
     "sim": "sim_service.service:SimService",
     "wbc": "wbc_service.service:WbcService",
+    "teleop": "teleop_service.service:TeleopService",
     "signal_generator": "services.builtin.signal_generator:SignalGenerator",
     "joint_exerciser": "services.builtin.joint_exerciser:JointExerciser",
     "stream_monitor": "services.builtin.stream_monitor:StreamMonitor",

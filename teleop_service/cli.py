@@ -1,0 +1,59 @@
+"""``chorus teleop``: run a teleop device in this terminal, and make the headset page's certificate."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from services.cli_common import ConnectOption, RobotOption, fail
+from services.manifest import DEFAULT_ROUTER_ENDPOINT
+
+teleop_app = typer.Typer(help="Teleoperation devices.", no_args_is_help=True)
+
+
+@teleop_app.command()
+def run(
+    device: Annotated[str, typer.Option(help="webxr, gamepad or keyboard")] = "keyboard",
+    robot: RobotOption = "sim0",
+    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT,
+    port: Annotated[int, typer.Option(help="the headset page's HTTPS port (webxr)")] = 8443,
+) -> None:
+    """Run the teleop service here, in the foreground (the keyboard needs this terminal)."""
+    from robots import default_spec
+    from services.bus import BusConfig
+    from services.logs import setup_logging
+    from services.service import ServiceContext
+    from teleop_service.service import TeleopService
+
+    if device not in ("webxr", "gamepad", "keyboard"):
+        fail(f"unknown device {device!r}; choose webxr, gamepad or keyboard")
+    if device == "keyboard":
+        from teleop_service.devices import keyboard
+
+        typer.echo(keyboard.__doc__)
+    setup_logging()
+    context = ServiceContext(name="teleop", kind="teleop", host="cli", robot=robot, spec=default_spec(),
+                             bus_config=BusConfig(mode="client", connect=[connect], listen=[]),
+                             params={"device": device, "webxr_port": port})
+    try:
+        TeleopService(context).run()
+    except RuntimeError as error:  # e.g. no terminal for the keyboard
+        fail(str(error))
+
+
+@teleop_app.command()
+def cert(
+    directory: Annotated[Path, typer.Option("--dir", help="where cert.pem and key.pem go")] = Path(".chorus/certs"),
+    host: Annotated[Optional[list[str]], typer.Option(help="extra host name or IP the headset will use (repeatable)")] = None,
+) -> None:
+    """Make the self-signed certificate of the headset page (see README: trusting it on a Quest)."""
+    from teleop_service.webxr.certs import lan_addresses, make_certificate
+
+    certfile, keyfile = make_certificate(directory, [*lan_addresses(), *(host or [])])
+    typer.echo(f"wrote {certfile} and {keyfile}")
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(teleop_app, name="teleop")

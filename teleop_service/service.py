@@ -1,0 +1,95 @@
+"""The teleop service: a device's state turned into TeleopCommand at 20 Hz. While the device is
+disconnected nothing is published, and the whole-body controller's watchdog holds the robot."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from schemas.messages import ControllerInput, Pose, TeleopButtons, TeleopCommand
+from services.logs import log_event
+from services.rate_loop import Tick
+from services.service import Service
+from teleop_service.devices.base import ControllerState, Device, DeviceState
+
+
+
+
+
+class TeleopParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    device: Literal["webxr", "gamepad", "keyboard"] = "webxr"
+    webxr_host: str = Field(default="0.0.0.0", description="address the headset page is served on")
+    webxr_port: int = Field(default=8443, ge=1, le=65535)
+    certificate_dir: Path = Field(default=Path(".chorus/certs"), description="TLS certificate of the page")
+
+
+def open_device(params: TeleopParams) -> Device:
+    if params.device == "keyboard":
+        from teleop_service.devices.keyboard import Keyboard
+
+        return Keyboard()
+    if params.device == "gamepad":
+        from teleop_service.devices.gamepad import Gamepad
+
+        return Gamepad()
+    from teleop_service.devices.webxr import WebXRDevice
+    from teleop_service.webxr.certs import CERT_NAME, KEY_NAME, lan_addresses, make_certificate
+
+    certfile, keyfile = params.certificate_dir / CERT_NAME, params.certificate_dir / KEY_NAME
+    if not (certfile.exists() and keyfile.exists()):
+        certfile, keyfile = make_certificate(params.certificate_dir, lan_addresses())
+    return WebXRDevice(certfile, keyfile, host=params.webxr_host, port=params.webxr_port)
+
+
+def controller_input(state: ControllerState) -> ControllerInput:
+    """Analog values clipped into range and the orientation normalised: a device's rounding must not
+    turn into rejected commands downstream."""
+    orientation = np.asarray(state.orientation, float)
+    norm = np.linalg.norm(orientation)
+    return ControllerInput(
+        connected=state.connected,
+        pose=Pose(position=np.asarray(state.position, float),
+                  orientation=orientation / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0, 0.0])),
+        trigger=float(np.clip(state.trigger, 0.0, 1.0)), grip=float(np.clip(state.grip, 0.0, 1.0)),
+        joystick=np.clip(np.asarray(state.joystick, float), -1.0, 1.0), joystick_pressed=bool(state.joystick_pressed))
+
+
+def command_fields(state: DeviceState, device: str) -> dict:
+    return dict(device=device, left=controller_input(state.left), right=controller_input(state.right),
+                buttons=TeleopButtons(head_track_left=state.head_track_left, head_track_right=state.head_track_right,
+                                      head_track_off=state.head_track_off, takeover=state.takeover))
+
+
+class TeleopService(Service):
+    kind = "teleop"
+    Params = TeleopParams
+    default_rates = {"loop": 20.0}
+
+    def setup(self) -> None:
+        self.device = open_device(self.params)
+        self.publisher = self.bus.publisher(self.topics.teleop_command, TeleopCommand)
+        self.connected = False
+        self.disconnects = 0
+
+    def step(self, tick: Tick) -> None:
+        state = self.device.poll()
+        if (state is not None) != self.connected:
+            self.connected = state is not None
+            if not self.connected:
+                self.disconnects += 1
+            log_event(self.log, logging.INFO if self.connected else logging.WARNING,
+                      "device.connected" if self.connected else "device.disconnected", device=self.device.name)
+        if state is not None:
+            self.publisher.publish(**command_fields(state, self.device.name))
+
+    def teardown(self) -> None:
+        if hasattr(self, "device"):
+            self.device.close()
+
+    def custom_stats(self) -> dict[str, float | int | str | bool]:
+        return {"device": self.params.device, "connected": self.connected, "disconnects": self.disconnects}

@@ -1,0 +1,195 @@
+"""The headset's HTTPS + websocket server, in a background thread with its own asyncio loop.
+
+``GET /`` serves the WebXR page (``static/``), ``wss://<host>:<port>/ws`` receives its state messages
+(``protocol.py``). The server keeps only the newest valid state and its receive time; invalid messages
+are counted and logged (rate limited) with the reason, and answered with an error, never raised. Any
+number of pages may connect; the newest message from any of them wins.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import ssl
+import threading
+import time
+from dataclasses import dataclass
+from http import HTTPStatus
+from pathlib import Path
+from urllib.parse import urlsplit
+
+from pydantic import ValidationError
+from websockets.asyncio.server import ServerConnection, serve
+from websockets.datastructures import Headers
+from websockets.exceptions import ConnectionClosed
+from websockets.http11 import Request, Response
+
+from services.logs import RateLimitedLog, get_logger, log_event
+from teleop_service.webxr.protocol import StateMessage, parse_state
+
+STATIC_DIR = Path(__file__).parent / "static"
+WS_PATH = "/ws"
+DEFAULT_PORT = 8443
+# One state message is ~500 bytes; anything far larger is not from our page.
+MAX_MESSAGE_BYTES = 64 * 1024
+_CONTENT_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
+                  ".css": "text/css; charset=utf-8"}
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    message: StateMessage | None  # the newest valid state
+    received_at: float  # time.monotonic() when it arrived (-inf if none yet)
+    clients: int  # websocket connections open now
+    received: int  # valid messages so far
+    rejected: int  # invalid messages so far
+
+
+class WebXRServer:
+    def __init__(self, certfile: Path, keyfile: Path, host: str = "0.0.0.0", port: int = DEFAULT_PORT,
+                 static_dir: Path = STATIC_DIR) -> None:
+        self.host, self.port = host, port  # port 0 picks a free one; ``port`` is the bound one after start
+        self.static_dir = Path(static_dir).resolve()
+        self._ssl = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+        self._ssl.load_cert_chain(certfile, keyfile)
+        self._log = get_logger("teleop.webxr")
+        self._bad_log = RateLimitedLog(self._log, interval_s=1.0)
+        self._lock = threading.Lock()
+        self._message: StateMessage | None = None
+        self._received_at = float("-inf")
+        self._clients = self._received = self._rejected = 0
+        self._thread: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Future[None] | None = None
+
+    # --- state, thread-safe -------------------------------------------------------------------------
+
+    def snapshot(self) -> Snapshot:
+        with self._lock:
+            return Snapshot(self._message, self._received_at, self._clients, self._received, self._rejected)
+
+    def ingest(self, text: str | bytes) -> dict:
+        """Validate and keep one message; return the reply for the page. Never raises on bad input."""
+        try:
+            msg = parse_state(text)
+        except (ValidationError, ValueError) as err:
+            reason = _reason(err)
+            with self._lock:
+                self._rejected += 1
+                rejected = self._rejected
+            self._bad_log.log("bad", logging.WARNING, "webxr.bad_message", reason=reason, rejected=rejected)
+            return {"type": "error", "reason": reason}
+        now = time.monotonic()
+        with self._lock:
+            # Frames may overtake each other only across connections; keep the newest arrival regardless.
+            self._message, self._received_at = msg, now
+            self._received += 1
+        return {"type": "ack", "seq": msg.seq, "t": msg.t}
+
+    # --- lifecycle ----------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Start listening; returns once the socket is bound (raises if it cannot be)."""
+        if self._thread is not None:
+            raise RuntimeError("server already started")
+        started = threading.Event()
+        failure: list[BaseException] = []
+
+        def run() -> None:
+            loop = asyncio.new_event_loop()
+            self._loop = loop
+            try:
+                loop.run_until_complete(self._serve(started))
+            except BaseException as err:  # surface bind errors to start()'s caller
+                failure.append(err)
+            finally:
+                started.set()
+                loop.close()
+
+        self._thread = threading.Thread(target=run, name="webxr-server", daemon=True)
+        self._thread.start()
+        started.wait()
+        if failure:
+            self._thread.join()
+            self._thread = None
+            raise failure[0]
+
+    def stop(self) -> None:
+        """Close every connection (code 1001, so pages reconnect) and the listening socket."""
+        if self._thread is None:
+            return
+        loop, stop = self._loop, self._stop
+        if loop is not None and stop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(lambda: stop.done() or stop.set_result(None))
+        self._thread.join(timeout=5.0)
+        self._thread = None
+        with self._lock:
+            self._clients = 0
+
+    def __enter__(self) -> WebXRServer:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def url(self) -> str:
+        host = "localhost" if self.host in ("0.0.0.0", "::", "") else self.host
+        return f"https://{host}:{self.port}/"
+
+    async def _serve(self, started: threading.Event) -> None:
+        self._stop = asyncio.get_running_loop().create_future()
+        async with serve(self._handle, self.host, self.port, ssl=self._ssl, process_request=self._http,
+                         max_size=MAX_MESSAGE_BYTES, ping_interval=5, ping_timeout=5) as server:
+            self.port = server.sockets[0].getsockname()[1]
+            log_event(self._log, logging.INFO, "webxr.listening", url=self.url)
+            started.set()
+            await self._stop
+            server.close(close_connections=True)
+            await server.wait_closed()
+
+    # --- connections --------------------------------------------------------------------------------
+
+    async def _handle(self, ws: ServerConnection) -> None:
+        with self._lock:
+            self._clients += 1
+        log_event(self._log, logging.INFO, "webxr.connected", peer=ws.remote_address)
+        try:
+            async for text in ws:
+                await ws.send(json.dumps(self.ingest(text)))
+        except ConnectionClosed:
+            pass
+        finally:
+            with self._lock:
+                self._clients = max(0, self._clients - 1)
+            log_event(self._log, logging.INFO, "webxr.disconnected", peer=ws.remote_address)
+
+    def _http(self, connection: ServerConnection, request: Request) -> Response | None:
+        """Plain HTTPS requests get the static page; the websocket path goes on to the handshake."""
+        path = urlsplit(request.path).path
+        if path == WS_PATH:
+            # Only our own page may drive the robot: a cross-origin page in the same browser may not.
+            origin = request.headers.get("Origin")
+            if origin is not None and urlsplit(origin).netloc != request.headers.get("Host"):
+                return connection.respond(HTTPStatus.FORBIDDEN, "cross-origin websocket refused\n")
+            return None
+        name = "index.html" if path in ("/", "") else path.lstrip("/")
+        file = (self.static_dir / name).resolve()
+        if (file.parent != self.static_dir or not file.is_file()
+                or file.suffix not in _CONTENT_TYPES or request.headers.get("Upgrade")):
+            return connection.respond(HTTPStatus.NOT_FOUND, "not found\n")
+        body = file.read_bytes()
+        headers = Headers([("Content-Type", _CONTENT_TYPES[file.suffix]), ("Content-Length", str(len(body))),
+                           ("Cache-Control", "no-store"), ("Connection", "close")])
+        return Response(HTTPStatus.OK.value, HTTPStatus.OK.phrase, headers, body)
+
+
+def _reason(err: Exception) -> str:
+    if isinstance(err, ValidationError):
+        first = err.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "message"
+        more = f" (+{err.error_count() - 1} more)" if err.error_count() > 1 else ""
+        return f"{where}: {first['msg']}{more}"
+    return str(err)

@@ -1,0 +1,136 @@
+"""The teleop service: keyboard mapping, the command it builds, and the service as a process over Zenoh
+with the keyboard (through a pseudo-terminal) and with the headset page in a real headless Chromium."""
+
+import os
+import pty
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from schemas.messages import TeleopCommand
+from schemas.topics import Topics
+from teleop_service.devices.base import ControllerState, DeviceState
+from teleop_service.devices.keyboard import KeyboardMapper
+from teleop_service.service import command_fields
+from tests.conftest import ROOT, client, free_port, wait_for, write_manifest
+from tests.test_webxr import CHROMIUM, CHROMIUM_ARGS, FRAME_LOOP, LEFT, RIGHT
+
+TOPICS = Topics("sim0")
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_keyboard_engages_moves_grips_and_presses_buttons():
+    clock = Clock()
+    keys = KeyboardMapper(clock)
+    for key in "1wwr]]":  # engage the left arm, 2 cm forward, 1 cm up, grip half
+        keys.feed(key)
+    state = keys.state()
+    assert state.left.trigger == 1.0 and state.right.trigger == 0.0
+    assert np.allclose(state.left.position, [0.02, 0.0, 0.01]) and state.left.grip == 0.5
+    keys.feed("1")
+    keys.feed("w")  # released: the controller no longer moves
+    assert keys.state().left.trigger == 0.0 and np.allclose(keys.state().left.position, [0.02, 0.0, 0.01])
+    keys.feed("i")
+    keys.feed(",")
+    state = keys.state()
+    assert np.allclose(state.left.joystick, [0.0, 1.0]) and state.head_track_left
+    clock.now = 0.5  # impulses fade: a terminal reports no key releases
+    state = keys.state()
+    assert np.allclose(state.left.joystick, [0.0, 0.0]) and not state.head_track_left
+
+
+def test_commands_are_clipped_into_range_and_normalised():
+    wild = ControllerState(orientation=np.array([2.0, 0.0, 0.0, 0.0]), trigger=1.2, grip=-0.1,
+                           joystick=np.array([1.5, -2.0]))
+    command = TeleopCommand(header=_header(), **command_fields(DeviceState(left=wild), "test"))
+    assert command.left.trigger == 1.0 and command.left.grip == 0.0
+    assert np.allclose(command.left.joystick, [1.0, -1.0]) and np.allclose(command.left.pose.orientation, [1, 0, 0, 0])
+
+
+def _header():
+    from tests.test_codec import header
+
+    return header()
+
+
+def start_teleop(manifest, stdin=None) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), "teleop"], cwd=ROOT,
+                            stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.mark.integration
+def test_keyboard_teleop_service_publishes_commands(tmp_path, router):
+    manifest = write_manifest(tmp_path / "teleop.yaml", router,
+                              [{"name": "teleop", "kind": "teleop", "params": {"device": "keyboard"}}])
+    master, slave = pty.openpty()
+    with client(router, "robot") as bus:
+        commands = bus.subscriber(TOPICS.teleop_command, TeleopCommand)
+        teleop = start_teleop(manifest, stdin=slave)
+        os.close(slave)
+        try:
+            wait_for(lambda: commands.latest(), 30, what="the first command")
+            os.write(master, b"2ddd")  # engage the right arm, 3 cm to the right
+            wait_for(lambda: commands.latest().message.right.trigger == 1.0
+                     and np.allclose(commands.latest().message.right.pose.position, [0, -0.03, 0]), 10,
+                     what="the engaged, moved right controller")
+            assert commands.latest().message.device == "keyboard"
+        finally:
+            teleop.terminate()
+            teleop.communicate(timeout=20)
+            os.close(master)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(120)
+def test_headset_page_to_bus(tmp_path, router):
+    if not CHROMIUM.exists():
+        pytest.skip("needs Debian's chromium at /usr/bin/chromium: apt-get install chromium")
+    from playwright.sync_api import sync_playwright
+
+    port = free_port()
+    manifest = write_manifest(tmp_path / "teleop.yaml", router, [{"name": "teleop", "kind": "teleop", "params": {
+        "device": "webxr", "webxr_host": "127.0.0.1", "webxr_port": port, "certificate_dir": str(tmp_path / "certs")}}])
+    with client(router, "robot") as bus:
+        commands = bus.subscriber(TOPICS.teleop_command, TeleopCommand)
+        teleop = start_teleop(manifest)
+        try:
+            with sync_playwright() as pw:
+                browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
+                try:
+                    page = browser.new_context(ignore_https_errors=True).new_page()
+                    deadline = time.monotonic() + 30
+                    while True:  # the service is still starting: its page appears when it is up
+                        try:
+                            page.goto(f"https://127.0.0.1:{port}/")
+                            break
+                        except Exception:
+                            if time.monotonic() > deadline:
+                                raise
+                            time.sleep(0.5)
+                    page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=10_000)
+                    assert commands.latest() is None  # nothing is sent before the headset sends
+                    page.evaluate(FRAME_LOOP, {"left": LEFT, "right": RIGHT})
+                    wait_for(lambda: commands.latest(), 10, what="a command from the page")
+                finally:
+                    browser.close()
+            command = commands.latest().message
+            assert command.device == "webxr" and command.left.trigger == pytest.approx(0.9)
+            assert np.allclose(command.left.joystick, [0.25, 0.8]) and command.buttons.head_track_left
+            time.sleep(1.0)  # the browser is gone: the service stops publishing (the robot's watchdog holds)
+            last = commands.latest().message.header.seq
+            time.sleep(0.5)
+            assert commands.latest().message.header.seq == last
+        finally:
+            teleop.terminate()
+            out, _ = teleop.communicate(timeout=20)
+    assert "device.disconnected" in out

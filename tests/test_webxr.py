@@ -1,0 +1,233 @@
+"""The WebXR headset: message model and button mapping, the server over a real websocket, and the real
+path headless Chromium page → wss → server → WebXRDevice.poll(), including the page reconnecting."""
+
+from __future__ import annotations
+
+import json
+import math
+import ssl
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pytest
+from cryptography import x509
+
+from teleop_service.devices.webxr import WebXRDevice, fresh_state
+from teleop_service.webxr.certs import make_certificate
+from teleop_service.webxr.protocol import parse_state, to_device_state
+from teleop_service.webxr.server import Snapshot, WebXRServer
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--ignore-certificate-errors", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def controller(**over) -> dict:
+    base = dict(connected=True, position=[0.1, 1.2, -0.3], orientation=[1.0, 0.0, 0.0, 0.0], trigger=0.0,
+                grip=0.0, joystick=[0.0, 0.0], joystick_pressed=False, primary=False, secondary=False)
+    return {**base, **over}
+
+
+def message(left: dict | None = None, right: dict | None = None, **over) -> dict:
+    return {"type": "state", "seq": 0, "t": 1.5, "left": left or controller(), "right": right or controller(),
+            **over}
+
+
+@pytest.fixture(scope="module")
+def cert(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return make_certificate(tmp_path_factory.mktemp("certs"), ["192.168.1.20", "workstation.lan"])
+
+
+def wait_for(condition: Callable[[], object], timeout: float = 5.0, what: str = "condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+# --- message model and mapping (no network) ---------------------------------------------------------
+
+
+def test_valid_message_parses() -> None:
+    msg = parse_state(json.dumps(message(left=controller(trigger=1, joystick=[-1, 0.5]))))
+    assert msg.left.trigger == 1.0 and msg.left.joystick == (-1.0, 0.5)
+    assert msg.right.orientation == (1.0, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("bad", [
+    message(left=controller(trigger="1")),            # no string for a number
+    message(left=controller(connected=1)),            # no int for a bool
+    message(left=controller(trigger=1.5)),            # out of 0..1
+    message(left=controller(joystick=[0, -1.01])),    # out of -1..1
+    message(left=controller(joystick=[0, 0, 0])),     # wrong length
+    message(left=controller(orientation=[1, 1, 0, 0])),  # not a unit quaternion
+    message(left=controller(position=[0, 0, 1e6])),   # not a hand
+    message(left=controller(extra=True)),             # unknown key: page and server disagree
+    message(seq=-1),
+    message(type="hello"),
+    {k: v for k, v in message().items() if k != "right"},
+])
+def test_invalid_messages_are_rejected(bad: dict) -> None:
+    with pytest.raises(ValueError):
+        parse_state(json.dumps(bad))
+
+
+def test_nan_is_rejected() -> None:
+    with pytest.raises(ValueError):
+        parse_state(json.dumps(message()).replace("1.2", "NaN"))
+
+
+@pytest.mark.parametrize("x, y, a, b, expected", [
+    (False, False, False, False, set()),
+    (True, False, False, False, {"head_track_left"}),
+    (False, False, True, False, {"head_track_right"}),
+    (False, True, False, False, {"head_track_off"}),
+    (False, False, False, True, {"head_track_off"}),
+    (False, True, False, True, {"takeover"}),  # Y and B together: takeover, not head off
+])
+def test_button_mapping(x: bool, y: bool, a: bool, b: bool, expected: set[str]) -> None:
+    msg = parse_state(json.dumps(message(left=controller(primary=x, secondary=y),
+                                         right=controller(primary=a, secondary=b))))
+    state = to_device_state(msg)
+    flags = {n for n in ("head_track_left", "head_track_right", "head_track_off", "takeover") if getattr(state, n)}
+    assert flags == expected
+
+
+def test_controller_fields_carry_over() -> None:
+    msg = parse_state(json.dumps(message(right=controller(connected=False, grip=0.25, joystick=[0.5, -0.5],
+                                                          joystick_pressed=True))))
+    right = to_device_state(msg).right
+    assert not right.connected and right.grip == 0.25 and right.joystick_pressed
+    np.testing.assert_allclose(right.joystick, [0.5, -0.5])
+    np.testing.assert_allclose(right.position, [0.1, 1.2, -0.3])
+
+
+def test_fresh_state_needs_a_client_and_a_recent_message() -> None:
+    msg = parse_state(json.dumps(message()))
+    assert fresh_state(Snapshot(msg, 10.0, clients=1, received=1, rejected=0), now=10.4) is not None
+    assert fresh_state(Snapshot(msg, 10.0, clients=1, received=1, rejected=0), now=10.6) is None
+    assert fresh_state(Snapshot(msg, 10.0, clients=0, received=1, rejected=0), now=10.1) is None
+    assert fresh_state(Snapshot(None, float("-inf"), clients=1, received=0, rejected=0), now=10.1) is None
+
+
+def test_certificate_names_and_key_mode(cert: tuple[Path, Path]) -> None:
+    cert_path, key_path = cert
+    parsed = x509.load_pem_x509_certificate(cert_path.read_bytes())
+    san = parsed.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert set(san.get_values_for_type(x509.DNSName)) == {"localhost", "workstation.lan"}
+    assert {str(a) for a in san.get_values_for_type(x509.IPAddress)} == {"127.0.0.1", "192.168.1.20"}
+    assert key_path.stat().st_mode & 0o777 == 0o600
+
+
+# --- the server over a real websocket (no browser) ------------------------------------------------
+
+
+def test_server_serves_page_and_survives_bad_messages(cert: tuple[Path, Path]) -> None:
+    import urllib.request
+
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    cert_path, key_path = cert
+    tls = ssl.create_default_context(cafile=str(cert_path))  # verifies the SAN for 127.0.0.1 too
+    device = WebXRDevice(cert_path, key_path, host="127.0.0.1", port=0)
+    try:
+        base = device.url.replace("localhost", "127.0.0.1")
+        assert b"chorusTest" in urllib.request.urlopen(base + "app.js", context=tls).read()
+        url = f"wss://127.0.0.1:{device.server.port}/ws"
+        with pytest.raises(InvalidStatus):  # another site's page may not drive the robot
+            connect(url, ssl=tls, origin="https://evil.example").close()
+        with connect(url, ssl=tls) as ws:
+            assert device.poll() is None  # connected, nothing received yet
+            ws.send("{not json")
+            assert json.loads(ws.recv())["type"] == "error"
+            ws.send(json.dumps(message(left=controller(trigger=2.0))))
+            assert "left.trigger" in json.loads(ws.recv())["reason"]
+            ws.send(json.dumps(message(seq=7, left=controller(primary=True))))
+            assert json.loads(ws.recv()) == {"type": "ack", "seq": 7, "t": 1.5}
+            state = device.poll()
+            assert state is not None and state.head_track_left
+            snap = device.server.snapshot()
+            assert (snap.received, snap.rejected, snap.clients) == (1, 2, 1)
+            time.sleep(0.6)
+            assert device.poll() is None  # stale: the robot holds
+        wait_for(lambda: device.server.snapshot().clients == 0, what="disconnect")
+    finally:
+        device.close()
+
+
+# --- the real path: headless Chromium → page → wss → server → Device.poll ---------------------------
+
+# What the XR frame callback would pass: XRRigidTransform-like poses (quaternion x, y, z, w) and Gamepad-like
+# buttons/axes in the xr-standard layout.
+_S = math.sqrt(0.5)
+LEFT = {"position": {"x": 0.2, "y": 1.1, "z": -0.4}, "orientation": {"x": 0.0, "y": _S, "z": 0.0, "w": _S},
+        "buttons": [{"value": 0.9, "pressed": True}, {"value": 0.3, "pressed": False}, {"value": 0, "pressed": False},
+                    {"value": 1, "pressed": True}, {"value": 1, "pressed": True}, {"value": 0, "pressed": False}],
+        "axes": [0, 0, 0.25, -0.8]}  # stick pushed up (forward): WebXR axis 3 is negative
+RIGHT = {"position": {"x": -0.2, "y": 1.0, "z": -0.5}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+         "buttons": [{"value": 0, "pressed": False}, {"value": 1.0, "pressed": True}, {"value": 0, "pressed": False},
+                     {"value": 0, "pressed": False}, {"value": 0, "pressed": False}, {"value": 1, "pressed": True}],
+         "axes": [0, 0, -0.5, 0.5]}
+
+# Emulates the XR frame loop: sends window.chorusSnapshot every 15 ms through the page's own hook.
+FRAME_LOOP = "s => { window.chorusSnapshot = s; setInterval(() => chorusTest.sendControllers(window.chorusSnapshot), 15); }"
+
+
+@pytest.mark.timeout(60)
+def test_browser_to_device_and_reconnect(cert: tuple[Path, Path]) -> None:
+    if not CHROMIUM.exists():
+        pytest.skip("needs Debian's chromium at /usr/bin/chromium: apt-get install chromium")
+    playwright_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright (a pinned dependency)")
+
+    cert_path, key_path = cert
+    device = WebXRDevice(cert_path, key_path, host="127.0.0.1", port=0)
+    port = device.server.port
+    try:
+        with playwright_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
+            try:
+                page = browser.new_context(ignore_https_errors=True).new_page()
+                errors: list[str] = []
+                page.on("pageerror", lambda err: errors.append(str(err)))
+                page.goto(f"https://127.0.0.1:{port}/")
+                page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=10_000)
+                page.evaluate(FRAME_LOOP, {"left": LEFT, "right": RIGHT})
+
+                state = wait_for(device.poll, what="the first state from the page")
+                np.testing.assert_allclose(state.left.position, [0.2, 1.1, -0.4])
+                np.testing.assert_allclose(state.left.orientation, [_S, 0.0, _S, 0.0])  # reordered to w, x, y, z
+                np.testing.assert_allclose(state.right.orientation, [1.0, 0.0, 0.0, 0.0])
+                assert state.left.trigger == pytest.approx(0.9) and state.left.grip == pytest.approx(0.3)
+                np.testing.assert_allclose(state.left.joystick, [0.25, 0.8])  # y forward positive
+                np.testing.assert_allclose(state.right.joystick, [-0.5, -0.5])
+                assert state.left.joystick_pressed and not state.right.joystick_pressed
+                assert state.right.grip == 1.0 and state.right.trigger == 0.0
+                assert state.head_track_left and state.head_track_off  # left X; right B alone
+                assert not state.head_track_right and not state.takeover
+                page.wait_for_function("() => /^connected · ack \\d+ ms/.test(chorusTest.status())", timeout=5_000)
+
+                # Kill the websocket: the page must notice and come back by itself to the same port.
+                device.server.stop()
+                assert device.poll() is None
+                page.wait_for_function("() => chorusTest.status().startsWith('reconnecting')", timeout=5_000)
+                device.server.start()  # same object, same port
+                assert device.server.port == port
+                left_y = dict(LEFT, buttons=[*LEFT["buttons"][:4], {"value": 0, "pressed": False},
+                                             {"value": 1, "pressed": True}])
+                page.evaluate("s => { window.chorusSnapshot = s; }", {"left": left_y, "right": None})
+                state = wait_for(lambda: (s := device.poll()) is not None and not s.right.connected and s,
+                                 timeout=10.0, what="states after the reconnect")
+                assert state.head_track_off and not state.head_track_left and not state.takeover
+                assert state.left.connected and state.left.trigger == pytest.approx(0.9)
+                page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=5_000)
+                assert errors == []
+            finally:
+                browser.close()
+    finally:
+        device.close()
