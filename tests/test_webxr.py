@@ -17,7 +17,7 @@ from cryptography import x509
 from teleop_service.devices.webxr import WebXRDevice, fresh_state
 from teleop_service.webxr.certs import make_certificate
 from teleop_service.webxr.protocol import parse_state, to_device_state
-from teleop_service.webxr.server import Snapshot, WebXRServer
+from teleop_service.webxr.server import Snapshot
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--ignore-certificate-errors", "--disable-background-networking",
