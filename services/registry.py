@@ -11,6 +11,7 @@ SERVICE_KINDS: dict[str, str] = {
     "teleop": "teleop_service.service:TeleopService",
     "signal_generator": "services.builtin.signal_generator:SignalGenerator",
     "joint_exerciser": "services.builtin.joint_exerciser:JointExerciser",
+    "locomotion": "locomotion_service.service:LocomotionService",
     "stream_monitor": "services.builtin.stream_monitor:StreamMonitor",
     "recorder": "services.recording.service:RecorderService",
     "episode_recorder": "services.recording.service:EpisodeRecorderService",

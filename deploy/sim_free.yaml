@@ -1,0 +1,27 @@
+# Loco-manipulation on one machine, in simulation: the free-standing robot in the whiteboard-wiping
+# scene, its legs driven by the locomotion service (the stand controller until a trained policy is
+# given in params.policy), its upper body by the whole-body controller.
+robot: sim0
+timing: {mode: realtime, control_hz: 100}
+hosts:
+  local:
+    zenoh:
+      listen: [tcp/127.0.0.1:7447]
+services:
+  - name: sim
+    kind: sim
+    host: local
+    rates: {loop: 100, physics: 500, state: 100, camera: 20}
+    params: {task: wiping, seed: 0}
+  - name: locomotion
+    kind: locomotion
+    host: local
+    rates: {loop: 100}
+  - name: wbc
+    kind: wbc
+    host: local
+    params: {source: teleop, variant: free, device_frame: webxr}
+  - name: state_monitor
+    kind: stream_monitor
+    host: local
+    params: {topic: state}
