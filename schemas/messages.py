@@ -236,6 +236,16 @@ class ResetRequest(Message):
     out_of_distribution: bool | None = Field(default=None, description="None keeps the configured setting")
 
 
+class SceneState(Message):
+    """Simulation only: the world poses of the task's objects (and fixed landmarks such as rack slots),
+    for scripted operators and evaluation. Never an input of a policy meant for the real robot."""
+
+    simulation_only: Literal[True] = True
+    task: str = Identifier
+    episode: int = Field(ge=0)
+    objects: dict[str, Pose]
+
+
 class SwitchSource(Message):
     """Ask the whole-body controller to take its commands from ``source``: 'teleop' or
     'policy:NAME@VERSION'. The reply is a SourceState."""
@@ -258,5 +268,5 @@ class Heartbeat(Message):
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.type_name(): cls
     for cls in (RobotState, CameraFrame, TeleopCommand, PolicyCommand, UpperBodyTargets, BaseVelocity,
-                LegTargets, TaskEvent, Clock, TickDone, ResetRequest, SwitchSource, SourceState, Heartbeat)
+                LegTargets, TaskEvent, Clock, TickDone, ResetRequest, SceneState, SwitchSource, SourceState, Heartbeat)
 }

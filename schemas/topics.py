@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import zenoh
 
 from schemas.messages import (BaseVelocity, CameraFrame, Clock, Heartbeat, LegTargets, Message, PolicyCommand,
-                              RobotState, TaskEvent, TeleopCommand, TickDone, UpperBodyTargets)
+                              RobotState, SceneState, TaskEvent, TeleopCommand, TickDone, UpperBodyTargets)
 
 ROOT = "chorus"
 SERVICES = f"{ROOT}/services"
@@ -23,6 +23,7 @@ _TOPIC_TYPES: tuple[tuple[str, type[Message]], ...] = (
     ("cmd/legs", LegTargets),
     ("task/events", TaskEvent),
     ("clock", Clock),
+    ("sim/scene", SceneState),
     ("clock/done/*", TickDone),
     ("heartbeat/*", Heartbeat),
 )
@@ -86,6 +87,11 @@ class Topics:
 
     def clock_done(self, service: str) -> str:
         return f"{self.prefix}/clock/done/{check_chunk(service, 'service')}"
+
+    @property
+    def sim_scene(self) -> str:
+        """Simulation only: poses of the task's objects (SceneState)."""
+        return f"{self.prefix}/sim/scene"
 
     @property
     def sim_reset(self) -> str:

@@ -15,7 +15,7 @@ import sim_service  # noqa: F401  (sets MUJOCO_GL before MuJoCo is imported)
 from robots import DEFAULT_SPEC_PATH
 from schemas.codec import DecodeError
 from schemas.messages import (BaseGroundTruth, BaseVelocity, CameraFrame, Imu, Intrinsics, LegTargets, Pose,
-                              ResetRequest, RobotState, TaskEvent, UpperBodyTargets)
+                              ResetRequest, RobotState, SceneState, TaskEvent, UpperBodyTargets)
 from services.lockstep import ClockLeader
 from services.logs import log_event
 from services.rate_loop import Tick
@@ -36,7 +36,8 @@ class SimParams(BaseModel):
     kinematic_base: bool = Field(default=False, description="the base follows cmd/base_velocity exactly")
     cameras: list[str] | None = Field(default=None, description="spec camera names; default all")
     camera_resolution: tuple[int, int] | None = Field(default=None, description="(width, height) for every camera")
-    ground_truth: bool = Field(default=True, description="publish the base's world pose (simulation only)")
+    ground_truth: bool = Field(default=True, description="publish the base's and the task objects' world poses "
+                                                          "(simulation only: RobotState.ground_truth, sim/scene)")
 
     @model_validator(mode="after")
     def _variant_fits_task(self) -> SimParams:
@@ -77,6 +78,7 @@ class SimService(Service):
         self.state_pub = bus.publisher(topics.state, RobotState)
         self.camera_pubs = {c.name: bus.publisher(topics.camera(c.name), CameraFrame) for c in self.cameras}
         self.event_pub = bus.publisher(topics.task_events, TaskEvent)
+        self.scene_pub = bus.publisher(topics.sim_scene, SceneState) if params.ground_truth and task else None
         self.upper_sub = bus.subscriber(topics.cmd_upper, UpperBodyTargets, spec=self.spec)
         self.legs_sub = bus.subscriber(topics.cmd_legs, LegTargets, spec=self.spec)
         self.base_sub = bus.subscriber(topics.cmd_base_velocity, BaseVelocity)
@@ -134,6 +136,9 @@ class SimService(Service):
         tick = self.tick_index
         if tick % self.state_every == 0:
             self._publish_state()
+            if self.scene_pub is not None:
+                self.scene_pub.publish(task=self.task_name, episode=self.episode, objects={
+                    name: Pose(position=p, orientation=q) for name, (p, q) in self.sim.scene_poses().items()})
         for camera in self.cameras:
             if tick % self.camera_every == self.camera_phase[camera.name]:
                 self._publish_camera(camera)

@@ -219,6 +219,17 @@ class Simulation:
             raise ValueError(f"no camera {view!r}; cameras are overview, {', '.join(self.camera_names)}")
         return renderer.render()
 
+    def scene_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """World (position, orientation w x y z) of the task's scene bodies and sites."""
+        if self.task is None:
+            return {}
+        poses = {name: (self.data.xpos[self.model.body(name).id].copy(), self.data.xquat[self.model.body(name).id].copy())
+                 for name in self.task.scene_bodies}
+        for name in self.task.scene_sites:
+            site = self.model.site(name).id
+            poses[name] = (self.data.site_xpos[site].copy(), _quat_from_matrix(self.data.site_xmat[site].reshape(3, 3)))
+        return poses
+
     def render(self, camera: str, width: int, height: int, depth: bool = False) -> RenderedImage:
         renderer = self._renderer(width, height, depth)
         renderer.update_scene(self.data, camera=camera)

@@ -8,7 +8,7 @@ from robots import default_spec
 from schemas.codec import DecodeError, decode, encode, encoding_of, type_name_from_encoding
 from schemas.messages import (MESSAGE_TYPES, SCHEMA_VERSION, BaseCommand, BaseGroundTruth, BaseVelocity, CameraFrame,
                               Clock, ControllerInput, Header, Heartbeat, Imu, Intrinsics, LegTargets, PolicyCommand,
-                              Pose, ResetRequest, RobotState, SourceState, SwitchSource, TaskEvent, TeleopButtons, TeleopCommand,
+                              Pose, ResetRequest, RobotState, SceneState, SourceState, SwitchSource, TaskEvent, TeleopButtons, TeleopCommand,
                               TickDone,
                               UpperBodyTargets)
 
@@ -62,6 +62,7 @@ def one_of_each() -> list:
         TickDone(header=header(), service="wbc", tick=10),
         ResetRequest(header=header(), seed=7),
         SwitchSource(header=header(), source="policy:choice@v2"),
+        SceneState(header=header(), task="dishwasher", episode=2, objects={"plate": pose()}),
         SourceState(header=header(), active="teleop", previous="policy:bc@1", switched=True),
         Heartbeat(header=header(), value=0.5),
     ]
@@ -70,13 +71,20 @@ def one_of_each() -> list:
 def assert_same(a, b) -> None:
     assert type(a) is type(b)
     for name in type(a).model_fields:
-        x, y = getattr(a, name), getattr(b, name)
-        if isinstance(x, np.ndarray):
-            assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y)
-        elif hasattr(type(x), "model_fields"):
-            assert_same(x, y)
-        else:
-            assert x == y
+        assert_values_same(getattr(a, name), getattr(b, name))
+
+
+def assert_values_same(x, y) -> None:
+    if isinstance(x, np.ndarray):
+        assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y)
+    elif hasattr(type(x), "model_fields"):
+        assert_same(x, y)
+    elif isinstance(x, dict):
+        assert x.keys() == y.keys()
+        for key in x:
+            assert_values_same(x[key], y[key])
+    else:
+        assert x == y
 
 
 @pytest.mark.parametrize("message", one_of_each(), ids=lambda m: type(m).__name__)

@@ -177,3 +177,14 @@ def test_lockstep_is_deterministic_bit_for_bit(tmp_path, router):
     assert np.array_equal(first, second)
     other = lockstep_run(tmp_path, router, amplitude=0.3, ticks=150)
     assert not np.array_equal(first, other)  # the follower's targets really drive the trajectory
+
+
+def test_scene_ground_truth_names_the_task_objects_and_landmarks():
+    from sim_service.tasks import TASKS
+
+    sim = Simulation(SPEC, DEFAULT_SPEC_PATH, "shelf", TASKS["dishwasher"](SPEC))
+    poses = sim.scene_poses()
+    assert set(poses) == {"plate", "table_edge", "rack_center", "rack_slot_0", "rack_slot_1", "rack_slot_2", "rack_slot_3"}
+    plate_position, plate_orientation = poses["plate"]
+    assert plate_position[0] > poses["table_edge"][0][0] and np.isclose(np.linalg.norm(plate_orientation), 1.0)
+    sim.close()

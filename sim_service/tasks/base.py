@@ -26,6 +26,9 @@ class Task:
     name: ClassVar[str]
     variant: ClassVar[str]  # robot variant the task needs: "shelf" (fixed base) or "free"
     stages: ClassVar[tuple[str, ...]]
+    # Bodies and sites whose world poses the simulator publishes as ground truth (SceneState).
+    scene_bodies: ClassVar[tuple[str, ...]] = ()
+    scene_sites: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, spec: RobotSpec, out_of_distribution: bool = False) -> None:
         self.spec = spec

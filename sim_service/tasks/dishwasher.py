@@ -84,6 +84,9 @@ class DishwasherTask(Task):
     variant: ClassVar[str] = "shelf"
     stages: ClassVar[tuple[str, ...]] = ("pickup", "handover", "insertion")
 
+    scene_bodies = ("plate",)
+    scene_sites = ("table_edge", "rack_center", *(f"rack_slot_{i}" for i in range(len(DIVIDER_Y) - 1)))
+
     def __init__(self, spec: RobotSpec, out_of_distribution: bool = False, ood_kind: str | None = None) -> None:
         """``out_of_distribution`` gives, per episode, a green plate or a plate position just outside
         the training range; ``ood_kind`` ("colour" or "position") fixes which, else it is drawn."""
@@ -126,6 +129,12 @@ class DishwasherTask(Task):
         for i, sx in enumerate((-1, 1)):
             su.add_box(rack, f"rack_end_{i}", [sx * (RACK_HALF_LENGTH + 0.01), 0, 0.03], [0.004, 0.11, 0.03], steel)
         rack.add_site(name="rack_center", pos=[0, 0, DIVIDER_HALF[2]], size=[0.01, 0.01, 0.01], group=4)
+        # The middle of each slot, for scripted operators (published as ground truth, never detected on).
+        for i, (y0, y1) in enumerate(zip(DIVIDER_Y, DIVIDER_Y[1:])):
+            rack.add_site(name=f"rack_slot_{i}", pos=[0, (y0 + y1) / 2, DIVIDER_HALF[2]], size=[0.01, 0.01, 0.01],
+                          group=4)
+        scene.worldbody.add_site(name="table_edge", pos=[TABLE_EDGE_X, 0, TABLE_TOP_Z], size=[0.01, 0.01, 0.01],
+                                 group=4)
 
         su.add_third_person_camera(scene, pos=[1.9, -1.5, 1.75], target=[0.35, -0.2, 0.85])
 

@@ -84,6 +84,9 @@ class WipingTask(Task):
     variant: ClassVar[str] = "free"
     stages: ClassVar[tuple[str, ...]] = ("move_head", "pickup", "walk", "wiping")
 
+    scene_bodies = ("eraser",)
+    scene_sites = ("standing_spot",)
+
     def __init__(self, spec: RobotSpec, out_of_distribution: bool = False) -> None:
         """``out_of_distribution`` puts the eraser just past its training range along the stand."""
         super().__init__(spec, out_of_distribution)
