@@ -21,6 +21,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/chorus bench bus
+	$(BIN)/chorus bench sim
+	$(BIN)/chorus bench wbc
+	$(BIN)/chorus bench recorder
+	$(BIN)/chorus bench dataset
 
 clean:
 	rm -rf $(VENV) build *.egg-info
