@@ -1,0 +1,64 @@
+"""What an operator knows about the robot's hand: where the pinch between index and thumb sits in the
+hand frame (the frame the whole-body controller moves), and how grip and joystick values make the
+plate pinch. Computed once from the robot's MJCF at its default pose; no simulator state is read."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from robots import variant_path
+from schemas.robot_spec import RobotSpec
+from sim_service.tasks.scene_utils import apply_default_pose
+
+# Finger joint values of a rim pinch (index and middle curled, thumb opposed): index tips ~1 cm from
+# the thumb. As device values: fingers = grip * 1.65, thumb yaw = -2.09 * stick x, thumb pitch = stick y.
+PINCH_GRIP = 0.9 / 1.65
+SQUEEZE_GRIP = 1.3 / 1.65
+THUMB_OPPOSED_X = 1.818 / 2.09
+THUMB_SQUEEZE_Y = 0.8
+
+
+@dataclass(frozen=True)
+class Pinch:
+    offset: np.ndarray  # the pinch point in the hand (end-effector site) frame
+    hand_R_pinch: np.ndarray  # pinch frame (out of the hand, normal x out, index->thumb normal) in the hand frame
+
+    def hand_pose_for(self, pinch_position: np.ndarray, pinch_R: np.ndarray) -> np.ndarray:
+        """base_T_hand that puts the pinch point at ``pinch_position`` with the pinch frame ``pinch_R``."""
+        hand_R = pinch_R @ self.hand_R_pinch.T
+        pose = np.eye(4)
+        pose[:3, :3] = hand_R
+        pose[:3, 3] = pinch_position - hand_R @ self.offset
+        return pose
+
+    def pinch_point(self, base_T_hand: np.ndarray) -> np.ndarray:
+        return base_T_hand[:3, 3] + base_T_hand[:3, :3] @ self.offset
+
+
+def pinch_geometry(spec: RobotSpec, spec_path: Path, variant: str = "shelf") -> dict[str, Pinch]:
+    model = mujoco.MjModel.from_xml_path(str(variant_path(spec_path, spec, variant)))
+    data = mujoco.MjData(model)
+    apply_default_pose(model, data, spec)
+    out = {}
+    for side in ("left", "right"):
+        for joint, value in (("index", 0.9), ("middle", 0.9), ("thumb_yaw", -1.818), ("thumb_pitch", 0.4)):
+            data.qpos[model.jnt_qposadr[model.joint(f"{side}_{joint}").id]] = value
+        mujoco.mj_kinematics(model, data)
+        fromto = np.zeros(6)
+        mujoco.mj_geomDistance(model, data, model.geom(f"{side}_index_tip").id, model.geom(f"{side}_thumb_tip").id,
+                               0.2, fromto)
+        normal = fromto[3:] - fromto[:3]
+        normal /= np.linalg.norm(normal)
+        middle = (fromto[:3] + fromto[3:]) / 2
+        away = middle - data.xpos[model.body(f"{side}_hand").id]
+        away -= normal * (away @ normal)
+        away /= np.linalg.norm(away)
+        site = model.site(f"{side}_hand_ee").id
+        R_site = data.site_xmat[site].reshape(3, 3)
+        out[side] = Pinch(offset=R_site.T @ (middle - data.site_xpos[site]),
+                          hand_R_pinch=R_site.T @ np.stack([away, np.cross(normal, away), normal], axis=1))
+    return out
