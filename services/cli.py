@@ -206,6 +206,40 @@ def info(
         console.print_json(json.dumps(out))
 
 
+@app.command()
+def swap(
+    source: Annotated[str, typer.Argument(help="teleop, or policy:NAME@VERSION")],
+    service: Annotated[str, typer.Option(help="the whole-body controller: NAME or HOST/NAME")] = "wbc",
+    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False, timeout: float = 2.0,
+) -> None:
+    """Switch the robot's command source at run time; the controller blends from the current targets."""
+    from pydantic import ValidationError
+
+    from schemas.messages import SCHEMA_VERSION, Header, SourceState, SwitchSource
+
+    try:
+        request = SwitchSource(header=Header(seq=0, stamp_ns=time.time_ns(), producer="chorus-cli",
+                                                      schema_version=SCHEMA_VERSION),
+                               source=source)
+    except ValidationError:
+        fail(f"source {source!r} is neither 'teleop' nor 'policy:NAME@VERSION'")
+    host, _, name = service.rpartition("/")
+    with tool_bus(connect) as bus:
+        try:
+            replies = bus.request(service_query(host or "*", name, "source"), request, timeout)
+        except RuntimeError as error:
+            fail(str(error))
+    states = [m for _, m in replies if isinstance(m, SourceState)]
+    if not states:
+        fail(f"no controller {service!r} answered through {connect} (see `chorus list`)", code=1)
+    state = states[0]
+    if json_output:
+        print(json.dumps(state.model_dump(mode="json", exclude={"header"})))
+    else:
+        verb = "switched" if state.switched else "already on"
+        console.print(f"{service}: {verb} {state.active} (was {state.previous})", highlight=False)
+
+
 # -- chorus echo / hz ----------------------------------------------------------------------------------------
 
 def _subscribe_raw(bus: Bus, key: str, depth: int = 10_000) -> queue.Queue:

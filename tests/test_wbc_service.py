@@ -1,5 +1,6 @@
 """The whole-body controller as a process over Zenoh, driving the simulator."""
 
+import json
 import subprocess
 import sys
 import time
@@ -11,7 +12,7 @@ from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from schemas.messages import (PolicyCommand, RobotState, SourceState, SwitchSource, TeleopButtons, TeleopCommand,
                               UpperBodyTargets)
 from schemas.topics import Topics
-from tests.conftest import ROOT, client, wait_for, write_manifest
+from tests.conftest import ROOT, chorus, client, wait_for, write_manifest
 from tests.test_codec import header
 from tests.test_wbc_logic import controller_input
 from wbc_service.head import look_at
@@ -100,3 +101,15 @@ def test_switching_to_a_policy_by_query_and_rejecting_its_bad_targets(stack):
         assert steps < 0.05  # blended and rate-limited: no jump
         [(_, stats)] = bus.query("chorus/services/local/wbc/stats")
         assert stats.rejected[TOPICS.policy_command("bc", "1")] == {"out_of_range": 1}
+
+
+def test_chorus_swap_switches_the_controller_and_refuses_nonsense(stack):
+    with client(stack, "operator") as bus:
+        wait_for(lambda: bus.query("chorus/services/local/wbc/stats"), 60, what="the controller")
+    result = chorus("swap", "policy:choice@v2", "--connect", stack, "--json")
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout) == {"active": "policy:choice@v2", "previous": "teleop", "switched": True}
+    again = chorus("swap", "policy:choice@v2", "--connect", stack)
+    assert again.returncode == 0 and "already on policy:choice@v2" in again.stdout
+    bad = chorus("swap", "autopilot", "--connect", stack)
+    assert bad.returncode == 2 and "neither 'teleop' nor 'policy:NAME@VERSION'" in bad.stderr
