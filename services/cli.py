@@ -386,12 +386,14 @@ def bench_bus(
 
 def _register_subcommands() -> None:
     from sim_service.cli import register as register_sim
+    from locomotion_service.cli import register as register_locomotion
     from teleop_service.cli import register as register_teleop
     from wbc_service.cli import register as register_wbc
 
     register_sim(app, bench_app)
     register_wbc(bench_app)
     register_teleop(app)
+    register_locomotion(app)
 
 
 _register_subcommands()

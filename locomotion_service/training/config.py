@@ -1,0 +1,121 @@
+"""Training settings: one dataclass tree, stored as JSON in every run directory and checkpoint."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from pathlib import Path
+
+
+@dataclass
+class EnvConfig:
+    num_envs: int = 128
+    physics_dt: float = 0.005  # s; the policy runs at 100 Hz, so 2 substeps
+    control_dt: float = 0.01
+    gait_period_s: float = 0.64  # must equal the service's (LocomotionParams.gait_period_s)
+    episode_s: float = 20.0  # time-out (bootstrapped, not a failure)
+    command_resample_s: float = 4.0
+    stand_probability: float = 0.1
+    vx_range: tuple[float, float] = (-0.5, 1.0)
+    vy_range: tuple[float, float] = (-0.3, 0.3)
+    yaw_range: tuple[float, float] = (-0.6, 0.6)
+    mass_scale_range: tuple[float, float] = (0.9, 1.1)  # every body of the robot, per episode
+    friction_range: tuple[float, float] = (0.5, 1.25)  # floor sliding friction, per episode
+    push_interval_s: tuple[float, float] = (3.0, 6.0)
+    push_force_n: float = 120.0  # largest horizontal force on the pelvis
+    push_duration_s: float = 0.1
+    init_joint_noise: float = 0.05  # rad, legs, at reset
+    fall_height_m: float = 0.6
+    fall_tilt_rad: float = 0.8
+    feet_only_contacts: bool = True
+    threads: int = 2  # physics threads (mj_step releases the GIL)
+
+
+@dataclass
+class RewardConfig:
+    tracking_sigma: float = 0.25  # (m/s)^2 and (rad/s)^2 of the exp kernels
+    lin_vel: float = 1.5
+    ang_vel: float = 0.8
+    upright: float = 0.5
+    upright_sigma: float = 0.05  # rad^2
+    gait: float = 0.6  # phase reference joint tracking
+    gait_sigma: float = 0.15  # rad^2 summed over the 12 leg joints
+    feet_phase: float = 0.3  # swing foot up, stance foot down
+    alive: float = 0.2
+    vertical_velocity: float = -0.5
+    roll_pitch_rate: float = -0.05
+    action_rate: float = -0.1
+    torque: float = -1e-6
+    joint_accel: float = -2.5e-8
+    termination: float = -5.0
+    # the gait prior: foot lift by the knee, the hip and ankle pitch share it so the sole stays level
+    swing_knee_rad: float = 0.6
+    swing_foot_height_m: float = 0.06  # a foot above this counts as swinging
+
+
+@dataclass
+class PPOConfig:
+    hidden: tuple[int, ...] = (256, 128)  # locomotion_service.policy.build_mlp
+    critic_hidden: tuple[int, ...] = (256, 128)
+    activation: str = "elu"
+    init_log_std: float = -1.2  # std 0.3 rad
+    horizon: int = 32  # steps per env per iteration
+    epochs: int = 4
+    minibatches: int = 4
+    gamma: float = 0.99
+    lam: float = 0.95
+    clip: float = 0.2
+    value_coef: float = 1.0
+    entropy_coef: float = 0.002
+    learning_rate: float = 3e-4
+    desired_kl: float = 0.01  # adaptive learning rate (0: fixed)
+    max_grad_norm: float = 1.0
+    obs_norm_eps: float = 1e-2  # added to the variance: std >= 0.1
+
+
+@dataclass
+class TrainConfig:
+    seed: int = 0
+    iterations: int = 1_000_000  # usually bounded by --minutes
+    checkpoint_every: int = 25
+    torch_threads: int = 1
+    env: EnvConfig = field(default_factory=EnvConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        return _build(cls, data)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "TrainConfig":
+        """JSON (or YAML) with any subset of the fields; unknown keys are an error."""
+        text = Path(path).read_text()
+        if str(path).endswith((".yaml", ".yml")):
+            import yaml
+
+            data = yaml.safe_load(text) or {}
+        else:
+            data = json.loads(text)
+        return cls.from_dict(data)
+
+
+def _build(cls, data: dict):
+    known = {f.name: f for f in fields(cls)}
+    unknown = set(data) - set(known)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} settings: {sorted(unknown)}")
+    kwargs = {}
+    defaults = cls()
+    for name, value in data.items():
+        current = getattr(defaults, name)
+        if is_dataclass(current):
+            kwargs[name] = _build(type(current), value)
+        elif isinstance(current, tuple):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = value
+    return cls(**kwargs)

@@ -1,0 +1,337 @@
+"""Batched environments: N copies of the free-standing default robot, one MjModel copy and one MjData
+each (the copies carry each episode's randomised masses and floor friction), stepped by a small
+thread pool (mj_step releases the GIL).
+
+The training model is the simulator's (Simulation._compensate_gravity: upper body PD + gravity
+feedforward, held at its default targets) with three changes: a 5 ms physics step (2 substeps per 10 ms
+policy step; stable with implicitfast, checked standing and falling), pyramidal friction cones with
+impratio 1, and, when feet_only_contacts, every robot geom except the soles removed from collision.
+
+Observations come from BatchedObservation, the vectorised twin of
+locomotion_service.observation.ObservationBuilder (tests prove they are equal element for element).
+"""
+
+from __future__ import annotations
+
+import copy
+from concurrent.futures import ThreadPoolExecutor
+
+import mujoco
+import numpy as np
+
+from locomotion_service.observation import (BACKWARD_SCALE, CLIP, CONSTANT, FORWARD_SCALE, FRAME_LAYOUT,
+                                            FRAME_SIZE, FRAMES, LATERAL_SCALE, NUM_LEG_JOINTS, VELOCITY_SCALE,
+                                            YAW_SCALE)
+from locomotion_service.training.config import EnvConfig, RewardConfig
+from locomotion_service.training.rewards import compute_rewards
+from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
+from sim_service.simulation import Simulation
+from sim_service.tasks.scene_utils import apply_default_pose
+
+STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+FOOT_CONTYPE = 8
+
+
+def roll_pitch_yaw_batch(q: np.ndarray) -> np.ndarray:
+    """(N, 3) of (N, 4) wxyz quaternions; the same arithmetic as locomotion_service.stand.roll_pitch_yaw."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=1)
+
+
+class BatchedObservation:
+    """ObservationBuilder over N environments: same frame, same history rule, same clock rule."""
+
+    def __init__(self, num: int, default_leg_positions: np.ndarray, gait_period_s: float = 0.64,
+                 dt: float = 0.01) -> None:
+        self.default = np.asarray(default_leg_positions, dtype=np.float64)
+        self.gait_period_s, self.dt, self.num = gait_period_s, dt, num
+        self.history = np.zeros((num, FRAMES, FRAME_SIZE), dtype=np.float32)
+        self.phase_time = np.zeros(num)
+        self.empty = np.ones(num, dtype=bool)
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        mask = np.ones(self.num, dtype=bool) if mask is None else mask
+        self.phase_time[mask] = 0.0
+        self.empty[mask] = True
+
+    @property
+    def phase(self) -> np.ndarray:
+        return 2 * np.pi * self.phase_time / self.gait_period_s
+
+    def step(self, joint_position, joint_velocity, imu_orientation, imu_angular_velocity, command,
+             previous_action, ids: np.ndarray | None = None) -> np.ndarray:
+        """command (N, 4): vx, vy, yaw rate, move (0/1). Returns (N, 1470) float32, oldest frame first.
+        With ``ids`` only those environments step (the inputs are then rows for ``ids``) and only their
+        rows are returned."""
+        if ids is None:
+            ids = np.arange(self.num)
+        command = np.asarray(command, dtype=np.float64)
+        vx, vy, yaw, moving = command[:, 0], command[:, 1], command[:, 2], command[:, 3] > 0.5
+        phase_time = self.phase_time[ids]
+        phase_time[~moving] = 0.0
+        m = np.where(moving, 1.0, 0.0)
+        frame = np.empty((len(ids), FRAME_SIZE), dtype=np.float64)
+        phase = 2 * np.pi * phase_time / self.gait_period_s
+        frame[:, FRAME_LAYOUT["phase"]] = np.stack([np.sin(phase), np.cos(phase)], axis=1)
+        frame[:, 2] = m * vx * np.where(vx >= 0, FORWARD_SCALE, BACKWARD_SCALE)
+        frame[:, 3] = -m * vy * LATERAL_SCALE
+        frame[:, 4] = -m * yaw * YAW_SCALE
+        frame[:, FRAME_LAYOUT["joint_position"]] = np.asarray(joint_position) - self.default
+        frame[:, FRAME_LAYOUT["joint_velocity"]] = np.asarray(joint_velocity) * VELOCITY_SCALE
+        frame[:, FRAME_LAYOUT["previous_action"]] = previous_action
+        frame[:, FRAME_LAYOUT["angular_velocity"]] = imu_angular_velocity
+        frame[:, FRAME_LAYOUT["roll_pitch_yaw"]] = roll_pitch_yaw_batch(np.asarray(imu_orientation, dtype=np.float64))
+        frame[:, FRAME_LAYOUT["constant"].start] = CONSTANT
+        frame[:, FRAME_LAYOUT["stand"].start] = 1.0 - m
+        frame = np.clip(frame, -CLIP, CLIP).astype(np.float32)
+        history = self.history[ids]
+        history[:, :-1] = history[:, 1:].copy()
+        history[:, -1] = frame
+        empty = self.empty[ids]
+        history[empty] = frame[empty][:, None, :]
+        self.history[ids] = history
+        self.empty[ids] = False
+        phase_time[moving] = (phase_time[moving] + self.dt) % self.gait_period_s
+        self.phase_time[ids] = phase_time
+        return history.reshape(len(ids), -1)
+
+
+def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
+    spec = spec or default_spec()
+    robot = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, spec, "free")))
+    Simulation._compensate_gravity(robot, spec)
+    model = robot.compile()
+    model.opt.timestep = cfg.physics_dt
+    model.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    model.opt.impratio = 1.0
+    if cfg.feet_only_contacts:
+        floor = model.geom("floor").id
+        for g in range(model.ngeom):
+            if g != floor and model.geom_contype[g] != FOOT_CONTYPE:
+                model.geom_contype[g] = 0
+                model.geom_conaffinity[g] = 0
+    return model
+
+
+class BatchedEnv:
+    def __init__(self, cfg: EnvConfig, reward_cfg: RewardConfig, seed: int = 0) -> None:
+        substeps = cfg.control_dt / cfg.physics_dt
+        if abs(substeps - round(substeps)) > 1e-9:
+            raise ValueError("control_dt must be a whole multiple of physics_dt")
+        self.cfg, self.reward_cfg, self.substeps = cfg, reward_cfg, int(round(substeps))
+        self.spec = spec = default_spec()
+        self.base_model = training_model(cfg, spec)
+        m = self.base_model
+        n = self.num = cfg.num_envs
+        self.models = [copy.deepcopy(m) for _ in range(n)]
+        self.datas = [mujoco.MjData(model) for model in self.models]
+        leg = spec.leg_indices
+        names = [spec.joint_names[i] for i in leg]
+        self.default = spec.default_positions()[leg]
+        lower, upper = spec.limits()
+        self.lower, self.upper = lower[leg], upper[leg]
+        self.leg_act = np.array([m.actuator(nm).id for nm in names])
+        self.leg_qpos = np.array([m.jnt_qposadr[m.joint(nm).id] for nm in names])
+        self.leg_qvel = np.array([m.jnt_dofadr[m.joint(nm).id] for nm in names])
+        self.pelvis = m.body("pelvis").id
+        self.foot_sites = [m.site("left_foot_site").id, m.site("right_foot_site").id]
+        self.floor = m.geom("floor").id
+
+        def sensor(name):
+            i = m.sensor(name).id
+            return slice(m.sensor_adr[i], m.sensor_adr[i] + m.sensor_dim[i])
+
+        self.gyro_slice, self.quat_slice = sensor("imu_gyro"), sensor("imu_quat")
+        robot_bodies = np.arange(1, m.nbody)  # everything but the world
+        self.robot_bodies = robot_bodies
+        self.nominal_mass = m.body_mass.copy()
+        self.nominal_inertia = m.body_inertia.copy()
+        self.state_size = mujoco.mj_stateSize(m, STATE)
+        self.rng = np.random.default_rng(seed)
+        self.obs_builder = BatchedObservation(n, self.default, cfg.gait_period_s, cfg.control_dt)
+        self.command = np.zeros((n, 4))
+        self.command_timer = np.zeros(n)
+        self.push_timer = np.zeros(n)
+        self.push_left = np.zeros(n, dtype=np.int64)
+        self.push_force = np.zeros((n, 2))
+        self.episode_step = np.zeros(n, dtype=np.int64)
+        self.previous_action = np.zeros((n, NUM_LEG_JOINTS))
+        self.previous_velocity = np.zeros((n, NUM_LEG_JOINTS))
+        self.mass_scale = np.ones(n)
+        self.friction = np.ones(n)
+        self.obs = np.zeros((n, FRAME_SIZE * FRAMES), dtype=np.float32)
+        self.max_steps = int(round(cfg.episode_s / cfg.control_dt))
+        self.pool = ThreadPoolExecutor(cfg.threads) if cfg.threads > 1 else None
+        self.chunks = np.array_split(np.arange(n), max(1, cfg.threads))
+
+    # -- episodes ------------------------------------------------------------------------------------
+
+    def _sample_commands(self, ids: np.ndarray) -> None:
+        c, r = self.cfg, self.rng
+        k = len(ids)
+        cmd = np.stack([r.uniform(*c.vx_range, k), r.uniform(*c.vy_range, k), r.uniform(*c.yaw_range, k),
+                        (r.random(k) >= c.stand_probability).astype(np.float64)], axis=1)
+        cmd[cmd[:, 3] == 0, :3] = 0.0
+        self.command[ids] = cmd
+        self.command_timer[ids] = c.command_resample_s
+
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        c, r = self.cfg, self.rng
+        for i in ids:
+            model, data = self.models[i], self.datas[i]
+            scale = r.uniform(*c.mass_scale_range)
+            friction = r.uniform(*c.friction_range)
+            model.body_mass[self.robot_bodies] = self.nominal_mass[self.robot_bodies] * scale
+            model.body_inertia[self.robot_bodies] = self.nominal_inertia[self.robot_bodies] * scale
+            model.geom_friction[self.floor, 0] = friction
+            self.mass_scale[i], self.friction[i] = scale, friction
+            apply_default_pose(model, data, self.spec)
+            yaw = r.uniform(-np.pi, np.pi)
+            data.qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+            data.qpos[self.leg_qpos] = self.default + r.uniform(-c.init_joint_noise, c.init_joint_noise, 12)
+            data.ctrl[self.leg_act] = self.default
+            data.time = 0.0
+            mujoco.mj_forward(model, data)
+        self._sample_commands(ids)
+        self.push_timer[ids] = r.uniform(*c.push_interval_s, len(ids))
+        self.push_left[ids] = 0
+        self.episode_step[ids] = 0
+        self.previous_action[ids] = 0.0
+        self.previous_velocity[ids] = 0.0
+        mask = np.zeros(self.num, dtype=bool)
+        mask[ids] = True
+        self.obs_builder.reset(mask)
+
+    def reset(self) -> np.ndarray:
+        self._reset_envs(np.arange(self.num))
+        self.obs = self._observe()
+        return self.obs
+
+    def _read(self) -> dict[str, np.ndarray]:
+        d = self.datas
+        q = np.stack([x.qpos[self.leg_qpos] for x in d])
+        v = np.stack([x.qvel[self.leg_qvel] for x in d])
+        quat = np.stack([x.sensordata[self.quat_slice] for x in d])
+        gyro = np.stack([x.sensordata[self.gyro_slice] for x in d])
+        return {"q": q, "v": v, "quat": quat, "gyro": gyro}
+
+    def _observe(self, read: dict | None = None, ids: np.ndarray | None = None) -> np.ndarray:
+        r = read or self._read()
+        if ids is None:
+            return self.obs_builder.step(r["q"], r["v"], r["quat"], r["gyro"], self.command, self.previous_action)
+        return self.obs_builder.step(r["q"][ids], r["v"][ids], r["quat"][ids], r["gyro"][ids], self.command[ids],
+                                     self.previous_action[ids], ids=ids)
+
+    # -- stepping ------------------------------------------------------------------------------------
+
+    def _physics(self, chunk: np.ndarray, targets: np.ndarray) -> None:
+        for i in chunk:
+            model, data = self.models[i], self.datas[i]
+            data.ctrl[self.leg_act] = targets[i]
+            for _ in range(self.substeps):
+                mujoco.mj_step(model, data)
+
+    def step(self, action: np.ndarray):
+        """action (N, 12): leg targets minus default. Returns obs, reward, terminated, truncated, info;
+        finished environments are reset and their obs is the new episode's first."""
+        c = self.cfg
+        action = np.asarray(action, dtype=np.float64)
+        targets = np.clip(self.default + action, self.lower, self.upper)
+        applied = targets - self.default  # what the observation's previous_action will see
+        # pushes
+        self.push_timer -= c.control_dt
+        start = self.push_timer <= 0
+        if start.any():
+            ids = np.flatnonzero(start)
+            angle = self.rng.uniform(-np.pi, np.pi, len(ids))
+            magnitude = self.rng.uniform(0.0, c.push_force_n, len(ids))
+            self.push_force[ids] = np.stack([np.cos(angle), np.sin(angle)], axis=1) * magnitude[:, None]
+            self.push_left[ids] = int(round(c.push_duration_s / c.control_dt))
+            self.push_timer[ids] = self.rng.uniform(*c.push_interval_s, len(ids))
+        for i in range(self.num):
+            xfrc = self.datas[i].xfrc_applied[self.pelvis]
+            xfrc[:2] = self.push_force[i] if self.push_left[i] > 0 else 0.0
+        self.push_left = np.maximum(self.push_left - 1, 0)
+        if self.pool is None:
+            self._physics(np.arange(self.num), targets)
+        else:
+            list(self.pool.map(lambda ch: self._physics(ch, targets), self.chunks))
+        read = self._read()
+        d = self.datas
+        height = np.array([x.qpos[2] for x in d])
+        lin_world = np.stack([x.qvel[0:3] for x in d])
+        ang_local = np.stack([x.qvel[3:6] for x in d])
+        xmat = np.stack([x.xmat[self.pelvis] for x in d]).reshape(-1, 3, 3)
+        yaw_rate = np.einsum("nj,nj->n", xmat[:, 2, :], ang_local)
+        torque = np.stack([x.actuator_force[self.leg_act] for x in d])
+        feet = np.stack([[x.site_xpos[s][2] for s in self.foot_sites] for x in d])
+        rpy = roll_pitch_yaw_batch(read["quat"])
+        cy, sy = np.cos(rpy[:, 2]), np.sin(rpy[:, 2])
+        lin_heading = np.stack([cy * lin_world[:, 0] + sy * lin_world[:, 1],
+                                -sy * lin_world[:, 0] + cy * lin_world[:, 1], lin_world[:, 2]], axis=1)
+        upright_z = 1 - 2 * (read["quat"][:, 1] ** 2 + read["quat"][:, 2] ** 2)
+        tilt = np.arccos(np.clip(upright_z, -1.0, 1.0))
+        terminated = (height < c.fall_height_m) | (tilt > c.fall_tilt_rad)
+        self.episode_step += 1
+        truncated = (self.episode_step >= self.max_steps) & ~terminated
+        joint_accel = (read["v"] - self.previous_velocity) / c.control_dt
+        reward, terms = compute_rewards(
+            self.reward_cfg, command=self.command, base_lin_vel=lin_heading, yaw_rate=yaw_rate,
+            roll_pitch=rpy[:, :2], base_ang_vel=read["gyro"], joint_offset=read["q"] - self.default,
+            phase=self.obs_builder.phase, foot_height=feet, action=applied, previous_action=self.previous_action,
+            torque=torque, joint_accel=joint_accel, terminated=terminated)
+        self.previous_action = applied
+        self.previous_velocity = read["v"]
+        # commands resample
+        self.command_timer -= c.control_dt
+        due = np.flatnonzero(self.command_timer <= 0)
+        if len(due):
+            self._sample_commands(due)
+        done = terminated | truncated
+        obs = self._observe(read)
+        if done.any():
+            ids = np.flatnonzero(done)
+            self._reset_envs(ids)
+            obs[ids] = self._observe(ids=ids)  # only the reset envs' builders step again
+        self.obs = obs
+        info = {"terms": terms, "lin_vel": lin_heading, "yaw_rate": yaw_rate}
+        return obs, reward, terminated, truncated, info
+
+    # -- checkpoints ---------------------------------------------------------------------------------
+
+    def get_state(self) -> tuple[dict[str, np.ndarray], dict]:
+        mj = np.zeros((self.num, self.state_size))
+        for i, (model, data) in enumerate(zip(self.models, self.datas)):
+            mujoco.mj_getState(model, data, mj[i], STATE)
+        ob = self.obs_builder
+        arrays = {"mj_state": mj, "mass_scale": self.mass_scale, "friction": self.friction,
+                  "command": self.command, "command_timer": self.command_timer, "push_timer": self.push_timer,
+                  "push_left": self.push_left, "push_force": self.push_force, "episode_step": self.episode_step,
+                  "previous_action": self.previous_action, "previous_velocity": self.previous_velocity,
+                  "obs": self.obs, "obs_history": ob.history, "obs_phase_time": ob.phase_time,
+                  "obs_empty": ob.empty.astype(np.uint8)}
+        return {k: np.ascontiguousarray(v) for k, v in arrays.items()}, {"rng": self.rng.bit_generator.state}
+
+    def set_state(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        for i, (model, data) in enumerate(zip(self.models, self.datas)):
+            scale = float(arrays["mass_scale"][i])
+            model.body_mass[self.robot_bodies] = self.nominal_mass[self.robot_bodies] * scale
+            model.body_inertia[self.robot_bodies] = self.nominal_inertia[self.robot_bodies] * scale
+            model.geom_friction[self.floor, 0] = float(arrays["friction"][i])
+            mujoco.mj_resetData(model, data)
+            mujoco.mj_setState(model, data, arrays["mj_state"][i], STATE)
+            mujoco.mj_forward(model, data)
+        for name in ("mass_scale", "friction", "command", "command_timer", "push_timer", "push_left", "push_force",
+                     "episode_step", "previous_action", "previous_velocity", "obs"):
+            setattr(self, name, arrays[name].copy())
+        ob = self.obs_builder
+        ob.history, ob.phase_time = arrays["obs_history"].copy(), arrays["obs_phase_time"].copy()
+        ob.empty = arrays["obs_empty"].astype(bool)
+        self.rng.bit_generator.state = meta["rng"]
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
