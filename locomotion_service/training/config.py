@@ -28,6 +28,13 @@ class EnvConfig:
     fall_height_m: float = 0.6
     fall_tilt_rad: float = 0.8
     feet_only_contacts: bool = True
+    # Freeze the waist, head, arms and hands into rigid links at their default pose, in the training
+    # model only: 12 leg joints + the free base (nv 18 instead of 50, ~3x fewer dofs, much faster
+    # physics). The simulator PD-holds the upper body at those same targets with gravity feedforward,
+    # so the legs see nearly the same robot; the frozen links keep their masses and their gravcomp, and
+    # the sim-to-sim check in eval (full model) catches what the difference costs. The observation and the
+    # exported policy are legs-only either way.
+    freeze_upper_body: bool = True
     threads: int = 2  # physics threads (mj_step releases the GIL)
 
 

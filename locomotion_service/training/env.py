@@ -5,7 +5,9 @@ thread pool (mj_step releases the GIL).
 The training model is the simulator's (Simulation._compensate_gravity: upper body PD + gravity
 feedforward, held at its default targets) with three changes: a 5 ms physics step (2 substeps per 10 ms
 policy step; stable with implicitfast, checked standing and falling), pyramidal friction cones with
-impratio 1, and, when feet_only_contacts, every robot geom except the soles removed from collision.
+impratio 1, when feet_only_contacts, every robot geom except the soles removed from collision, and,
+when freeze_upper_body, the waist and upper-body joints (and their actuators) removed, their links welded
+to their parents at the spec's default pose (freeze_joints): the legs and the free base are the only dofs.
 
 Observations come from BatchedObservation, the vectorised twin of
 locomotion_service.observation.ObservationBuilder (tests prove they are equal element for element).
@@ -99,10 +101,71 @@ class BatchedObservation:
         return history.reshape(len(ids), -1)
 
 
+def upper_body_joints(spec) -> list[str]:
+    """The spec joints freeze_upper_body removes: the waist and every upper-body group."""
+    groups = set(spec.upper_body_groups) | {"waist"}
+    return [j.name for j in spec.joints if j.group in groups]
+
+
+def freeze_joints(robot: mujoco.MjSpec, defaults: dict[str, float]) -> None:
+    """Remove the named hinge joints and their actuators from ``robot``, welding each joint's body to its
+    parent where the joint's ``defaults`` angle puts it. The welded relative poses come from the compiled
+    model's kinematics at that pose (so joint pos, axis and ref are all honoured); the masses, inertias,
+    geoms, sites and gravcomp of the bodies are untouched. Keyframes keep the remaining joints' values."""
+    model = robot.compile()
+    data = mujoco.MjData(model)
+    data.qpos[:] = model.qpos0
+    for name, angle in defaults.items():
+        data.qpos[model.jnt_qposadr[model.joint(name).id]] = angle
+    mujoco.mj_kinematics(model, data)
+    poses = {}
+    for name in defaults:
+        body = model.jnt_bodyid[model.joint(name).id]
+        parent = model.body_parentid[body]
+        rot = data.xmat[parent].reshape(3, 3)
+        pos = rot.T @ (data.xpos[body] - data.xpos[parent])
+        inv, quat = np.zeros(4), np.zeros(4)
+        mujoco.mju_negQuat(inv, data.xquat[parent])
+        mujoco.mju_mulQuat(quat, inv, data.xquat[body])
+        poses[model.body(body).name] = (pos, quat / np.linalg.norm(quat))
+    removed = set(defaults)
+    keep_q = np.ones(model.nq, dtype=bool)
+    for name in removed:
+        joint = model.joint(name)
+        if joint.type[0] != mujoco.mjtJoint.mjJNT_HINGE:
+            raise ValueError(f"can only freeze hinge joints, not {name!r}")
+        if model.body_jntnum[model.jnt_bodyid[joint.id]] != 1:
+            raise ValueError(f"{name!r}: its body has more than one joint")
+        keep_q[model.jnt_qposadr[joint.id]] = False
+    keep_u = np.array([model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT
+                       or model.joint(model.actuator_trnid[a, 0]).name not in removed for a in range(model.nu)])
+    for name, (pos, quat) in poses.items():
+        body = robot.body(name)
+        body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+        body.pos, body.quat = pos, quat
+    for actuator in list(robot.actuators):
+        if actuator.trntype == mujoco.mjtTrn.mjTRN_JOINT and actuator.target in removed:
+            robot.delete(actuator)
+    for name in removed:
+        robot.delete(robot.joint(name))
+    for key in robot.keys:
+        if len(key.qpos):
+            key.qpos = np.asarray(key.qpos)[keep_q]
+        if len(key.qvel):
+            raise ValueError("freeze_joints does not rewrite keyframe qvel")
+        if len(key.ctrl):
+            key.ctrl = np.asarray(key.ctrl)[keep_u]
+        if len(key.act) or len(key.mpos) or len(key.mquat):
+            raise ValueError("freeze_joints does not rewrite keyframe act / mocap")
+
+
 def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
     spec = spec or default_spec()
     robot = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, spec, "free")))
-    Simulation._compensate_gravity(robot, spec)
+    Simulation._compensate_gravity(robot, spec)  # a frozen link keeps its gravcomp, as the PD-held one has
+    if cfg.freeze_upper_body:
+        frozen = set(upper_body_joints(spec))
+        freeze_joints(robot, {j.name: j.default for j in spec.joints if j.name in frozen})
     model = robot.compile()
     model.opt.timestep = cfg.physics_dt
     model.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
@@ -188,7 +251,10 @@ class BatchedEnv:
             model.body_inertia[self.robot_bodies] = self.nominal_inertia[self.robot_bodies] * scale
             model.geom_friction[self.floor, 0] = friction
             self.mass_scale[i], self.friction[i] = scale, friction
-            apply_default_pose(model, data, self.spec)
+            if self.cfg.freeze_upper_body:  # only the legs are left: the base from the home keyframe
+                mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+            else:
+                apply_default_pose(model, data, self.spec)
             yaw = r.uniform(-np.pi, np.pi)
             data.qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
             data.qpos[self.leg_qpos] = self.default + r.uniform(-c.init_joint_noise, c.init_joint_noise, 12)
