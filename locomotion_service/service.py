@@ -10,7 +10,6 @@ last ones sent so that a switch never jumps.
 from __future__ import annotations
 
 import logging
-import time
 from typing import Literal
 
 import numpy as np
@@ -61,20 +60,14 @@ class LocomotionService(Service):
         self.blend_from: np.ndarray | None = None
         self.blend_left = 0
 
-    def _age_s(self, received) -> float:
-        """Lockstep: sim time since the stamp; real time: wall time since it arrived."""
-        if self.lockstep:
-            return (self.now_ns() - received.message.header.stamp_ns) / 1e9
-        return (time.time_ns() - received.received_ns) / 1e9
-
     def _choose(self, state, command) -> tuple[str, str]:
-        if self._age_s(state) > self.params.stale_after_s:
+        if self.age_s(state) > self.params.stale_after_s:
             return "hold", "stale_state"
         if self.params.mode == "stand":
             return "stand", "requested"
         if self.policy is None:
             return "stand", "no_policy"
-        if command is None or self._age_s(command) > self.params.command_timeout_s:
+        if command is None or self.age_s(command) > self.params.command_timeout_s:
             return "stand", "no_command"
         return "policy", "ok"
 

@@ -288,7 +288,7 @@ class Bus:
                 log_event(log, logging.ERROR, "query.error", key=key, error=repr(error))
                 query.reply_err(f"{type(error).__name__}: {error}".encode())
                 return
-            query.reply(key, encode(reply), encoding=zenoh.Encoding(encoding_of(type(reply))))
+            self.reply_to(query, reply, key)
 
         return self._keep(self.session.declare_queryable(key, on_query))
 
@@ -306,8 +306,10 @@ class Bus:
         return decode(query.payload.to_bytes(), cls)
 
     @staticmethod
-    def reply_to(query: zenoh.Query, message: Message) -> None:
-        query.reply(query.key_expr, encode(message), encoding=zenoh.Encoding(encoding_of(type(message))))
+    def reply_to(query: zenoh.Query, message: Message, key: str | None = None) -> None:
+        """Reply with a typed message, under ``key`` (default: the query's own key)."""
+        query.reply(key if key is not None else query.key_expr, encode(message),
+                    encoding=zenoh.Encoding(encoding_of(type(message))))
 
     def request(self, key: str, message: Message, timeout: float = 5.0) -> list[tuple[str, Message]]:
         """Send a typed request to a queryable; its decoded replies."""

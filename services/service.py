@@ -24,7 +24,7 @@ from schemas.messages import SCHEMA_VERSION, Header
 from schemas.robot_spec import RobotSpec
 from schemas.service_info import ServiceConfig, ServiceInfo, ServiceStats, schema_hash
 from schemas.topics import Topics, service_query, service_token
-from services.bus import Bus, BusConfig
+from services.bus import Bus, BusConfig, Received
 from services.lockstep import ClockFollower
 from services.logs import get_logger, log_event
 from services.rate_loop import RateLoop, Tick
@@ -100,6 +100,16 @@ class Service:
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
         return {}
+
+    def age_s(self, received: Received | None) -> float:
+        """How old an input is: in lockstep sim time since its stamp (both stamps come from the
+        simulator's clock), in real time wall time since it arrived (stamps of other machines may be
+        skewed). Infinite when nothing has arrived."""
+        if received is None:
+            return float("inf")
+        if self.lockstep:
+            return (self.now_ns() - received.message.header.stamp_ns) / 1e9
+        return (time.time_ns() - received.received_ns) / 1e9
 
     def drive(self, max_ticks: int | None) -> None:
         """Run ``step`` until stopped: on the wall clock, or on the simulator's clock in lockstep.

@@ -100,16 +100,17 @@ class SimService(Service):
 
     # -- episodes -----------------------------------------------------------------------------------------
 
-    def _start_episode(self, seed: int) -> dict:
+    def _start_episode(self, seed: int) -> TaskEvent:
+        """Reset for a new episode and publish its start event (with what the reset drew); return it."""
         if self.sim.task is not None:
             self.sim.task.out_of_distribution = self.out_of_distribution
         info = self.sim.reset(seed)
         self.episode += 1
         self.episode_success: bool | None = None  # unknown until the task succeeds or fails
-        self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_start",
-                               detail={k: v for k, v in info.items() if isinstance(v, (bool, int, float, str))})
+        event = self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_start",
+                                       detail={k: v for k, v in info.items() if isinstance(v, (bool, int, float, str))})
         log_event(self.log, logging.INFO, "episode.start", episode=self.episode, seed=seed)
-        return info
+        return event
 
     def _serve_resets(self) -> None:
         while (query := self.reset_requests.try_recv()) is not None:
@@ -123,11 +124,7 @@ class SimService(Service):
                 self.out_of_distribution = request.out_of_distribution
             self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_end",
                                    success=self.episode_success)
-            self._start_episode(request.seed)
-            self.bus.reply_to(query, TaskEvent(header=self.event_pub.header(), episode=self.episode,
-                                               task=self.task_name, kind="episode_start",
-                                               detail={k: v for k, v in self.sim.episode_info.items()
-                                                       if isinstance(v, (bool, int, float, str))}))
+            self.bus.reply_to(query, self._start_episode(request.seed))
 
     # -- one control tick ---------------------------------------------------------------------------------
 

@@ -54,7 +54,7 @@ class Simulation:
         self.control_dt = 1.0 / control_hz
         robot = mujoco.MjSpec.from_file(str(variant_path(spec_path, spec, variant)))
         if gravity_compensation:
-            self._compensate_gravity(robot, spec)
+            self.compensate_gravity(robot, spec)
         if task is not None:
             task.add_to_scene(robot)
         self.model = robot.compile()
@@ -76,7 +76,7 @@ class Simulation:
     # -- set-up -------------------------------------------------------------------------------------------
 
     @staticmethod
-    def _compensate_gravity(robot: mujoco.MjSpec, spec: RobotSpec) -> None:
+    def compensate_gravity(robot: mujoco.MjSpec, spec: RobotSpec) -> None:
         """Model the upper body's joint controllers as PD plus gravity feedforward, as real humanoids run
         them: each link's own weight is carried through its actuators (within their force limits), so a
         position target is reached without sagging. Only the robot's links: a held object still weighs

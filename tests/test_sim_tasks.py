@@ -48,26 +48,11 @@ def stages_of(events) -> list[str]:
     return [e.stage if e.kind == "stage" else e.kind for e in events]
 
 
-def pinch_frame(model, data, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The pinch between ``side``'s index tip and thumb tip at the current qpos: its midpoint, the
-    normal from index to thumb, and the direction out of the hand in the pinch plane (where a held
-    object extends)."""
-    mujoco.mj_kinematics(model, data)
-    fromto = np.zeros(6)
-    mujoco.mj_geomDistance(model, data, model.geom(f"{side}_index_tip").id, model.geom(f"{side}_thumb_tip").id, 0.2, fromto)
-    normal = fromto[3:] - fromto[:3]
-    normal /= np.linalg.norm(normal)
-    middle = (fromto[:3] + fromto[3:]) / 2
-    out = middle - data.xpos[model.body(f"{side}_hand").id]
-    out -= normal * (out @ normal)
-    return middle, normal, out / np.linalg.norm(out)
-
-
 def put_in_pinch(model, data, joint: int, side: str, depth: float, into_index: float = 0.0015) -> None:
     """Place a free object (its local z along the pinch normal, local x out of the hand) between
     ``side``'s index and thumb, ``depth`` out from the pinch, pressed ``into_index`` towards the index
     so that it touches the fingertip."""
-    middle, normal, out = pinch_frame(model, data, side)
+    middle, normal, out = su.pinch_frame(model, data, side)
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, np.stack([out, np.cross(normal, out), normal], axis=1).reshape(-1))
     su.set_free_pose(model, data, joint, middle + out * depth - normal * into_index, quat)
@@ -381,11 +366,7 @@ def test_insertion_needs_the_earlier_stages_and_a_release():
     assert task._insertion(model, data) is not None  # the state itself would count
     # The right hand pinching its rim (arm placed by IK): the same plate is not released.
     set_joints(model, data, hand_pose("right", PLATE_PINCH))
-    middle, normal, out = pinch_frame(model, data, "right")
-    site = model.site("right_hand_ee").id
-    R_site = data.site_xmat[site].reshape(3, 3)
-    offset = R_site.T @ (middle - data.site_xpos[site])
-    site_R_pinch = R_site.T @ np.stack([out, np.cross(normal, out), normal], axis=1)
+    offset, site_R_pinch = su.pinch_in_hand_frame(model, data, "right")
     into_plate = np.array([np.sin(0.9), 0.0, -np.cos(0.9)])  # from the rim, 0.9 rad off the top, to the centre
     rim = data.xpos[task.plate_body] - into_plate * (dw.PLATE_RADIUS - 0.01)
     thumb_side = np.array([0.0, 1.0, 0.0])
@@ -588,11 +569,7 @@ def scripted_plate_grasp(overhang: float):
     probe = mujoco.MjData(model)
     probe.qpos[:] = data.qpos
     set_joints(model, probe, hand_pose("left", PLATE_PINCH))
-    middle, normal, out = pinch_frame(model, probe, "left")
-    site = model.site("left_hand_ee").id
-    R_site = probe.site_xmat[site].reshape(3, 3)
-    offset = R_site.T @ (middle - probe.site_xpos[site])
-    site_R_pinch = R_site.T @ np.stack([out, np.cross(normal, out), normal], axis=1)
+    offset, site_R_pinch = su.pinch_in_hand_frame(model, probe, "left")
     # The pinch frame wanted: out of the hand = +x (into the plate), normal = +z (thumb on top).
     level = np.eye(3)
     rim_x, z = centre[0] - dw.PLATE_RADIUS, centre[2]

@@ -4,7 +4,6 @@ and BaseVelocity out at 100 Hz; the command source switched by a query or the te
 from __future__ import annotations
 
 import logging
-import time
 from typing import Literal
 
 import numpy as np
@@ -95,13 +94,6 @@ class WbcService(Service):
         command = received.message
         self._policy_latest[(command.policy, command.version)] = received
 
-    def _age_s(self, received: Received | None) -> float:
-        if received is None:
-            return float("inf")
-        if self.lockstep:  # sim time: both stamps come from the simulator's clock
-            return (self.now_ns() - received.message.header.stamp_ns) / 1e9
-        return (time.time_ns() - received.received_ns) / 1e9
-
     def _serve_switches(self) -> None:
         while (query := self.switch_requests.try_recv()) is not None:
             try:
@@ -130,8 +122,8 @@ class WbcService(Service):
         teleop = self.teleop.latest()
         policy_key = self.controller.active_policy
         policy = self._policy_latest.get(policy_key) if policy_key else None
-        out = self.controller.step(dt, teleop.message if teleop else None, self._age_s(teleop),
-                                   policy.message if policy else None, self._age_s(policy))
+        out = self.controller.step(dt, teleop.message if teleop else None, self.age_s(teleop),
+                                   policy.message if policy else None, self.age_s(policy))
         for event in out.events:
             level = logging.WARNING if event.startswith("watchdog.tripped") else logging.INFO
             log_event(self.log, level, event, source=self.controller.mux.active)

@@ -2,7 +2,7 @@
 each (the copies carry each episode's randomised masses and floor friction), stepped by a small
 thread pool (mj_step releases the GIL).
 
-The training model is the simulator's (Simulation._compensate_gravity: upper body PD + gravity
+The training model is the simulator's (Simulation.compensate_gravity: upper body PD + gravity
 feedforward, held at its default targets) with three changes: a 5 ms physics step (2 substeps per 10 ms
 policy step; stable with implicitfast, checked standing and falling), pyramidal friction cones with
 impratio 1, when feet_only_contacts, every robot geom except the soles removed from collision, and,
@@ -162,7 +162,7 @@ def freeze_joints(robot: mujoco.MjSpec, defaults: dict[str, float]) -> None:
 def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
     spec = spec or default_spec()
     robot = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, spec, "free")))
-    Simulation._compensate_gravity(robot, spec)  # a frozen link keeps its gravcomp, as the PD-held one has
+    Simulation.compensate_gravity(robot, spec)  # a frozen link keeps its gravcomp, as the PD-held one has
     if cfg.freeze_upper_body:
         frozen = set(upper_body_joints(spec))
         freeze_joints(robot, {j.name: j.default for j in spec.joints if j.name in frozen})

@@ -297,3 +297,29 @@ def distance_to_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
             inside &= (b[0] - a[0]) * (points[:, 1] - a[1]) - (b[1] - a[1]) * (points[:, 0] - a[0]) >= 0
         best[inside] = 0.0
     return best
+
+
+def pinch_frame(model: mujoco.MjModel, data: mujoco.MjData, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pinch between ``side``'s index tip and thumb tip at the current qpos, in the world: its
+    midpoint, the normal from index to thumb, and the direction out of the hand in the pinch plane
+    (where a held object extends)."""
+    mujoco.mj_kinematics(model, data)
+    fromto = np.zeros(6)
+    mujoco.mj_geomDistance(model, data, model.geom(f"{side}_index_tip").id, model.geom(f"{side}_thumb_tip").id, 0.2,
+                           fromto)
+    normal = fromto[3:] - fromto[:3]
+    normal /= np.linalg.norm(normal)
+    middle = (fromto[:3] + fromto[3:]) / 2
+    out = middle - data.xpos[model.body(f"{side}_hand").id]
+    out -= normal * (out @ normal)
+    return middle, normal, out / np.linalg.norm(out)
+
+
+def pinch_in_hand_frame(model: mujoco.MjModel, data: mujoco.MjData, side: str) -> tuple[np.ndarray, np.ndarray]:
+    """The pinch point and the pinch frame (out of the hand, normal × out, index-to-thumb normal) in
+    ``side``'s end-effector site frame, at the current finger positions."""
+    middle, normal, out = pinch_frame(model, data, side)
+    site = model.site(f"{side}_hand_ee").id
+    world_R_site = data.site_xmat[site].reshape(3, 3)
+    return (world_R_site.T @ (middle - data.site_xpos[site]),
+            world_R_site.T @ np.stack([out, np.cross(normal, out), normal], axis=1))

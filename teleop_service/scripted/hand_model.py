@@ -12,7 +12,7 @@ import numpy as np
 
 from robots import variant_path
 from schemas.robot_spec import RobotSpec
-from sim_service.tasks.scene_utils import apply_default_pose
+from sim_service.tasks.scene_utils import apply_default_pose, pinch_in_hand_frame
 
 # Finger joint values of a rim pinch (index and middle curled, thumb opposed): index tips ~1 cm from
 # the thumb. As device values: fingers = grip * 1.65, thumb yaw = -2.09 * stick x, thumb pitch = stick y.
@@ -47,18 +47,6 @@ def pinch_geometry(spec: RobotSpec, spec_path: Path, variant: str = "shelf") -> 
     for side in ("left", "right"):
         for joint, value in (("index", 0.9), ("middle", 0.9), ("thumb_yaw", -1.818), ("thumb_pitch", 0.4)):
             data.qpos[model.jnt_qposadr[model.joint(f"{side}_{joint}").id]] = value
-        mujoco.mj_kinematics(model, data)
-        fromto = np.zeros(6)
-        mujoco.mj_geomDistance(model, data, model.geom(f"{side}_index_tip").id, model.geom(f"{side}_thumb_tip").id,
-                               0.2, fromto)
-        normal = fromto[3:] - fromto[:3]
-        normal /= np.linalg.norm(normal)
-        middle = (fromto[:3] + fromto[3:]) / 2
-        away = middle - data.xpos[model.body(f"{side}_hand").id]
-        away -= normal * (away @ normal)
-        away /= np.linalg.norm(away)
-        site = model.site(f"{side}_hand_ee").id
-        R_site = data.site_xmat[site].reshape(3, 3)
-        out[side] = Pinch(offset=R_site.T @ (middle - data.site_xpos[site]),
-                          hand_R_pinch=R_site.T @ np.stack([away, np.cross(normal, away), normal], axis=1))
+        offset, hand_R_pinch = pinch_in_hand_frame(model, data, side)
+        out[side] = Pinch(offset=offset, hand_R_pinch=hand_R_pinch)
     return out
