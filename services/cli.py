@@ -208,7 +208,8 @@ def info(
 
 @app.command()
 def swap(
-    source: Annotated[str, typer.Argument(help="teleop, or policy:NAME@VERSION")],
+    source: Annotated[Optional[str], typer.Argument(help="teleop, or policy:NAME@VERSION")] = None,
+    to: Annotated[Optional[str], typer.Option("--to", help="policy NAME@VERSION (same as policy:NAME@VERSION)")] = None,
     service: Annotated[str, typer.Option(help="the whole-body controller: NAME or HOST/NAME")] = "wbc",
     connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False, timeout: float = 2.0,
 ) -> None:
@@ -217,6 +218,9 @@ def swap(
 
     from schemas.messages import SCHEMA_VERSION, Header, SourceState, SwitchSource
 
+    if (source is None) == (to is None):
+        fail("give the source (teleop or policy:NAME@VERSION) or --to NAME@VERSION, one of them")
+    source = source if to is None else (to if to == "teleop" else f"policy:{to}")
     try:
         request = SwitchSource(header=Header(seq=0, stamp_ns=time.time_ns(), producer="chorus-cli",
                                                       schema_version=SCHEMA_VERSION),
@@ -387,6 +391,7 @@ def bench_bus(
 def _register_subcommands() -> None:
     from sim_service.cli import register as register_sim
     from locomotion_service.cli import register as register_locomotion
+    from policy_service.cli import register as register_policy
     from teleop_service.cli import register as register_teleop
     from wbc_service.cli import register as register_wbc
 
@@ -394,6 +399,7 @@ def _register_subcommands() -> None:
     register_wbc(bench_app)
     register_teleop(app)
     register_locomotion(app)
+    register_policy(app, bench_app)
 
 
 _register_subcommands()

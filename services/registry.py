@@ -15,6 +15,7 @@ SERVICE_KINDS: dict[str, str] = {
     "stream_monitor": "services.builtin.stream_monitor:StreamMonitor",
     "recorder": "services.recording.service:RecorderService",
     "episode_recorder": "services.recording.service:EpisodeRecorderService",
+    "policy": "policy_service.service:PolicyService",
 }
 
 

@@ -1,0 +1,106 @@
+"""``chorus bench policy``: inference latency at batch 1 of Choice, BC and Diffusion Policy (DDPM-100 and
+DDIM-10) on one encoder, through the same inference path the service uses; and training time per epoch
+on a synthetic dataset shaped like the robot's (its cameras at full size)."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from policy_service.checkpoint import PolicyMeta, build_network
+from policy_service.config import PolicyConfig
+from policy_service.encoders import image_key
+from policy_service.policy import Policy
+from policy_service.synthetic import write_two_mode_dataset
+from policy_service.train import train
+from schemas.robot_spec import RobotSpec
+
+CASES = (("Choice", "choice", {}), ("BC", "bc", {}), ("DP-DDPM100", "diffusion", {"sampler": "ddpm"}),
+         ("DP-DDIM10", "diffusion", {"sampler": "ddim", "sampler_steps": 10}))
+
+
+def _meta(config: PolicyConfig, spec: RobotSpec) -> PolicyMeta:
+    width = spec.num_upper_body
+    return PolicyMeta(config=config, state_dim=width, state_dims={"observation.state": width},
+                      action_dims={"action": width}, robot_spec_hash=spec.hash, robot_name=spec.name,
+                      dataset="(benchmark: untrained weights)", epoch=0, step=0)
+
+
+def observation(config: PolicyConfig, spec: RobotSpec, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """One observation as the bus delivers it: every configured camera at the spec's resolution."""
+    sizes = {camera.name: (camera.height, camera.width) for camera in spec.cameras}
+    out: dict[str, np.ndarray] = {"observation.state": rng.uniform(-0.5, 0.5, spec.num_upper_body).astype(np.float32)}
+    for name, kind in config.encoder.cameras.items():
+        height, width = sizes.get(name, (128, 128))
+        out[image_key(name)] = (rng.integers(0, 256, (height, width, 3), dtype=np.uint8) if kind == "rgb"
+                                else rng.uniform(0.3, 2.0, (height, width)).astype(np.float32))
+    return out
+
+
+def _time(function: Any, iterations: int, warmup: int) -> np.ndarray:
+    for _ in range(warmup):
+        function()
+    samples = []
+    for _ in range(iterations):
+        started = time.perf_counter()
+        function()
+        samples.append(time.perf_counter() - started)
+    return np.array(samples) * 1e3
+
+
+def latency(spec: RobotSpec, config: PolicyConfig | None = None, iterations: int = 50,
+            ddpm_iterations: int = 5) -> list[dict[str, Any]]:
+    """p50/p90 ms per prediction, batch 1, untrained weights (latency does not depend on them)."""
+    base = config or PolicyConfig()
+    rng = np.random.default_rng(0)
+    rows = []
+    for label, kind, options in CASES:
+        torch.manual_seed(0)
+        config = base.model_copy(update={"policy": kind})
+        policy = Policy(build_network(_meta(config, spec)), _meta(config, spec), **options)
+        inputs = observation(config, spec, rng)
+        count = ddpm_iterations if options.get("sampler") == "ddpm" else iterations
+        samples = _time(lambda: policy.predict(inputs), count, warmup=2 if count < 10 else 5)
+        rows.append({"case": label, "iterations": count, "p50_ms": float(np.median(samples)),
+                     "p90_ms": float(np.percentile(samples, 90))})
+    encoder_policy = Policy(build_network(_meta(base, spec)), _meta(base, spec))
+    batch = {k: torch.from_numpy(np.asarray(v)[None]) for k, v in observation(base, spec, rng).items()}
+    batch["state"] = batch.pop("observation.state")
+    with torch.no_grad():
+        samples = _time(lambda: encoder_policy.network.encode(batch), iterations, warmup=5)
+    rows.append({"case": "encoder alone", "iterations": iterations, "p50_ms": float(np.median(samples)),
+                 "p90_ms": float(np.percentile(samples, 90))})
+    by_case = {r["case"]: r["p50_ms"] for r in rows}
+    for row in rows:
+        row["vs_bc"] = row["p50_ms"] / by_case["BC"]
+        row["vs_ddpm100"] = row["p50_ms"] / by_case["DP-DDPM100"]
+    return rows
+
+
+def training_time(spec: RobotSpec, config: PolicyConfig | None = None, episodes: int = 8, steps: int = 40,
+                  epochs: int = 2) -> list[dict[str, Any]]:
+    """Seconds per training epoch (the last of ``epochs``: the first pays one-time costs) of each policy
+    on the same synthetic dataset of ``episodes`` x ``steps`` windows with the config's cameras at the
+    robot's resolution."""
+    base = config or PolicyConfig()
+    sizes = {camera.name: camera.height for camera in spec.cameras}
+    size = max((sizes.get(name, 128) for name in base.encoder.cameras), default=128)
+    rows = []
+    with tempfile.TemporaryDirectory() as directory:
+        data = write_two_mode_dataset(Path(directory) / "data", spec, episodes=episodes, steps=steps,
+                                      cameras=base.encoder.cameras, image_size=size)
+        for label, kind in (("Choice", "choice"), ("BC", "bc"), ("DP", "diffusion")):
+            config = base.model_copy(update={"policy": kind, "train": base.train.model_copy(update={"epochs": epochs})})
+            result = train(data, Path(directory) / kind, config, log=lambda _: None, progress=False)
+            last = result.metrics[-1]
+            rows.append({"policy": label, "windows": last["train_windows"], "batch_size": config.train.batch_size,
+                         "seconds_per_epoch": last["train_seconds"]})
+    by_policy = {r["policy"]: r["seconds_per_epoch"] for r in rows}
+    for row in rows:
+        row["vs_bc"] = row["seconds_per_epoch"] / by_policy["BC"]
+    return rows

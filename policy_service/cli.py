@@ -1,0 +1,136 @@
+"""``chorus train`` (Choice Policy, BC, Diffusion Policy from an episode dataset), ``chorus policy report``
+(the validation table of runs) and ``chorus bench policy`` (inference latency and training time)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+policy_app = typer.Typer(help="Trained policies: their validation metrics.", no_args_is_help=True)
+console = Console()
+
+
+def train_command(
+    data: Annotated[Path, typer.Option(help="episode dataset directory (chorus collect / record)")],
+    out: Annotated[Path, typer.Option(help="run directory: checkpoints, policy, metrics.jsonl")],
+    policy: Annotated[str, typer.Option(help="choice, bc or diffusion")] = "choice",
+    config: Annotated[Optional[Path], typer.Option(help="YAML/JSON with PolicyConfig fields to change")] = None,
+    epochs: Annotated[Optional[int], typer.Option(help="train this many epochs in all (extends a resumed run)")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="seed of a new run (default: the config's)")] = None,
+    resume: Annotated[bool, typer.Option(help="continue the run in --out from its last checkpoint")] = False,
+    threads: Annotated[Optional[int], typer.Option(help="torch threads")] = None,
+    progress: Annotated[bool, typer.Option(help="progress bars")] = True,
+) -> None:
+    """Train a policy; validates on held-out episodes after each epoch and checkpoints every epoch."""
+    from policy_service.config import PolicyConfig
+    from policy_service.train import train
+    from schemas.config_files import ConfigError
+    from services.recording.episodes import DatasetError
+
+    if policy not in ("choice", "bc", "diffusion"):
+        raise typer.BadParameter(f"{policy!r}: choose choice, bc or diffusion", param_hint="--policy")
+    try:
+        settings = PolicyConfig.load(config) if config else PolicyConfig()
+    except ConfigError as error:
+        typer.echo(f"error: {error}", err=True)
+        raise typer.Exit(2)
+    update: dict[str, Any] = {"policy": policy}
+    train_update = {k: v for k, v in (("seed", seed), ("threads", threads)) if v is not None}
+    if train_update:
+        update["train"] = settings.train.model_copy(update=train_update)
+    settings = settings.model_copy(update=update)
+    if resume and (config is not None or seed is not None):
+        raise typer.BadParameter("--resume continues with the run's own config and seed")
+    try:
+        result = train(data, out, None if resume else settings, resume=resume, epochs=epochs, log=typer.echo,
+                       progress=progress)
+    except (DatasetError, FileExistsError, FileNotFoundError, ValueError) as error:
+        typer.echo(f"error: {error}", err=True)
+        raise typer.Exit(1)
+    typer.echo(f"{result.epochs} epochs; policy in {out / 'policy.safetensors'} (+ policy.json)")
+
+
+def _last_metrics(run: Path) -> dict[str, Any]:
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    return json.loads(lines[-1])
+
+
+@policy_app.command("report")
+def report(
+    runs: Annotated[list[Path], typer.Argument(help="run directories")],
+    json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
+) -> None:
+    """The last epoch's validation metrics of each run, side by side (MSE in normalised action units)."""
+    rows = []
+    for run in runs:
+        meta = json.loads((run / "policy.json").read_text())
+        rows.append({"run": str(run), "policy": meta["config"]["policy"], **_last_metrics(run)})
+    if json_output:
+        print(json.dumps(rows))
+        return
+    table = Table(title="held-out episodes, last epoch (MSE in normalised action units, [-1, 1] per dimension)")
+    for column in ("run", "policy", "epoch", "val MSE", "best of K", "mean of K", "score MAE", "score corr",
+                   "picks best", "wins per head", "s/epoch"):
+        table.add_column(column)
+    fmt = lambda row, key: f"{row[key]:.4f}" if key in row else "-"  # noqa: E731
+    for r in rows:
+        wins = " ".join(f"{w:.2f}" for w in r["val_win_rate"]) if "val_win_rate" in r else "-"
+        table.add_row(r["run"], r["policy"], str(r["epoch"]), fmt(r, "val_mse"), fmt(r, "val_best_of_k_mse"),
+                      fmt(r, "val_mean_choice_mse"), fmt(r, "val_score_mae"), fmt(r, "val_score_corr"),
+                      fmt(r, "val_score_picks_best"), wins, f"{r['train_seconds']:.1f}")
+    console.print(table)
+
+
+def bench_policy(
+    iterations: Annotated[int, typer.Option(help="predictions timed per case (DDPM-100: a tenth, at least 3)")] = 50,
+    training: Annotated[bool, typer.Option(help="also time a training epoch of each policy")] = True,
+    threads: Annotated[int, typer.Option(help="torch threads")] = 2,
+    config: Annotated[Optional[Path], typer.Option(help="PolicyConfig file (default: the defaults)")] = None,
+    json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
+) -> None:
+    """Inference latency at batch 1 (Choice, BC, DP-DDPM100, DP-DDIM10) on one encoder, with ratios;
+    training seconds per epoch (Choice vs BC vs DP)."""
+    import torch
+
+    from policy_service import bench
+    from policy_service.config import PolicyConfig
+    from robots import default_spec
+
+    torch.set_num_threads(threads)
+    settings = PolicyConfig.load(config) if config else PolicyConfig()
+    spec = default_spec()
+    rows = bench.latency(spec, settings, iterations=iterations, ddpm_iterations=max(3, iterations // 10))
+    train_rows = bench.training_time(spec, settings) if training else []
+    if json_output:
+        print(json.dumps({"latency": rows, "training": train_rows}))
+        return
+    cameras = ", ".join(f"{n} ({k})" for n, k in settings.encoder.cameras.items()) or "none"
+    encoder = settings.encoder
+    table = Table(title=f"policy inference, batch 1, {threads} torch threads; cameras {cameras} at "
+                        f"{encoder.image_size}px, trunk width {encoder.resnet_width}; T={settings.horizon}, "
+                        f"K={settings.choice.num_proposals} (goal: Choice <= 1.2x BC and <= 1/30 of DP-DDPM100)")
+    for column in ("case", "p50 ms", "p90 ms", "x BC", "/ DP-DDPM100", "runs"):
+        table.add_column(column)
+    for r in rows:
+        table.add_row(r["case"], f"{r['p50_ms']:.2f}", f"{r['p90_ms']:.2f}", f"{r['vs_bc']:.2f}",
+                      f"1/{1 / r['vs_ddpm100']:.0f}", str(r["iterations"]))
+    console.print(table)
+    if train_rows:
+        table = Table(title=f"training, seconds per epoch of {train_rows[0]['windows']} windows, "
+                            f"batch {train_rows[0]['batch_size']} (synthetic data, the robot's camera size)")
+        for column in ("policy", "s / epoch", "x BC"):
+            table.add_column(column)
+        for r in train_rows:
+            table.add_row(r["policy"], f"{r['seconds_per_epoch']:.2f}", f"{r['vs_bc']:.2f}")
+        console.print(table)
+
+
+def register(app: typer.Typer, bench_app: typer.Typer) -> None:
+    app.command("train")(train_command)
+    app.add_typer(policy_app, name="policy")
+    bench_app.command("policy")(bench_policy)

@@ -1,0 +1,115 @@
+"""What a policy is: its observation encoder, its action head (Choice, BC or Diffusion), the action chunk,
+and how it is trained. One pydantic model, stored in every checkpoint, so a checkpoint rebuilds itself."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from schemas.config_files import load_yaml_model
+
+PolicyKind = Literal["choice", "bc", "diffusion"]
+CameraKind = Literal["rgb", "depth"]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class EncoderConfig(_Strict):
+    """The observation encoder. Defaults keep the whole Choice Policy well inside a 20 Hz tick on two
+    CPU cores (see BENCHMARKS.md, `chorus bench policy`): the head RGB-D camera at 96x96 through
+    half-width ResNet-18-GN trunks, plus proprioception."""
+
+    cameras: dict[str, CameraKind] = Field(
+        default={"head_rgb": "rgb", "head_depth": "depth"},
+        description="camera name -> kind; each is read from observation.images.<name>")
+    state_keys: list[str] = Field(default=["observation.state"], description="proprioception arrays, concatenated")
+    image_size: int = Field(default=96, ge=64, le=512,
+                            description="frames are resized to this square size; the trunk downsamples 32x and the "
+                                        "spatial softmax needs a map of at least 2x2")
+    resnet_width: int = Field(default=32, ge=8, le=128, description="channels of the first stage (64 in ResNet-18)")
+    camera_features: int = Field(default=64, ge=8, description="features per camera")
+    keypoints: int = Field(default=32, ge=4, description="spatial-softmax keypoints per camera")
+    state_hidden: int = Field(default=256, ge=8)
+    state_features: int = Field(default=64, ge=8)
+    depth_max_m: float = Field(default=3.0, gt=0, description="depth is clipped to [0, this] and scaled to [0, 1]")
+    rgb_encoder: Literal["resnet18_gn", "dinov3"] = Field(
+        default="resnet18_gn", description="dinov3: a frozen pretrained ViT read from dinov3_path")
+    dinov3_path: str | None = Field(
+        default=None, description="local directory of a DINOv3 checkpoint in Hugging Face format "
+                                  "(config.json + model.safetensors)")
+
+    @model_validator(mode="after")
+    def _dinov3_needs_weights(self) -> EncoderConfig:
+        if self.rgb_encoder == "dinov3" and not self.dinov3_path:
+            raise ValueError("rgb_encoder dinov3 needs dinov3_path: a local directory with the checkpoint")
+        if not self.cameras and not self.state_keys:
+            raise ValueError("the encoder needs at least one camera or one state array")
+        return self
+
+
+class ChoiceConfig(_Strict):
+    num_proposals: int = Field(default=5, ge=1, description="K")
+    hidden: int = Field(default=1024, ge=8, description="width of the two-layer proposal and score MLPs")
+    wta_epsilon: float = Field(
+        default=0.0, ge=0.0, lt=1.0,
+        description="relaxed winner-takes-all: losers share this weight of the action loss (0: hard WTA)")
+
+
+class BCConfig(_Strict):
+    hidden: int = Field(default=1024, ge=8)
+
+
+class DiffusionConfig(_Strict):
+    train_steps: int = Field(default=100, ge=2, description="DDPM diffusion steps (squared-cosine schedule)")
+    down_dims: list[int] = Field(default=[64, 128, 256], min_length=1)
+    kernel_size: int = Field(default=5, ge=1)
+    groups: int = Field(default=8, ge=1, description="GroupNorm groups in the U-Net")
+    step_embedding: int = Field(default=128, ge=8)
+    sampler: Literal["ddpm", "ddim"] = Field(default="ddim", description="inference sampler")
+    sampler_steps: int = Field(default=10, ge=1, description="DDIM steps (DDPM always takes train_steps)")
+
+
+class TrainConfig(_Strict):
+    epochs: int = Field(default=100, ge=1)
+    batch_size: int = Field(default=64, ge=1)
+    lr: float = Field(default=1e-4, gt=0)
+    weight_decay: float = Field(default=1e-6, ge=0)
+    warmup_steps: int = Field(default=200, ge=0)
+    grad_clip: float = Field(default=1.0, gt=0)
+    ema_decay: float = Field(default=0.999, ge=0, lt=1)
+    val_fraction: float = Field(default=0.1, ge=0, lt=1, description="share of episodes held out (at least one)")
+    max_val_samples: int = Field(default=512, ge=1)
+    seed: int = Field(default=0, ge=0)
+    threads: int | None = Field(default=None, ge=1, description="torch threads; none: torch's default")
+
+
+class PolicyConfig(_Strict):
+    policy: PolicyKind = "choice"
+    encoder: EncoderConfig = EncoderConfig()
+    action_keys: list[str] = Field(default=["action"], min_length=1,
+                                   description="concatenated; add action.base for the base command")
+    horizon: int = Field(default=16, ge=1, description="T: steps of a predicted action chunk")
+    execute_steps: int = Field(default=8, ge=1, description="N: steps of a chunk executed before predicting again")
+    temporal_ensemble: float | None = Field(
+        default=None, ge=0, description="predict every tick and average the chunks that cover it with weights "
+                                        "exp(-m i), i = 0 the oldest (as ACT does), m this value; "
+                                        "none: execute N steps, then predict again")
+    choice: ChoiceConfig = ChoiceConfig()
+    bc: BCConfig = BCConfig()
+    diffusion: DiffusionConfig = DiffusionConfig()
+    train: TrainConfig = TrainConfig()
+
+    @model_validator(mode="after")
+    def _chunk(self) -> PolicyConfig:
+        if self.execute_steps > self.horizon:
+            raise ValueError(f"execute_steps {self.execute_steps} exceeds horizon {self.horizon}")
+        return self
+
+    @classmethod
+    def load(cls, path: str | Path) -> PolicyConfig:
+        """A YAML (or JSON) file of the fields to change; errors name the file and the field."""
+        return load_yaml_model(cls, path)

@@ -1,0 +1,126 @@
+"""Training data for a policy: an episode dataset checked against what the config needs, split by
+episode into training and held-out validation, served as torch batches of (observation at t, actions
+t .. t+T-1, which of those steps are real).
+
+Every problem is found before training starts and named: the file or array, what was expected, what is
+there."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from policy_service.config import PolicyConfig
+from policy_service.encoders import depth_in_metres, image_key
+from services.recording.episodes import DatasetError, DatasetReader, EpisodeMeta, episode_dir_name
+from services.recording.sampler import PAD_KEY, WindowSampler
+
+FLOAT_DTYPES = ("float32", "float64")
+
+
+def _check_array(meta: EpisodeMeta, directory: Path, key: str, what: str, dtypes: tuple[str, ...],
+                 row_ndim: int, channels: int | None = None) -> tuple[int, ...]:
+    """The per-step shape of array ``key`` after checking it against the expectation."""
+    info = meta.arrays.get(key)
+    if info is None:
+        raise DatasetError(directory, key, f"missing: the policy config needs it ({what}); the episode has "
+                                           f"{sorted(k for k in meta.arrays if k != 'timestamp_ns')}")
+    row = tuple(info.shape[1:])
+    wrong_shape = len(row) != row_ndim or (channels is not None and row[-1] != channels)
+    if info.dtype not in dtypes or wrong_shape:
+        raise DatasetError(directory / f"{key}.npy", "", f"expected {what}: {' or '.join(dtypes)} of shape "
+                                                        f"{_shape_text(row_ndim, channels)}; got {info.dtype} {tuple(info.shape)}")
+    return row
+
+
+def _shape_text(row_ndim: int, channels: int | None) -> str:
+    dims = ["T", "H", "W", str(channels)] if channels else ["T", "H", "W"] if row_ndim == 2 else ["T", "D"]
+    return f"[{', '.join(dims[: row_ndim + 1])}]"
+
+
+class PolicyData:
+    def __init__(self, root: str | Path, config: PolicyConfig) -> None:
+        self.root = Path(root)
+        self.config = config
+        self.reader = DatasetReader(self.root)
+        indices = self.reader.episode_indices()
+        if not indices:
+            raise DatasetError(self.root, "", "has no committed episodes (episode_NNNNNN directories)")
+        self.state_dims, self.action_dims = self._check(indices)
+        episodes = np.random.default_rng(config.train.seed).permutation(indices).tolist()
+        held_out = max(1, round(config.train.val_fraction * len(episodes))) if config.train.val_fraction > 0 else 0
+        held_out = min(held_out, len(episodes) - 1)
+        self.val_episodes, self.train_episodes = sorted(episodes[:held_out]), sorted(episodes[held_out:])
+        keys = [*config.encoder.state_keys, *(image_key(c) for c in config.encoder.cameras)]
+        actions = config.action_keys
+        self.train = WindowSampler(self.reader, config.horizon, keys, actions, self.train_episodes)
+        self.val = WindowSampler(self.reader, config.horizon, keys, actions, self.val_episodes) if held_out else None
+
+    @property
+    def state_dim(self) -> int:
+        return sum(self.state_dims.values())
+
+    @property
+    def action_dim(self) -> int:
+        return sum(self.action_dims.values())
+
+    def _check(self, indices: list[int]) -> tuple[dict[str, int], dict[str, int]]:
+        config = self.config
+        state_dims: dict[str, int] = {}
+        action_dims: dict[str, int] = {}
+        for index in indices:
+            meta = self.reader.episode_meta(index)
+            directory = self.root / episode_dir_name(index)
+            dims: dict[str, int] = {}
+            for key in config.encoder.state_keys:
+                dims[key] = _check_array(meta, directory, key, "a proprioception vector per step", FLOAT_DTYPES, 1)[0]
+            for key in config.action_keys:
+                dims[key] = _check_array(meta, directory, key, "an action vector per step", FLOAT_DTYPES, 1)[0]
+            for camera, kind in config.encoder.cameras.items():
+                if kind == "rgb":
+                    _check_array(meta, directory, image_key(camera), "an rgb camera", ("uint8",), 3, 3)
+                else:
+                    _check_array(meta, directory, image_key(camera), "a depth camera (metres or mm)",
+                                 ("float32", "uint16"), 2)
+            for key, width in dims.items():
+                seen = state_dims if key in config.encoder.state_keys else action_dims
+                if seen.setdefault(key, width) != width:
+                    raise DatasetError(directory / f"{key}.npy", "", f"has {width} values a step; earlier episodes have {seen[key]}")
+        return state_dims, action_dims
+
+    def fit_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every training step's state and action vectors, for the normalisers."""
+        states, actions = [], []
+        for episode in self.train.episodes:
+            arrays = episode.arrays
+            if self.config.encoder.state_keys:
+                states.append(np.concatenate([arrays[k] for k in self.config.encoder.state_keys], axis=-1))
+            actions.append(np.concatenate([arrays[k] for k in self.config.action_keys], axis=-1))
+        state = np.concatenate(states) if states else np.zeros((1, 0))
+        return state, np.concatenate(actions)
+
+    def batch(self, sampler: WindowSampler, indices: np.ndarray) -> dict[str, Any]:
+        """observation (state and images as the encoder takes them), action [B, T, A] and valid [B, T]."""
+        raw = sampler.batch(indices)
+        return to_tensors(raw, self.config)
+
+
+def to_tensors(raw: dict[str, np.ndarray], config: PolicyConfig) -> dict[str, Any]:
+    """Sampler arrays as network inputs: {observation: {...}, action, valid} (the last two when present)."""
+    observation: dict[str, torch.Tensor] = {}
+    if config.encoder.state_keys:
+        state = np.concatenate([raw[k] for k in config.encoder.state_keys], axis=-1).astype(np.float32)
+        observation["state"] = torch.from_numpy(state)
+    for camera, kind in config.encoder.cameras.items():
+        frames = raw[image_key(camera)]
+        frames = np.ascontiguousarray(frames if kind == "rgb" else depth_in_metres(frames))
+        observation[image_key(camera)] = torch.from_numpy(frames)
+    out: dict[str, Any] = {"observation": observation}
+    if PAD_KEY in raw:
+        action = np.concatenate([raw[k] for k in config.action_keys], axis=-1).astype(np.float32)
+        out["action"] = torch.from_numpy(action)
+        out["valid"] = torch.from_numpy(~raw[PAD_KEY])
+    return out

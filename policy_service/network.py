@@ -1,0 +1,86 @@
+"""A policy network: normalisers, the observation encoder and one action head (Choice, BC or Diffusion).
+It takes raw observations and raw actions; normalisation happens inside, with statistics that are part
+of its weights."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+from policy_service.bc import BCHead
+from policy_service.choice import ChoiceHead, masked_mse, select
+from policy_service.config import PolicyConfig
+from policy_service.diffusion import DiffusionHead
+from policy_service.encoders import ObservationEncoder
+from policy_service.normalize import RangeNormalizer, Standardizer
+
+
+@dataclass
+class Action:
+    """What the network proposes for a batch, in raw (unnormalised) units."""
+
+    chunk: torch.Tensor  # [B, T, A] the chunk to execute
+    proposals: torch.Tensor | None = None  # Choice: [B, K, T, A]
+    scores: torch.Tensor | None = None  # Choice: [B, K] predicted MSE (normalised units)
+    index: torch.Tensor | None = None  # Choice: [B] the executed proposal (-1: their mean)
+
+
+@dataclass
+class LossTerms:
+    total: torch.Tensor
+    parts: dict[str, torch.Tensor] = field(default_factory=dict)
+
+
+class PolicyNetwork(nn.Module):
+    def __init__(self, config: PolicyConfig, state_dim: int, action_dim: int) -> None:
+        super().__init__()
+        self.config = config
+        self.state_dim, self.action_dim = state_dim, action_dim
+        self.state_normalizer = Standardizer(state_dim)
+        self.action_normalizer = RangeNormalizer(action_dim)
+        self.encoder = ObservationEncoder(config.encoder, state_dim)
+        features, horizon = self.encoder.features, config.horizon
+        if config.policy == "choice":
+            self.head: nn.Module = ChoiceHead(features, horizon, action_dim, config.choice)
+        elif config.policy == "bc":
+            self.head = BCHead(features, horizon, action_dim, config.bc)
+        else:
+            self.head = DiffusionHead(features, horizon, action_dim, config.diffusion)
+
+    def encode(self, observation: dict[str, torch.Tensor]) -> torch.Tensor:
+        inputs = dict(observation)
+        if "state" in inputs:
+            inputs["state"] = self.state_normalizer(inputs["state"])
+        return self.encoder(inputs)
+
+    def loss(self, observation: dict[str, torch.Tensor], action: torch.Tensor, valid: torch.Tensor,
+             generator: torch.Generator | None = None) -> LossTerms:
+        feature = self.encode(observation)
+        target = self.action_normalizer(action)
+        if self.config.policy == "choice":
+            terms = self.head.loss(feature, target, valid)
+            return LossTerms(terms.total, {"action": terms.action, "score": terms.score})
+        if self.config.policy == "bc":
+            return LossTerms(self.head.loss(feature, target, valid))
+        return LossTerms(self.head.loss(feature, target, valid, generator))
+
+    @torch.no_grad()
+    def act(self, observation: dict[str, torch.Tensor], selection: str = "score", head: int = 0,
+            sampler: str | None = None, sampler_steps: int | None = None,
+            generator: torch.Generator | None = None) -> Action:
+        feature = self.encode(observation)
+        unnormalize = self.action_normalizer.unnormalize
+        if self.config.policy == "choice":
+            proposals, scores = self.head(feature)
+            chunk, index = select(proposals, scores, selection, head, generator)
+            return Action(unnormalize(chunk), unnormalize(proposals), scores, index)
+        if self.config.policy == "bc":
+            return Action(unnormalize(self.head(feature)))
+        return Action(unnormalize(self.head.sample(feature, sampler, sampler_steps, generator)))
+
+    def normalized_mse(self, chunk: torch.Tensor, action: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """[B] MSE between raw chunks, measured in normalised action units (comparable across dimensions)."""
+        normalize = self.action_normalizer
+        return masked_mse(normalize(chunk), normalize(action), valid)

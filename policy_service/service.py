@@ -1,0 +1,166 @@
+"""The policy service: a trained policy on the bus. Cameras and RobotState in; PolicyCommand out on
+``policy/<name>/<version>/command`` at 20 Hz (the loop rate). Several versions run side by side as separate
+services; the whole-body controller's mux decides which one drives the robot (``chorus swap``).
+
+In shadow mode the policy runs on the same live observations but publishes nothing: it compares its
+actions with those of the policy that drives the robot and reports the distance in its stats.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from policy_service.chunking import ActionChunker
+from policy_service.choice import SELECTIONS
+from policy_service.encoders import image_key
+from policy_service.policy import Policy
+from schemas.messages import BaseCommand, CameraFrame, PolicyCommand, RobotState, TaskEvent
+from services.logs import log_event
+from services.rate_loop import Tick
+from services.recording.assembler import state_arrays
+from services.service import Service
+from wbc_service.mux import parse_source
+
+
+class PolicyParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    checkpoint: str = Field(description="run directory holding policy.safetensors and policy.json")
+    name: str | None = Field(default=None, pattern=r"^[A-Za-z0-9_.\-]{1,64}$",
+                             description="policy name on the bus; default: the policy kind (choice, bc, diffusion)")
+    selection: str = Field(default="score", description=f"Choice only: {', '.join(SELECTIONS)} (the others are ablations)")
+    head: int = Field(default=0, ge=0, description="the proposal selection 'head' always executes")
+    sampler: str | None = Field(default=None, pattern="^(ddpm|ddim)$", description="Diffusion only; default: the config's")
+    sampler_steps: int | None = Field(default=None, ge=1)
+    execute_steps: int | None = Field(default=None, ge=1, description="N; default: the config's")
+    temporal_ensemble: float | None = Field(default=None, ge=0, description="m; default: the config's")
+    stale_after_s: float = Field(default=0.25, gt=0, description="older inputs: publish nothing (the controller holds)")
+    shadow: bool = Field(default=False, description="run without publishing; compare with compare_with")
+    compare_with: str | None = Field(default=None, description="NAME@VERSION of the policy that drives the robot")
+    threads: int | None = Field(default=None, ge=1, description="torch threads")
+    seed: int = Field(default=0, ge=0, description="random selection and diffusion noise")
+
+    @field_validator("compare_with")
+    @classmethod
+    def _compare_with(cls, value: str | None) -> str | None:
+        if value is not None:
+            parse_source(f"policy:{value}")
+        return value
+
+
+class PolicyService(Service):
+    kind = "policy"
+    Params = PolicyParams
+    default_rates = {"loop": 20.0}
+    lockstep_role = "follow"
+
+    def setup(self) -> None:
+        import torch
+
+        params = self.params
+        if params.threads:
+            torch.set_num_threads(params.threads)
+        self.policy = Policy.load(params.checkpoint, selection=params.selection, head=params.head,
+                                  sampler=params.sampler, sampler_steps=params.sampler_steps, seed=params.seed)
+        meta = self.policy.meta
+        if meta.robot_spec_hash != self.spec.hash:
+            raise ValueError(f"{params.checkpoint}: trained for robot spec {meta.robot_name} {meta.robot_spec_hash}; "
+                             f"this robot is {self.spec.name} {self.spec.hash}")
+        config = meta.config
+        self.policy_name = params.name or config.policy
+        self.version = self.context.version
+        self.chunker = ActionChunker(config.horizon, params.execute_steps or config.execute_steps,
+                                     params.temporal_ensemble if params.temporal_ensemble is not None
+                                     else config.temporal_ensemble)
+        self.slices = self.policy.action_slices()
+        if "action" not in self.slices:
+            raise ValueError(f"{params.checkpoint}: the policy predicts {list(self.slices)}; it needs 'action' (upper body)")
+        lower, upper = self.spec.limits()
+        self.lower, self.upper = lower[self.spec.upper_body_indices], upper[self.spec.upper_body_indices]
+        self.state = self.bus.subscriber(self.topics.state, RobotState, spec=self.spec)
+        self.cameras = {name: self.bus.subscriber(self.topics.camera(name), CameraFrame) for name in self.policy.cameras}
+        self.events = self.bus.subscriber(self.topics.task_events, TaskEvent, depth=64)
+        self.publisher = None if params.shadow else self.bus.publisher(
+            self.topics.policy_command(self.policy_name, self.version), PolicyCommand)
+        self.active = None
+        if params.compare_with:
+            name, version = parse_source(f"policy:{params.compare_with}")
+            self.active = self.bus.subscriber(self.topics.policy_command(name, version), PolicyCommand, spec=self.spec)
+        self.counts = {"published": 0, "skipped_stale": 0, "episodes": 0}
+        self.heads = np.zeros(config.choice.num_proposals if config.policy == "choice" else 0, np.int64)
+        self.inference_ms: list[float] = []
+        self.shadow_errors: list[float] = []
+        self.shadow_max = 0.0
+        self.compared = 0
+        log_event(self.log, logging.INFO, "policy.loaded", policy=self.policy_name, version=self.version,
+                  kind=config.policy, checkpoint=params.checkpoint, shadow=params.shadow, epoch=meta.epoch)
+
+    def _observation(self) -> dict[str, np.ndarray] | None:
+        state = self.state.latest()
+        frames = {name: sub.latest() for name, sub in self.cameras.items()}
+        inputs = [state, *frames.values()]
+        if any(self.age_s(received) > self.params.stale_after_s for received in inputs):
+            return None
+        observation = state_arrays(state.message, self.spec)
+        observation.update({image_key(name): received.message.image for name, received in frames.items()})
+        return observation
+
+    def _predict(self, observation: dict[str, np.ndarray]) -> np.ndarray:
+        started = time.perf_counter()
+        prediction = self.policy.predict(observation)
+        self.inference_ms.append((time.perf_counter() - started) * 1e3)
+        del self.inference_ms[:-200]
+        if prediction.index is not None and prediction.index >= 0:
+            self.heads[prediction.index] += 1
+        return prediction.chunk
+
+    def step(self, tick: Tick) -> None:
+        while (event := self.events.get(timeout=0)) is not None:
+            if event.message.kind == "episode_start":  # a new episode: no step of the old plan survives
+                self.chunker.reset()
+                self.counts["episodes"] += 1
+        observation = self._observation()
+        if observation is None:
+            self.counts["skipped_stale"] += 1
+            self.chunker.reset()  # act on fresh inputs only once they return
+            return
+        action = self.chunker.next(lambda: self._predict(observation))
+        upper_body = np.clip(action[self.slices["action"]], self.lower, self.upper)
+        base = None
+        if "action.base" in self.slices:
+            vx, vy, yaw_rate, move = (float(v) for v in action[self.slices["action.base"]])
+            clip = lambda v: float(np.clip(v, -5.0, 5.0))  # noqa: E731  (BaseCommand's bounds)
+            base = BaseCommand(vx=clip(vx), vy=clip(vy), yaw_rate=clip(yaw_rate), move=move > 0.5)
+        if self.active is not None:
+            self._compare(upper_body)
+        if self.publisher is not None:
+            self.publisher.publish(robot_spec_hash=self.spec.hash, policy=self.policy_name, version=self.version,
+                                   upper_body=upper_body.astype(np.float64), base=base)
+            self.counts["published"] += 1
+
+    def _compare(self, upper_body: np.ndarray) -> None:
+        active = self.active.latest()
+        if active is None or self.age_s(active) > self.params.stale_after_s:
+            return
+        difference = upper_body - active.message.upper_body
+        self.compared += 1
+        self.shadow_errors.append(float(np.sqrt(np.mean(difference ** 2))))
+        del self.shadow_errors[:-1000]  # the mean is over the last 1000 comparisons (50 s at 20 Hz)
+        self.shadow_max = max(self.shadow_max, float(np.abs(difference).max()))
+
+    def custom_stats(self) -> dict[str, float | int | str | bool]:
+        stats: dict[str, float | int | str | bool] = {
+            "policy": self.policy_name, "version": self.version, "kind": self.policy.config.policy,
+            "shadow": self.params.shadow, "predictions": self.chunker.predictions, **self.counts}
+        if self.inference_ms:
+            stats.update({"inference_ms_mean": float(np.mean(self.inference_ms)),
+                          "inference_ms_max": float(np.max(self.inference_ms))})
+        stats.update({f"head_{i}_selected": int(n) for i, n in enumerate(self.heads)})
+        if self.active is not None:
+            stats.update({"compare_with": self.params.compare_with, "compared": self.compared,
+                          "action_rmse_rad": float(np.mean(self.shadow_errors)) if self.shadow_errors else -1.0,
+                          "action_max_abs_rad": self.shadow_max})
+        return stats

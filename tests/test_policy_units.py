@@ -1,0 +1,156 @@
+"""Policy building blocks against hand-computed cases: the Choice loss, the selection rules (the policy
+and its ablations), chunk execution, the diffusion schedule, EMA, and that every modality reaches the
+network."""
+
+import numpy as np
+import pytest
+import torch
+
+from policy_service.chunking import ActionChunker
+from policy_service.choice import choice_loss, masked_mse, select
+from policy_service.diffusion.schedule import NoiseSchedule, squared_cosine_betas
+from policy_service.diffusion.unet import ConditionalUnet1D
+from policy_service.ema import EMA
+from policy_service.network import PolicyNetwork
+from tests.policy_helpers import tiny_config
+
+
+def test_choice_loss_matches_a_hand_computed_case():
+    # One sample, K=2 proposals of T=1 step, |A|=2; target (1, 1).
+    proposals = torch.tensor([[[[1.0, 0.0]], [[0.0, 0.0]]]], requires_grad=True)
+    scores = torch.tensor([[0.2, 0.4]], requires_grad=True)
+    target = torch.tensor([[[1.0, 1.0]]])
+    valid = torch.ones(1, 1, dtype=torch.bool)
+    loss = choice_loss(proposals, scores, target, valid)
+    # MSEs: (0 + 1) / 2 = 0.5 and (1 + 1) / 2 = 1.0; proposal 0 wins.
+    assert loss.per_proposal.tolist() == [[0.5, 1.0]] and loss.winner.tolist() == [0]
+    assert loss.action.item() == pytest.approx(0.5)
+    assert loss.score.item() == pytest.approx(((0.2 - 0.5) ** 2 + (0.4 - 1.0) ** 2) / 2)  # 0.225
+    assert loss.total.item() == pytest.approx(0.725)
+    loss.total.backward()
+    # Winner takes all: the loser gets no gradient; d/dp0 = 2 (p0 - target) / |A| = (0, -1).
+    assert proposals.grad[0, 1].abs().sum() == 0
+    assert proposals.grad[0, 0, 0].tolist() == pytest.approx([0.0, -1.0])
+    # Scores regress the *detached* MSE: d/ds = 2 (s - mse) / K.
+    assert scores.grad[0].tolist() == pytest.approx([-0.3, -0.6])
+
+
+def test_relaxed_wta_gives_the_losers_epsilon_and_padding_is_ignored():
+    proposals = torch.tensor([[[[1.0, 0.0], [9.0, 9.0]], [[0.0, 0.0], [9.0, 9.0]]]])
+    target = torch.tensor([[[1.0, 1.0], [0.0, 0.0]]])
+    valid = torch.tensor([[True, False]])  # the second step is padding: its error of 81 must not count
+    assert masked_mse(proposals, target.unsqueeze(1), valid).tolist() == [[0.5, 1.0]]
+    relaxed = choice_loss(proposals, torch.zeros(1, 2), target, valid, wta_epsilon=0.1)
+    assert relaxed.action.item() == pytest.approx(0.9 * 0.5 + 0.1 * 1.0)
+
+
+def test_selection_rules_of_the_policy_and_its_ablations():
+    proposals = torch.arange(2 * 3 * 1 * 1, dtype=torch.float32).view(2, 3, 1, 1)  # [B=2, K=3, T=1, A=1]
+    scores = torch.tensor([[0.5, 0.1, 0.9], [0.2, 0.3, 0.0]])
+    chunk, index = select(proposals, scores, "score")
+    assert index.tolist() == [1, 2] and chunk.flatten().tolist() == [1.0, 5.0]  # lowest predicted MSE
+    chunk, index = select(proposals, scores, "mean")
+    assert index.tolist() == [-1, -1] and chunk.flatten().tolist() == [1.0, 4.0]
+    chunk, index = select(proposals, scores, "head", head=2)
+    assert index.tolist() == [2, 2] and chunk.flatten().tolist() == [2.0, 5.0]
+    with pytest.raises(ValueError, match="out of range"):
+        select(proposals, scores, "head", head=3)
+    picks = [select(proposals, scores, "random", generator=torch.Generator().manual_seed(s))[1] for s in range(30)]
+    assert set(torch.cat(picks).tolist()) == {0, 1, 2}
+    again = select(proposals, scores, "random", generator=torch.Generator().manual_seed(3))[1]
+    assert again.tolist() == picks[3].tolist()  # seeded: reproducible
+    chunk, index = select(proposals, scores, "random", generator=torch.Generator().manual_seed(3))
+    assert chunk.flatten().tolist() == [proposals[r, i, 0, 0].item() for r, i in enumerate(index.tolist())]
+    with pytest.raises(ValueError, match="unknown selection"):
+        select(proposals, scores, "best")
+
+
+def test_chunks_execute_n_steps_then_predict_again():
+    chunker = ActionChunker(horizon=4, execute_steps=2)
+    made = []
+
+    def predict():
+        made.append(len(made))
+        return np.arange(4, dtype=float)[:, None] + 10 * made[-1]
+
+    assert [chunker.next(predict)[0] for _ in range(5)] == [0, 1, 10, 11, 20]
+    assert chunker.predictions == 3
+    chunker.reset()
+    assert chunker.next(predict)[0] == 30
+
+
+def test_temporal_ensembling_weights_the_oldest_chunk_most():
+    chunker = ActionChunker(horizon=3, execute_steps=1, temporal_ensemble=1.0)
+    chunks = iter([np.array([[0.0], [1.0], [2.0]]), np.array([[10.0], [11.0], [12.0]])])
+    assert chunker.next(lambda: next(chunks))[0] == 0.0
+    # Tick 1: the first chunk's step 1 (weight 1) and the second's step 0 (weight e^-1).
+    w = np.exp(-1.0)
+    assert chunker.next(lambda: next(chunks))[0] == pytest.approx((1.0 + w * 10.0) / (1 + w))
+
+
+def test_squared_cosine_schedule_and_samplers_recover_a_known_sample():
+    betas = squared_cosine_betas(100)
+    assert betas.shape == (100,) and (betas > 0).all() and (betas <= 0.999).all() and (betas.diff() >= 0).all()
+    schedule = NoiseSchedule(100)
+    assert schedule.alphas_cumprod[-1] < 1e-3 < schedule.alphas_cumprod[0]
+    assert [s for s, _ in schedule.timesteps("ddim", 10)] == list(range(90, -1, -10))
+    assert len(schedule.timesteps("ddpm", 0)) == 100 and schedule.timesteps("ddpm", 0)[-1] == (0, -1)
+    clean = torch.tensor([[0.3, -0.7, 0.5]])
+
+    def oracle(x, step):  # the exact noise for ``clean``: every sampler must then land on it
+        alpha_bar = schedule.alphas_cumprod[step]
+        return (x - alpha_bar.sqrt() * clean) / (1 - alpha_bar).sqrt()
+
+    for sampler in ("ddim", "ddpm"):
+        x = torch.randn(1, 3, generator=torch.Generator().manual_seed(0))
+        for step, previous in schedule.timesteps(sampler, 10):
+            noise = oracle(x, step)
+            x = schedule.ddim_step(x, noise, step, previous) if sampler == "ddim" else schedule.ddpm_step(x, noise, step)
+        assert torch.allclose(x, clean, atol=1e-4), sampler
+
+
+def test_unet_keeps_the_chunk_shape_and_refuses_an_odd_horizon():
+    net = ConditionalUnet1D(action_dim=5, features=7, horizon=8, down_dims=[16, 32, 64], groups=4, step_dim=16)
+    out = net(torch.randn(3, 8, 5), torch.tensor([0, 5, 99]), torch.randn(3, 7))
+    assert out.shape == (3, 8, 5)
+    with pytest.raises(ValueError, match="divisible"):
+        ConditionalUnet1D(5, 7, horizon=6, down_dims=[16, 32, 64])
+
+
+def test_ema_averages_in_a_copy_and_never_touches_the_training_weights():
+    model = torch.nn.Linear(2, 1)
+    ema = EMA(model, decay=0.5)
+    start = model.weight.detach().clone()
+    with torch.no_grad():
+        model.weight.add_(1.0)
+    trained = model.weight.detach().clone()
+    ema.update(model)
+    decay = min(0.5, 2 / 11)
+    assert torch.allclose(ema.model.weight, decay * start + (1 - decay) * trained)
+    assert torch.equal(model.weight, trained)  # the average never overwrites the training weights
+    assert not ema.model.weight.requires_grad and ema.model.weight.data_ptr() != model.weight.data_ptr()
+
+
+@pytest.mark.parametrize("policy", ["choice", "bc", "diffusion"])
+def test_every_modality_the_config_names_reaches_the_network(policy):
+    torch.manual_seed(0)
+    config = tiny_config(policy, cameras={"head_rgb": "rgb", "head_depth": "depth"})
+    network = PolicyNetwork(config, state_dim=29, action_dim=29).eval()
+    rng = np.random.default_rng(0)
+    observation = {"state": torch.from_numpy(rng.uniform(-1, 1, (1, 29)).astype(np.float32)),
+                   "observation.images.head_rgb": torch.from_numpy(rng.integers(0, 256, (1, 80, 80, 3), dtype=np.uint8)),
+                   "observation.images.head_depth": torch.from_numpy(rng.uniform(0.5, 2.0, (1, 80, 80)).astype(np.float32))}
+
+    noisy, step = torch.randn(1, config.horizon, 29), torch.tensor([3])
+
+    def output(inputs):
+        if policy == "diffusion":  # the noise prediction (sampled chunks saturate in an untrained network)
+            return network.head.net(noisy, step, network.encode(inputs))
+        action = network.act(inputs)
+        return action.proposals if action.proposals is not None else action.chunk
+
+    base = output(observation)
+    for key in observation:
+        changed = dict(observation)
+        changed[key] = observation[key].flip(-1) if key != "observation.images.head_rgb" else 255 - observation[key]
+        assert not torch.allclose(output(changed), base), f"changing only {key} left the output unchanged"
