@@ -116,7 +116,8 @@ def to_tensors(raw: dict[str, np.ndarray], config: PolicyConfig) -> dict[str, An
         observation["state"] = torch.from_numpy(state)
     for camera, kind in config.encoder.cameras.items():
         frames = raw[image_key(camera)]
-        frames = np.ascontiguousarray(frames if kind == "rgb" else depth_in_metres(frames))
+        # torch wants writable memory: memory-mapped frames are copied, the sampler's own batches are not.
+        frames = np.require(frames if kind == "rgb" else depth_in_metres(frames), requirements=["C", "W"])
         observation[image_key(camera)] = torch.from_numpy(frames)
     out: dict[str, Any] = {"observation": observation}
     if PAD_KEY in raw:

@@ -28,14 +28,16 @@ def expected_action(state: np.ndarray, mode: int, separation: float) -> np.ndarr
 def write_two_mode_dataset(root: str | Path, spec: RobotSpec, episodes: int = 20, steps: int = 30,
                            cameras: dict[str, str] | None = None, image_size: int = 32, separation: float = 0.3,
                            seed: int = 0) -> Path:
-    """Episodes of ``steps`` policy ticks at a random state held still, so the ground truth of every chunk is
-    ``expected_action`` repeated; each camera shows a pattern that depends on the state (depth: a plane)."""
+    """Pairs of episodes of ``steps`` policy ticks, both at one random state held still, the first in mode +1,
+    the second in mode -1: the ground truth of every chunk is ``expected_action`` repeated. Each camera
+    shows a pattern that depends on the state (depth: a plane)."""
     rng = np.random.default_rng(seed)
     writer = DatasetWriter(root, spec)
     dim = spec.num_upper_body
     for episode in range(episodes):
         mode = 1 if episode % 2 == 0 else -1
-        state = rng.uniform(-0.5, 0.5, dim).astype(np.float32)
+        if mode > 0:  # each state is shown twice, once in each mode: the observation cannot tell them apart
+            state = rng.uniform(-0.5, 0.5, dim).astype(np.float32)
         with writer.begin_episode("two_modes", RATE_HZ, strategy=f"mode_{'plus' if mode > 0 else 'minus'}") as ep:
             for step in range(steps):
                 arrays: dict[str, np.ndarray] = {"observation.state": state,
