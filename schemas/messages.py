@@ -208,6 +208,8 @@ class TaskEvent(Message):
     stage: str | None = None
     success: bool | None = None
     detail: dict[str, float | int | str | bool] = {}
+    # episode_start only: how the operator (scripted or human) means to do it, as the reset asked.
+    strategy: dict[str, float | int | str | bool] | None = None
 
 
 class Clock(Message):
@@ -230,10 +232,14 @@ class TickDone(Message):
 
 
 class ResetRequest(Message):
-    """Ask the simulator to start a new episode."""
+    """Ask the simulator to end the current episode and start a new one (the reply is the new episode's
+    start event), or only to end it (``end_only``: the reply is its end event)."""
 
     seed: int = Field(ge=0, lt=2**32)
     out_of_distribution: bool | None = Field(default=None, description="None keeps the configured setting")
+    strategy: dict[str, float | int | str | bool] | None = Field(
+        default=None, description="the operator's plan for the episode, echoed in its episode_start event")
+    end_only: bool = False
 
 
 class SceneState(Message):

@@ -39,6 +39,9 @@ class BusConfig:
     # Gossip lets the router learn about (and broker between) the peers connected to it.
     gossip: bool = True
     overrides: dict[str, Any] = field(default_factory=dict)  # raw Zenoh config: "path/to/key" -> value
+    # Publishers wait for room instead of dropping when the link is congested. Lockstep needs every
+    # sample (the loop waits for each announced one); real time prefers the newest and drops.
+    lossless: bool = False
 
     def to_zenoh(self) -> zenoh.Config:
         config = zenoh.Config()
@@ -259,9 +262,10 @@ class Bus:
         return entity
 
     def publisher(self, key: str, cls: type[M], express: bool = True, priority: zenoh.Priority = zenoh.Priority.DATA,
-                  block_when_congested: bool = False) -> Publisher[M]:
-        publisher = self._keep(Publisher(self, key, cls, self.producer, self.clock_ns, express, priority,
-                                         block_when_congested))
+                  block_when_congested: bool | None = None) -> Publisher[M]:
+        """``block_when_congested``: None takes the bus's ``lossless`` setting."""
+        block = self.config.lossless if block_when_congested is None else block_when_congested
+        publisher = self._keep(Publisher(self, key, cls, self.producer, self.clock_ns, express, priority, block))
         self.publishers.append(publisher)
         return publisher
 

@@ -393,11 +393,13 @@ def _register_subcommands() -> None:
     from locomotion_service.cli import register as register_locomotion
     from policy_service.cli import register as register_policy
     from teleop_service.cli import register as register_teleop
+    from teleop_service.cli_collect import register as register_collect
     from wbc_service.cli import register as register_wbc
 
     register_sim(app, bench_app)
     register_wbc(bench_app)
     register_teleop(app)
+    register_collect(app)
     register_locomotion(app)
     register_policy(app, bench_app)
 

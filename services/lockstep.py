@@ -10,6 +10,7 @@ previous one, so a service likewise waits until it holds the inputs it consumes.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from typing import Callable
@@ -94,10 +95,18 @@ class ClockLeader:
             alive = {token.name for token in map(parse_service_token, self._bus.alive(f"{SERVICES}/**", 0.5)) if token}
             missing = set(self.every) - alive
             if not missing:
+                # What was published before everyone listened cannot be waited for.
+                self._announced = {p.key: p.last_seq for p in self._bus.publishers}
                 return
             if time.monotonic() > deadline:
                 raise LockstepTimeout(f"lockstep: {', '.join(sorted(missing))} did not start within {timeout_s:g}s")
             time.sleep(0.1)
+
+    @property
+    def cycle_ticks(self) -> int:
+        """Ticks after which every follower is due at once: episodes start on such a tick, so that a
+        20 Hz service sees the same phase of every episode whenever the reset request arrived."""
+        return math.lcm(*self.every.values()) if self.every else 1
 
     def due(self, tick: int) -> set[str]:
         return {name for name, every in self.every.items() if tick % every == 0}

@@ -9,6 +9,7 @@ SERVICE_KINDS: dict[str, str] = {
     "sim": "sim_service.service:SimService",
     "wbc": "wbc_service.service:WbcService",
     "teleop": "teleop_service.service:TeleopService",
+    "scripted_teleop": "teleop_service.service:ScriptedTeleopService",
     "signal_generator": "services.builtin.signal_generator:SignalGenerator",
     "joint_exerciser": "services.builtin.joint_exerciser:JointExerciser",
     "locomotion": "locomotion_service.service:LocomotionService",

@@ -9,6 +9,7 @@ handling, and a clean close on every exit path.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import signal
@@ -158,7 +159,10 @@ class Service:
         if install_signal_handlers:
             signal.signal(signal.SIGINT, self.request_stop)
             signal.signal(signal.SIGTERM, self.request_stop)
-        self.bus = Bus(self.context.bus_config, producer=self.name, clock_ns=self.now_ns)
+        bus_config = self.context.bus_config
+        if self.context.timing == "lockstep":
+            bus_config = dataclasses.replace(bus_config, lossless=True)  # the loop waits for every sample
+        self.bus = Bus(bus_config, producer=self.name, clock_ns=self.now_ns)
         try:
             host, name = self.context.host, self.name
             for what, answer in (("info", self.info), ("stats", self.stats), ("config", self.config)):

@@ -36,6 +36,8 @@ class SimParams(BaseModel):
     kinematic_base: bool = Field(default=False, description="the base follows cmd/base_velocity exactly")
     cameras: list[str] | None = Field(default=None, description="spec camera names; default all")
     camera_resolution: tuple[int, int] | None = Field(default=None, description="(width, height) for every camera")
+    autostart: bool = Field(default=True, description="start episode 0 at startup; False: the first reset request "
+                                                       "starts the first episode")
     ground_truth: bool = Field(default=True, description="publish the base's and the task objects' world poses "
                                                           "(simulation only: RobotState.ground_truth, sim/scene)")
 
@@ -87,12 +89,14 @@ class SimService(Service):
                                   self.context.lockstep_timeout_s) if self.context.timing == "lockstep" else None
         self.task_name = params.task
         self.tick_index = 0
-        self.episode = -1
+        self.episode = -1  # none started yet
+        self.episode_success: bool | None = None
         self.out_of_distribution = params.out_of_distribution
         self._applied: dict[str, int] = {}
         self._pending_events = []
         self._progress: deque[tuple[float, int]] = deque(maxlen=400)
-        self._start_episode(params.seed)
+        if self.leader is None and params.autostart:
+            self._start_episode(params.seed)  # in lockstep once the loop is up, so that every follower sees it
 
     def now_ns(self) -> int:
         # Sim time from the tick count: monotonic across episode resets, unlike MuJoCo's data.time.
@@ -100,7 +104,7 @@ class SimService(Service):
 
     # -- episodes -----------------------------------------------------------------------------------------
 
-    def _start_episode(self, seed: int) -> TaskEvent:
+    def _start_episode(self, seed: int, strategy: dict | None = None) -> TaskEvent:
         """Reset for a new episode and publish its start event (with what the reset drew); return it."""
         if self.sim.task is not None:
             self.sim.task.out_of_distribution = self.out_of_distribution
@@ -108,7 +112,8 @@ class SimService(Service):
         self.episode += 1
         self.episode_success: bool | None = None  # unknown until the task succeeds or fails
         event = self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_start",
-                                       detail={k: v for k, v in info.items() if isinstance(v, (bool, int, float, str))})
+                                       detail={k: v for k, v in info.items() if isinstance(v, (bool, int, float, str))},
+                                       strategy=strategy)
         log_event(self.log, logging.INFO, "episode.start", episode=self.episode, seed=seed)
         return event
 
@@ -122,9 +127,12 @@ class SimService(Service):
                 continue
             if request.out_of_distribution is not None:
                 self.out_of_distribution = request.out_of_distribution
-            self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_end",
-                                   success=self.episode_success)
-            self.bus.reply_to(query, self._start_episode(request.seed))
+            if self.episode < 0 and request.end_only:
+                query.reply_err(b"no episode has started: nothing to end")
+                continue
+            ended = self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_end",
+                                           success=self.episode_success) if self.episode >= 0 else None
+            self.bus.reply_to(query, ended if request.end_only else self._start_episode(request.seed, request.strategy))
 
     # -- one control tick ---------------------------------------------------------------------------------
 
@@ -133,13 +141,13 @@ class SimService(Service):
         tick = self.tick_index
         if tick % self.state_every == 0:
             self._publish_state()
-            if self.scene_pub is not None:
+            if self.scene_pub is not None and self.episode >= 0:
                 self.scene_pub.publish(task=self.task_name, episode=self.episode, objects={
                     name: Pose(position=p, orientation=q) for name, (p, q) in self.sim.scene_poses().items()})
         for camera in self.cameras:
             if tick % self.camera_every == self.camera_phase[camera.name]:
                 self._publish_camera(camera)
-        for event in self._pending_events:
+        for event in self._pending_events if self.episode >= 0 else ():
             self.event_pub.publish(episode=self.episode, task=self.task_name, kind=event.kind, stage=event.stage,
                                    success=True if event.kind == "success" else None, detail=event.detail)
         self._pending_events = []
@@ -200,8 +208,11 @@ class SimService(Service):
             return super().drive(max_ticks)
         # Lockstep: as fast as the slowest service in the loop allows.
         self.leader.wait_for_followers(STARTUP_TIMEOUT_S, self.stop_event)
+        if self.params.autostart:
+            self._start_episode(self.params.seed)
         while not self.stop_event.is_set() and (max_ticks is None or self.tick_index < max_ticks):
-            self._serve_resets()
+            if self.tick_index % self.leader.cycle_ticks == 0:
+                self._serve_resets()
             self.publish_outputs()
             self.leader.tick(self.tick_index, self.now_ns(), self.stop_event)
             self.advance()

@@ -1,5 +1,8 @@
 """The teleop service: a device's state turned into TeleopCommand at 20 Hz. While the device is
-disconnected nothing is published, and the whole-body controller's watchdog holds the robot."""
+disconnected nothing is published, and the whole-body controller's watchdog holds the robot.
+
+``ScriptedTeleopService`` is the same shell around the scripted operator: in lockstep it steps on the
+simulator's clock (a person's device runs on the wall clock and is never waited for)."""
 
 from __future__ import annotations
 
@@ -10,15 +13,12 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from robots import DEFAULT_SPEC_PATH
 from schemas.messages import ControllerInput, Pose, TeleopButtons, TeleopCommand
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.service import Service
 from teleop_service.devices.base import ControllerState, Device, DeviceState
-
-
-
-
 
 class TeleopParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -93,3 +93,34 @@ class TeleopService(Service):
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
         return {"device": self.params.device, "connected": self.connected, "disconnects": self.disconnects}
+
+
+class ScriptedTeleopParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    task: Literal["dishwasher", "wiping"] = "dishwasher"
+    hand_eye: bool = Field(default=True, description="False: head buttons are ignored, the head stays fixed")
+
+
+class ScriptedTeleopService(TeleopService):
+    kind = "scripted_teleop"
+    Params = ScriptedTeleopParams
+    lockstep_role = "follow"
+
+    def setup(self) -> None:
+        from sim_service.tasks import TASKS
+        from teleop_service.devices.scripted import ScriptedDevice
+        from teleop_service.scripted.harness import OPERATORS
+
+        task = self.params.task
+        self.device = ScriptedDevice(self.bus, self.topics, self.spec, self.context.spec_path or DEFAULT_SPEC_PATH,
+                                     task, TASKS[task].variant, OPERATORS[task], self.params.hand_eye)
+        self.publisher = self.bus.publisher(self.topics.teleop_command, TeleopCommand)
+        self.connected = False
+        self.disconnects = 0
+
+    def custom_stats(self) -> dict[str, float | int | str | bool]:
+        if not hasattr(self, "device"):
+            return {}
+        device = self.device
+        return {"task": self.params.task, "connected": self.connected, "episode": -1 if device.episode is None else device.episode,
+                "episodes_played": device.episodes_played, "phase": device.phase, "plan_done": device.done}

@@ -182,7 +182,7 @@ def event(stamp_ms: float, kind: str, episode: int = 0, **fields) -> TaskEvent:
 def test_assembler_takes_the_latest_sample_at_or_before_each_tick_by_capture_time(tmp_path):
     dataset = DatasetWriter(tmp_path / "ds", SPEC)
     assembler = EpisodeAssembler(dataset, 20.0, ["head_rgb"], reorder_s=0.2)
-    messages = [event(0, "episode_start", detail={"strategy": "wide"})]
+    messages = [event(0, "episode_start", strategy={"spread": "wide"})]
     for ms in range(0, 1000, 10):
         messages.append(state(ms, ms))
         if ms % 50 == 20:
@@ -210,7 +210,7 @@ def test_assembler_takes_the_latest_sample_at_or_before_each_tick_by_capture_tim
     assert np.array_equal(episode.arrays["capture_ns.action"] // MS, expected_action)
     assert np.all(episode.arrays["capture_ns.action.base"] == -1) and not episode.arrays["action.base"].any()
     meta = episode.meta
-    assert (meta.success, meta.strategy, meta.source["source_episode"]) == (True, "wide", 0)
+    assert (meta.success, meta.strategy, meta.source["source_episode"]) == (True, {"spread": "wide"}, 0)
     assert [e.kind for e in meta.events] == ["episode_start", "stage", "success", "episode_end"]
     assert episode.stage_at(len(episode) - 1) == "grasp"
 

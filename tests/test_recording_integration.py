@@ -110,7 +110,7 @@ def run(tmp_path_factory):
         stage = Stage(bus)
         stage.thread.start()
         time.sleep(0.3)
-        stage.event(1, "episode_start", detail={"strategy": "left_first"})
+        stage.event(1, "episode_start", strategy={"first": "left"})
         time.sleep(0.5)
         stage.event(1, "stage", stage="reach")
         time.sleep(0.5)
@@ -118,13 +118,13 @@ def run(tmp_path_factory):
         time.sleep(0.2)
         stage.event(1, "episode_end")
         time.sleep(0.2)
-        stage.event(2, "episode_start", detail={"strategy": "right_first"})
+        stage.event(2, "episode_start", strategy={"first": "right"})
         time.sleep(0.6)
         stage.event(2, "failure")
         time.sleep(0.4)
         stage.event(2, "episode_end")
         time.sleep(0.5)  # past the recorder's reorder window: episode 2 is committed
-        stage.event(3, "episode_start", detail={"strategy": "left_first"})
+        stage.event(3, "episode_start", strategy={"first": "left"})
         time.sleep(0.6)
         processes["episodes"].kill()  # SIGKILL mid-episode
         processes["episodes"].wait()
@@ -152,8 +152,8 @@ def test_killing_the_episode_recorder_mid_episode_leaves_the_earlier_episodes_wh
     assert dataset.episode_indices() == [0, 1]
     assert dataset.partial_episodes() == [f"{PARTIAL_PREFIX}episode_000002"]  # marked, never loaded
     first, second = dataset.load(0), dataset.load(1)
-    assert (first.meta.task, first.meta.strategy, first.meta.success) == ("stack_cups", "left_first", True)
-    assert (second.meta.strategy, second.meta.success) == ("right_first", False)
+    assert (first.meta.task, first.meta.strategy, first.meta.success) == ("stack_cups", {"first": "left"}, True)
+    assert (second.meta.strategy, second.meta.success) == ({"first": "right"}, False)
     assert [e.kind for e in first.meta.events] == ["episode_start", "stage", "success", "episode_end"]
     for episode in (first, second):
         ticks = episode.arrays["timestamp_ns"]
@@ -193,12 +193,12 @@ def test_data_info_view_and_lerobot_export_of_the_live_dataset(run, tmp_path):
     assert result.returncode == 0, result.stderr
     info = json.loads(result.stdout)
     assert (info["episodes"], info["success_rate"], info["partial_episodes"]) == (2, 0.5, [f"{PARTIAL_PREFIX}episode_000002"])
-    assert info["strategies"] == {"left_first": 1, "right_first": 1} and info["tasks"] == {"stack_cups": 2}
+    assert info["strategies"] == {'{"first": "left"}': 1, '{"first": "right"}': 1} and info["tasks"] == {"stack_cups": 2}
     first = info["episode_list"][0]
     assert first["rate_hz"] == 20.0 and first["stages"] == ["reach"] and first["success"] is True
     assert 18 < first["stream_rates_hz"]["state"] <= 20.5 and 15 < first["stream_rates_hz"]["camera.head_rgb"] <= 20.5
     text = chorus("data", "info", str(run["live"]))
-    assert text.returncode == 0 and "left_first" in text.stdout and "interrupted episode" in text.stderr
+    assert text.returncode == 0 and '"first": "left"' in text.stdout and "interrupted episode" in text.stderr
 
     video = tmp_path / "episode0.mp4"
     result = chorus("data", "view", str(run["live"]), "--episode", "0", "--out", str(video))

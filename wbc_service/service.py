@@ -11,8 +11,8 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from robots import DEFAULT_SPEC_PATH, variant_path
 from schemas.codec import DecodeError
-from schemas.messages import (BaseVelocity, PolicyCommand, RobotState, SourceState, SwitchSource, TeleopCommand,
-                              UpperBodyTargets)
+from schemas.messages import (BaseVelocity, PolicyCommand, RobotState, SourceState, SwitchSource, TaskEvent,
+                              TeleopCommand, UpperBodyTargets)
 from schemas.topics import service_query
 from services.bus import Received
 from services.logs import log_event
@@ -79,6 +79,11 @@ class WbcService(Service):
         self.upper_pub = self.bus.publisher(topics.cmd_upper, UpperBodyTargets)
         self.base_pub = self.bus.publisher(topics.cmd_base_velocity, BaseVelocity)
         self.switch_requests = self.bus.requests(service_query(self.context.host, self.name, "source"))
+        # A simulator reset puts the robot back in its start pose: the controller starts again from there
+        # (with the same source) rather than driving the arms back to the last episode's targets.
+        self._restart_after_ns: int | None = None
+        self.episodes_started = 0
+        self.bus.subscriber(topics.task_events, TaskEvent, callback=self._on_task_event)
         self.lower, self.upper = spec.limits()
 
     def _check_policy(self, command: PolicyCommand) -> None:
@@ -93,6 +98,22 @@ class WbcService(Service):
         """The newest command of each policy version (two versions may run side by side during a swap)."""
         command = received.message
         self._policy_latest[(command.policy, command.version)] = received
+
+    def _on_task_event(self, received: Received) -> None:
+        if received.message.kind == "episode_start":
+            self._restart_after_ns = received.message.header.stamp_ns
+
+    def _restart_on_new_episode(self) -> None:
+        """Once a state from the new episode is held, start over from it."""
+        state = self.state.latest()
+        if self._restart_after_ns is None or state is None or state.message.header.stamp_ns < self._restart_after_ns:
+            return
+        self._restart_after_ns = None
+        if self.controller is not None:
+            self.initial_source = self.controller.mux.active
+            self.controller = None
+            self.episodes_started += 1
+            log_event(self.log, logging.INFO, "controller.restarted", reason="episode_start", source=self.initial_source)
 
     def _serve_switches(self) -> None:
         while (query := self.switch_requests.try_recv()) is not None:
@@ -110,6 +131,7 @@ class WbcService(Service):
                                                  previous=previous, switched=switched))
 
     def step(self, tick: Tick) -> None:
+        self._restart_on_new_episode()
         if self.controller is None:
             state = self.state.latest()
             if state is None:
@@ -137,6 +159,7 @@ class WbcService(Service):
         c = self.controller
         return {"active_source": c.mux.active, "started": True, "stale": c.stale, "watchdog_trips": c.watchdog_trips,
                 "walking": c.joystick.walking, "head_mode": c.head.mode, "clamped_ticks": c.limiter.clamped,
-                "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches}
+                "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches,
+                "episode_restarts": self.episodes_started}
 
 

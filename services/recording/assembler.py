@@ -81,7 +81,9 @@ class EpisodeAssembler:
     def __init__(self, dataset: DatasetWriter, rate_hz: float, cameras: Sequence[str],
                  action_source: ActionSource = "cmd/upper", task: str | None = None, strategy: Strategy = None,
                  whole_input: bool = False, reorder_s: float = 0.25,
-                 source: dict[str, str | int | float | bool | None] | None = None) -> None:
+                 source: dict[str, str | int | float | bool | None] | None = None,
+                 successful_only: bool = False) -> None:
+        """``successful_only`` drops every episode that did not end in success (demonstrations)."""
         if not rate_hz > 0:
             raise ValueError(f"rate must be positive, got {rate_hz}")
         if whole_input and not task:
@@ -97,6 +99,7 @@ class EpisodeAssembler:
         self.whole_input = whole_input
         self.reorder_ns = int(reorder_s * 1e9)
         self.source = source or {}
+        self.successful_only = successful_only
         self.required = [STATE, *map(camera_stream, self.cameras), ACTION]
         self.report = AssemblyReport()
         self._heap: list[tuple[int, int, str, object]] = []
@@ -212,7 +215,7 @@ class EpisodeAssembler:
         if event.kind == "episode_start" and not self.whole_input:
             if self._episode is not None:
                 self._drop(f"{self._episode_name} was interrupted by the start of episode {event.episode}")
-            strategy = self.strategy if self.strategy is not None else event.detail.get("strategy")
+            strategy = self.strategy if self.strategy is not None else event.strategy
             self._begin(self.task or event.task, strategy, stamp, f"episode {event.episode} of {event.task}",
                         source_episode=event.episode)
             self._episode.add_event(record)
@@ -241,6 +244,11 @@ class EpisodeAssembler:
             missing = [s for s in self.required if s not in self._latest]
             episode.abort()
             self._dropped(f"{self._episode_name} has no steps: no {', '.join(missing) or 'tick'} before its end")
+            return
+        if self.successful_only and self._success is not True:
+            episode.abort()
+            self._dropped(f"{self._episode_name} did not succeed (success={self._success}) and only successful "
+                          "episodes are kept")
             return
         episode.commit(self._success)
         self.report.committed.append(episode.index)

@@ -105,6 +105,7 @@ class EpisodeRecorderParams(BaseModel):
     strategy: str | None = Field(default=None, description="operator strategy, unless episode_start says one")
     reorder_s: float = Field(default=0.25, ge=0, le=5, description="capture-time reordering window")
     depth: int = Field(default=2000, ge=10, description="messages buffered per subscription between loop ticks")
+    keep: Literal["all", "successful"] = Field(default="all", description="which finished episodes to commit")
 
 
 class EpisodeRecorderService(Service):
@@ -120,7 +121,7 @@ class EpisodeRecorderService(Service):
             log_event(self.log, logging.WARNING, "episode.removed_interrupted", episode=name)
         self.assembler = EpisodeAssembler(self.dataset, params.policy_rate_hz, cameras, params.action_source,
                                           task=params.task, strategy=params.strategy, reorder_s=params.reorder_s,
-                                          source={"recorder": self.name})
+                                          source={"recorder": self.name}, successful_only=params.keep == "successful")
         t, depth = self.topics, params.depth
         streams = [(t.state, RobotState), (f"{t.prefix}/camera/*", CameraFrame), (t.task_events, TaskEvent)]
         if params.action_source == "cmd/upper":

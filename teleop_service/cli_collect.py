@@ -1,0 +1,90 @@
+"""``chorus collect``: record scripted demonstrations with the whole stack in lockstep."""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from services.cli_common import console, fail
+from services.logs import setup_logging
+
+SUMMARY_FILE = "collect.json"
+
+
+def collect_command(
+    task: Annotated[str, typer.Option(help="dishwasher or wiping")] = "dishwasher",
+    episodes: Annotated[int, typer.Option(help="episodes to play")] = 10,
+    out: Annotated[Path, typer.Option(help="dataset directory (created, or appended to)")] = Path("data/dishwasher"),
+    seed: Annotated[int, typer.Option(help="seed of the first episode; episode i plays seed + i")] = 0,
+    hand_eye: Annotated[bool, typer.Option("--hand-eye/--no-hand-eye",
+                                           help="--no-hand-eye: the head stays fixed (the paper's ablation)")] = True,
+    keep_failures: Annotated[bool, typer.Option(help="also keep episodes that did not succeed")] = False,
+    max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
+    cameras: Annotated[Optional[str], typer.Option(help="comma-separated cameras to record (default: all)")] = None,
+    resolution: Annotated[int, typer.Option(help="camera images are RESOLUTION x RESOLUTION")] = 128,
+    port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7460,
+    log_dir: Annotated[Optional[Path], typer.Option(help="where the manifest and each service's log go")] = None,
+) -> None:
+    """Run simulator, whole-body controller, scripted operator and recorder in lockstep; record N episodes."""
+    from teleop_service.collect import CollectConfig, collect
+    from sim_service.tasks import TASKS
+
+    setup_logging()
+    try:
+        config = CollectConfig(task=task, episodes=episodes, out=out, seed=seed, hand_eye=hand_eye,
+                               keep_failures=keep_failures, max_episode_s=max_episode_s,
+                               cameras=cameras.split(",") if cameras else None,
+                               camera_resolution=(resolution, resolution), port=port)
+    except ValueError as error:
+        fail(str(error))
+    logs = log_dir or Path(tempfile.mkdtemp(prefix="chorus-collect-"))
+    console.print(f"chorus collect: {episodes} {task} episodes → {out} (logs in {logs})", highlight=False)
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                        console=console)
+    bar = progress.add_task("success rate –", total=episodes)
+
+    def on_episode(outcome, report) -> None:
+        rate = report.successes / len(report.outcomes)
+        progress.update(bar, advance=1, description=f"success rate {rate:.0%} ({report.successes}/{len(report.outcomes)})")
+        progress.console.print(f"episode {outcome.episode} seed {outcome.seed}: {outcome.end}, stages "
+                               f"{', '.join(outcome.stages) or '–'}, {outcome.sim_s:.1f} s sim in {outcome.wall_s:.1f} s",
+                               highlight=False)
+
+    try:
+        with progress:
+            report = collect(config, logs, on_episode)
+    except RuntimeError as error:
+        fail(str(error))
+    except KeyboardInterrupt:
+        fail("interrupted; the episodes committed so far are intact", code=130)
+    summary = report.summary(TASKS[task].stages)
+    summary.update(task=task, seed=seed, hand_eye=hand_eye, out=str(out))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
+    console.print(summary_table(summary))
+
+
+def summary_table(summary: dict) -> Table:
+    table = Table(title=f"{summary['task']}: {summary['episodes']} episodes (seed {summary['seed']}, "
+                        f"hand-eye {'on' if summary['hand_eye'] else 'off'})")
+    table.add_column("measure")
+    table.add_column("value", justify="right")
+    table.add_row("success", f"{summary['successes']}/{summary['episodes']} ({summary['success_rate']:.0%})")
+    for stage, count in summary["stages"].items():
+        table.add_row(f"stage {stage}", f"{count}/{summary['episodes']}")
+    table.add_row("episodes committed", str(summary["committed"]))
+    table.add_row("episodes per minute", f"{summary['episodes_per_minute']:.2f}")
+    table.add_row("real-time factor (lockstep)", f"{summary['real_time_factor']:.2f}")
+    for key, values in summary["strategies"].items():
+        table.add_row(f"strategy {key}", ", ".join(f"{v}: {n}" for v, n in values.items()))
+    return table
+
+
+def register(app: typer.Typer) -> None:
+    app.command("collect")(collect_command)

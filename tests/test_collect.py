@@ -1,0 +1,100 @@
+"""`chorus collect` end to end (simulator, controller, scripted operator and recorder as processes over
+Zenoh, in lockstep), the hand-eye ablation, and what happens when the operator's device vanishes."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from robots import default_spec
+from schemas.messages import SCHEMA_VERSION, Header, ResetRequest, UpperBodyTargets
+from schemas.topics import Topics
+from services.recording.episodes import DatasetReader
+from tests.conftest import ROOT, chorus, client, free_port, wait_for, write_manifest
+
+pytestmark = pytest.mark.integration
+SPEC = default_spec()
+TOPICS = Topics("sim0")
+HEAD = SPEC.indices(("head",))
+UPPER_HEAD = [list(SPEC.upper_body_indices).index(i) for i in HEAD]
+
+
+def collect(tmp_path, name: str, *args: str) -> tuple[subprocess.CompletedProcess, DatasetReader]:
+    out = tmp_path / name
+    result = chorus("collect", "--task", "dishwasher", "--out", str(out), "--keep-failures", "--resolution", "32",
+                    "--cameras", "head_rgb,head_depth", "--port", str(free_port()), "--log-dir", str(tmp_path / f"{name}-logs"),
+                    *args, timeout=400)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return result, DatasetReader(out)
+
+
+def test_collect_two_episodes_over_zenoh(tmp_path):
+    result, dataset = collect(tmp_path, "two", "--episodes", "2", "--seed", "5", "--max-episode-s", "4")
+    metas = list(dataset.episodes())
+    assert len(metas) == 2
+    summary = json.loads((tmp_path / "two" / "collect.json").read_text())
+    assert summary["episodes"] == 2 and summary["committed"] == 2 and summary["real_time_factor"] > 0
+    for meta in metas:
+        # The strategy the operator played is stored with the episode, flat, with the hand-eye setting.
+        assert meta.strategy["hand_eye"] is True and len(meta.strategy) > 1
+        assert all(isinstance(v, (str, int, float, bool)) for v in meta.strategy.values())
+        episode = dataset.load(meta.index)
+        steps = len(episode)
+        assert 70 <= steps <= 110, steps  # 4 s at 20 Hz, and the moments it takes to end it
+        assert episode.arrays["action"].shape == (steps, 29)
+        assert episode.arrays["observation.images.head_rgb"].shape == (steps, 32, 32, 3)
+        assert episode.arrays["observation.images.head_depth"].shape[1:3] == (32, 32)
+        # The operator moved the robot: the commanded upper body changes during the episode.
+        assert np.ptp(episode.arrays["action"], axis=0).max() > 0.05
+    assert metas[0].strategy != metas[1].strategy  # drawn per episode from its seed
+    assert "episodes per minute" in result.stdout
+
+
+def test_without_hand_eye_the_head_never_moves(tmp_path):
+    _, with_eye = collect(tmp_path, "eye", "--episodes", "1", "--seed", "1", "--max-episode-s", "3")
+    _, without = collect(tmp_path, "fixed", "--episodes", "1", "--seed", "1", "--max-episode-s", "3",
+                         "--no-hand-eye")
+    moving = with_eye.load(0).arrays["observation.state"][:, UPPER_HEAD]
+    fixed = without.load(0).arrays["observation.state"][:, UPPER_HEAD]
+    assert np.ptp(moving, axis=0).max() > 0.05  # the head tracks the working hand
+    assert np.ptp(fixed, axis=0).max() < 0.01
+    assert without.episode_meta(0).strategy["hand_eye"] is False
+
+
+def test_an_operator_that_vanishes_mid_motion_leaves_the_robot_holding(tmp_path, router):
+    manifest = write_manifest(tmp_path / "m.yaml", router, [
+        {"name": "sim", "kind": "sim", "params": {"task": "dishwasher", "cameras": []}},
+        {"name": "wbc", "kind": "wbc", "params": {"device_frame": "robot"}},
+        {"name": "operator", "kind": "scripted_teleop", "params": {"task": "dishwasher"}},
+    ])
+    processes = {name: subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), name], cwd=ROOT,
+                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                 for name in ("sim", "wbc", "operator")}
+    try:
+        with client(router, "conductor") as bus:
+            targets = bus.subscriber(TOPICS.cmd_upper, UpperBodyTargets, spec=SPEC)
+            wait_for(lambda: targets.latest(), 90, what="the controller's first targets")
+            time.sleep(1.0)  # the operator subscribes before the reset that starts its episode
+            header = Header(seq=0, stamp_ns=time.time_ns(), producer="test", schema_version=SCHEMA_VERSION)
+            wait_for(lambda: bus.request(TOPICS.sim_reset, ResetRequest(header=header, seed=2), timeout=5), 30,
+                     what="the reset")
+            start = targets.latest().message.position.copy()
+            wait_for(lambda: np.abs(targets.latest().message.position - start).max() > 0.05, 30,
+                     what="the operator to move an arm")
+            processes["operator"].send_signal(signal.SIGKILL)  # mid-motion, nothing said
+            processes["operator"].wait()
+            time.sleep(0.6)  # past the 200 ms watchdog and the rate-limited settling
+            held = targets.latest().message.position.copy()
+            time.sleep(1.0)
+            assert np.abs(targets.latest().message.position - held).max() < 1e-3
+            [(_, stats)] = bus.query("chorus/services/local/wbc/stats")
+            assert stats.custom["stale"] is True and stats.custom["watchdog_trips"] >= 1
+    finally:
+        for process in processes.values():
+            if process.poll() is None:
+                process.terminate()
+                process.communicate(timeout=20)
