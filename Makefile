@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/chorus up deploy/sim.yaml
+	$(BIN)/chorus demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

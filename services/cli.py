@@ -24,6 +24,7 @@ from services.cli_common import ConnectOption, JsonOption, RobotOption, console,
 from services.inspect import RateMeter, summarize
 from services.logs import setup_logging
 from services.manifest import DEFAULT_ROUTER_ENDPOINT, load_manifest
+from services.status import poll_stats, status_table
 from services.supervisor import Supervisor
 
 app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
@@ -34,30 +35,6 @@ def absolute_key(key: str, robot: str) -> str:
 
 
 # -- chorus up -----------------------------------------------------------------------------------------------
-
-def _status_table(supervisor: Supervisor, stats: dict[str, ServiceStats], title: str) -> Table:
-    table = Table(title=title, title_justify="left")
-    for column in ("service", "kind", "state", "pid", "restarts", "uptime", "loop Hz", "missed", "rejected"):
-        table.add_column(column, no_wrap=True)
-    now = time.monotonic()
-    for child in supervisor.children:
-        s = stats.get(child.entry.name)
-        loop = s.loop if s else None
-        state = {"running": "[green]running", "backoff": "[yellow]restarting", "failed": "[red]failed"}.get(
-            child.state, child.state)
-        table.add_row(
-            child.entry.name, child.entry.kind, state, str(child.pid or "-"), str(child.restarts),
-            f"{child.uptime(now):.0f}s", f"{loop.measured_hz:.1f}/{loop.target_hz:g}" if loop else "-",
-            str(loop.missed_ticks) if loop else "-",
-            str(sum(sum(r.values()) for r in s.rejected.values())) if s else "-",
-        )
-    return table
-
-
-def _poll_stats(bus: Bus, host: str) -> dict[str, ServiceStats]:
-    return {key.split("/")[3]: msg for key, msg in bus.query(service_query(host, "*", "stats"), timeout=0.5)
-            if isinstance(msg, ServiceStats)}
-
 
 @app.command()
 def up(
@@ -96,7 +73,7 @@ def up(
     supervisor.start()
     stats: dict[str, ServiceStats] = {}
     last_query = 0.0
-    live = Live(_status_table(supervisor, stats, title), console=console, auto_refresh=False) if table else None
+    live = Live(status_table(supervisor, stats, title), console=console, auto_refresh=False) if table else None
     try:
         if live:
             live.start()
@@ -104,10 +81,10 @@ def up(
             for line in supervisor.poll():
                 console.print(line, highlight=False)  # above the live table when there is one
             if time.monotonic() - last_query > 1.0:
-                stats = _poll_stats(router, host_name)
+                stats = poll_stats(router, host_name)
                 last_query = time.monotonic()
                 if live:
-                    live.update(_status_table(supervisor, stats, title), refresh=True)
+                    live.update(status_table(supervisor, stats, title), refresh=True)
             time.sleep(0.1)
     except KeyboardInterrupt:
         pass
@@ -117,7 +94,7 @@ def up(
         console.print("stopping services…")
         supervisor.stop()
         router.close()
-        console.print(_status_table(supervisor, stats, "final status"))
+        console.print(status_table(supervisor, stats, "final status"))
 
 
 # -- chorus router -------------------------------------------------------------------------------------------
@@ -394,12 +371,14 @@ def _register_subcommands() -> None:
     from policy_service.cli import register as register_policy
     from teleop_service.cli import register as register_teleop
     from teleop_service.cli_collect import register as register_collect
+    from services.cli_demo import register as register_demo
     from wbc_service.cli import register as register_wbc
 
     register_sim(app, bench_app)
     register_wbc(bench_app)
     register_teleop(app)
     register_collect(app)
+    register_demo(app)
     register_locomotion(app)
     register_policy(app, bench_app)
 

@@ -16,6 +16,7 @@ from robots import DEFAULT_SPEC_PATH
 from schemas.codec import DecodeError
 from schemas.messages import (BaseGroundTruth, BaseVelocity, CameraFrame, Imu, Intrinsics, LegTargets, Pose,
                               ResetRequest, RobotState, SceneState, TaskEvent, UpperBodyTargets)
+from schemas.robot_spec import CameraSpec
 from services.lockstep import ClockLeader
 from services.logs import log_event
 from services.rate_loop import Tick
@@ -36,6 +37,9 @@ class SimParams(BaseModel):
     kinematic_base: bool = Field(default=False, description="the base follows cmd/base_velocity exactly")
     cameras: list[str] | None = Field(default=None, description="spec camera names; default all")
     camera_resolution: tuple[int, int] | None = Field(default=None, description="(width, height) for every camera")
+    views: list[str] = Field(default=[], description="scene cameras beyond the robot's (e.g. third_person), "
+                                                     "published as RGB at the camera rate, for people to watch")
+    view_resolution: tuple[int, int] = Field(default=(320, 240), description="(width, height) of the views")
     autostart: bool = Field(default=True, description="start episode 0 at startup; False: the first reset request "
                                                        "starts the first episode")
     ground_truth: bool = Field(default=True, description="publish the base's and the task objects' world poses "
@@ -74,6 +78,15 @@ class SimService(Service):
             self.cameras = [c.model_copy(update={"width": width, "height": height}) for c in self.cameras]
         # Each MJCF camera renders on its own tick of the camera period, so that no control tick pays for
         # every render at once; the RGB and depth images of one camera stay on the same tick.
+        scene_cameras = {self.sim.model.camera(i).name for i in range(self.sim.model.ncam)}
+        unknown_views = sorted(set(params.views) - scene_cameras)
+        if unknown_views:
+            raise ValueError(f"views {unknown_views} are not cameras of the scene; it has {sorted(scene_cameras)}")
+        width, height = params.view_resolution
+        # A view is drawn like a robot camera; its pose and intrinsics are sent along all the same.
+        self.cameras += [CameraSpec(name=view, kind="rgb", camera=view, width=width, height=height,
+                                    fovy_deg=float(self.sim.model.cam_fovy[self.sim.model.camera(view).id]),
+                                    rate_hz=self.rates["camera"]) for view in params.views]
         mjcf_cameras = list(dict.fromkeys(c.camera for c in self.cameras))
         self.camera_phase = {c.name: mjcf_cameras.index(c.camera) % self.camera_every for c in self.cameras}
         bus, topics = self.bus, self.topics

@@ -31,8 +31,7 @@ from teleop_service.scripted.harness import OPERATORS
 
 HOST = "local"
 ROBOT = "sim0"
-RECORDER, OPERATOR = "episodes", "operator"
-STACK = ("sim", "wbc", OPERATOR, RECORDER)
+RECORDER, OPERATOR, POLICY = "episodes", "operator", "policy"
 # Once the operator's plan is over, how long the task may still take to report (a plate settling).
 PLAN_DONE_GRACE_S = 2.0
 
@@ -50,6 +49,12 @@ class CollectConfig:
     camera_resolution: tuple[int, int] = (128, 128)
     port: int = 7460
     lockstep_timeout_s: float = 20.0
+    timing: str = "lockstep"  # or "realtime": every service on its own wall clock, as on a robot
+    views: list[str] = field(default_factory=list)  # scene cameras published for people to watch
+    # None: the scripted operator drives; else a policy run directory (the policy service drives).
+    policy_checkpoint: Path | None = None
+    policy_name: str = "policy"
+    policy_version: str = "v1"
 
     def __post_init__(self) -> None:
         if self.task not in OPERATORS:
@@ -58,6 +63,15 @@ class CollectConfig:
             raise ValueError(f"--episodes must be at least 1, got {self.episodes}")
         if not 0 < self.max_episode_s <= 3600:
             raise ValueError(f"--max-episode-s must be in (0, 3600], got {self.max_episode_s}")
+        if self.timing not in ("lockstep", "realtime"):
+            raise ValueError(f"timing must be lockstep or realtime, not {self.timing!r}")
+        if self.policy_checkpoint is not None and not Path(self.policy_checkpoint).is_dir():
+            raise ValueError(f"policy checkpoint {self.policy_checkpoint}: no such run directory")
+
+    @property
+    def driver(self) -> str:
+        """The service whose commands drive the robot."""
+        return OPERATOR if self.policy_checkpoint is None else POLICY
 
 
 @dataclass
@@ -120,9 +134,19 @@ def stack_manifest(config: CollectConfig) -> dict:
                 "reorder_s": 0.5}
     if config.cameras is not None:
         recorder["cameras"] = config.cameras
+    if config.views:
+        sim_params["views"] = config.views
+    source = "teleop"
+    if config.policy_checkpoint is None:
+        driver = {"name": OPERATOR, "kind": "scripted_teleop", "rates": {"loop": 20},
+                  "params": {"task": config.task, "hand_eye": config.hand_eye}}
+    else:
+        source = f"policy:{config.policy_name}@{config.policy_version}"
+        driver = {"name": POLICY, "kind": "policy", "version": config.policy_version, "rates": {"loop": 20},
+                  "params": {"checkpoint": str(Path(config.policy_checkpoint).resolve()), "name": config.policy_name}}
     return {
         "robot": ROBOT,
-        "timing": {"mode": "lockstep", "control_hz": 100, "lockstep_timeout_s": config.lockstep_timeout_s},
+        "timing": {"mode": config.timing, "control_hz": 100, "lockstep_timeout_s": config.lockstep_timeout_s},
         # Services are clients of the router: every sample takes the one path through it. As peers they
         # open direct links a moment after they start, and a sample in flight while the route changes
         # can be lost, which stalls a lockstep loop that waits for it.
@@ -132,9 +156,8 @@ def stack_manifest(config: CollectConfig) -> dict:
             {"name": "sim", "kind": "sim", "host": HOST, "restart": "never",
              "rates": {"loop": 100, "physics": 500, "state": 100, "camera": 20}, "params": sim_params},
             {"name": "wbc", "kind": "wbc", "host": HOST, "restart": "never", "rates": {"loop": 100},
-             "params": {"source": "teleop", "variant": task.variant, "device_frame": "robot"}},
-            {"name": OPERATOR, "kind": "scripted_teleop", "host": HOST, "restart": "never", "rates": {"loop": 20},
-             "params": {"task": config.task, "hand_eye": config.hand_eye}},
+             "params": {"source": source, "variant": task.variant, "device_frame": "robot"}},
+            {**driver, "host": HOST, "restart": "never"},
             {"name": RECORDER, "kind": "episode_recorder", "host": HOST, "restart": "never", "rates": {"loop": 50},
              "params": recorder},
         ],
@@ -142,7 +165,10 @@ def stack_manifest(config: CollectConfig) -> dict:
 
 
 def episode_strategy(config: CollectConfig, seed: int) -> dict:
-    """What the scripted operator will do for ``seed`` (it draws its strategy from the seed)."""
+    """What the scripted operator will do for ``seed`` (it draws its strategy from the seed); for a
+    policy, which one drives."""
+    if config.policy_checkpoint is not None:
+        return {"driver": f"policy:{config.policy_name}@{config.policy_version}", "hand_eye": config.hand_eye}
     operator = OPERATORS[config.task](default_spec(), seed, None, DEFAULT_SPEC_PATH)
     strategy = dict(operator.strategy)
     strategy["hand_eye"] = config.hand_eye
@@ -152,8 +178,11 @@ def episode_strategy(config: CollectConfig, seed: int) -> dict:
 class Conductor:
     """Runs episodes on a stack that is up, as a client of its router."""
 
-    def __init__(self, bus: Bus, config: CollectConfig, check_stack: Callable[[], None] = lambda: None) -> None:
-        self.bus, self.config, self.check_stack = bus, config, check_stack
+    def __init__(self, bus: Bus, config: CollectConfig, check_stack: Callable[[], None] = lambda: None,
+                 on_wait: Callable[[], None] = lambda: None) -> None:
+        """``check_stack`` raises when a service died; ``on_wait`` runs a few times a second while an
+        episode plays (a live display)."""
+        self.bus, self.config, self.check_stack, self.on_wait = bus, config, check_stack, on_wait
         self.topics = Topics(ROBOT)
         self.events = bus.subscriber(self.topics.task_events, TaskEvent, depth=10_000)
         self.state = bus.subscriber(self.topics.state, RobotState)
@@ -190,10 +219,11 @@ class Conductor:
             latest = self.state.latest()
             if latest is not None:
                 sim_s = max(sim_s, (latest.message.header.stamp_ns - start_ns) / 1e9)
+            self.on_wait()
             if time.monotonic() > next_check:  # about once a second: is the stack alive, is the plan over?
                 self.check_stack()
                 next_check = time.monotonic() + 1.0
-                if plan_done_at is None and self.operator_stats().get("plan_done"):
+                if plan_done_at is None and self.config.driver == OPERATOR and self.operator_stats().get("plan_done"):
                     plan_done_at = sim_s
             if plan_done_at is not None and sim_s > plan_done_at + PLAN_DONE_GRACE_S:
                 end = "plan finished"
@@ -241,8 +271,11 @@ def wait_alive(bus: Bus, names: tuple[str, ...], supervisor: Supervisor, timeout
 
 
 def collect(config: CollectConfig, log_dir: Path,
-            on_episode: Callable[[EpisodeOutcome, CollectReport], None] = lambda outcome, report: None) -> CollectReport:
-    """Bring the stack up, play ``config.episodes`` episodes with seeds seed, seed+1, ..., bring it down."""
+            on_episode: Callable[[EpisodeOutcome, CollectReport], None] = lambda outcome, report: None,
+            on_start: Callable[[Bus, Supervisor], Callable[[], None]] | None = None) -> CollectReport:
+    """Bring the stack up, play ``config.episodes`` episodes with seeds seed, seed+1, ..., bring it down.
+    ``on_start(client, supervisor)``, once the stack is up, may subscribe what it wants to watch and
+    return what to run while episodes play."""
     log_dir.mkdir(parents=True, exist_ok=True)
     manifest_path = log_dir / "collect.yaml"
     manifest_path.write_text(yaml.safe_dump(stack_manifest(config), sort_keys=False))
@@ -255,7 +288,8 @@ def collect(config: CollectConfig, log_dir: Path,
         supervisor.start()
         client = Bus(BusConfig(mode="client", connect=manifest.hosts[HOST].zenoh.listen, listen=[]), producer="collect")
         try:
-            wait_alive(client, STACK, supervisor)
+            wait_alive(client, tuple(c.entry.name for c in supervisor.children), supervisor)
+            on_wait = on_start(client, supervisor) if on_start else (lambda: None)
 
             def check_stack() -> None:
                 broken = [c.entry.name for c in supervisor.children if c.process and c.process.poll() is not None]
@@ -263,7 +297,7 @@ def collect(config: CollectConfig, log_dir: Path,
                     raise RuntimeError(f"{', '.join(broken)} stopped during the collection; see the logs in "
                                        f"{supervisor.log_dir}")
 
-            conductor = Conductor(client, config, check_stack)
+            conductor = Conductor(client, config, check_stack, on_wait)
             for index in range(config.episodes):
                 outcome = conductor.run_episode(config.seed + index)
                 report.outcomes.append(outcome)

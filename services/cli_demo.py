@@ -1,0 +1,86 @@
+"""``chorus demo``: the stack doing a task on this machine, with a live status table and a video."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.live import Live
+
+from services.cli_common import console, fail
+from services.logs import setup_logging
+
+
+def demo_command(
+    task: Annotated[str, typer.Option(help="dishwasher (wiping needs its scripted operator)")] = "dishwasher",
+    policy: Annotated[Optional[Path], typer.Option(help="a trained policy's run directory: it drives the robot "
+                                                        "instead of the scripted operator")] = None,
+    episodes: Annotated[int, typer.Option(help="episodes to play")] = 1,
+    seed: Annotated[int, typer.Option(help="seed of the first episode")] = 0,
+    realtime: Annotated[bool, typer.Option("--realtime/--lockstep",
+                                           help="wall-clock services as on a robot, or the simulator as the clock")] = True,
+    hand_eye: Annotated[bool, typer.Option("--hand-eye/--no-hand-eye", help="head tracks the working hand")] = True,
+    max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
+    out: Annotated[Path, typer.Option(help="where demo.mp4, the dataset and the logs go")] = Path("demo"),
+    port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7461,
+) -> None:
+    """Run simulator, controller, driver and recorder; show their status live; write OUT/demo.mp4."""
+    from schemas.topics import Topics
+    from services.demo import SideBySideVideo
+    from services.status import poll_stats, status_table
+    from teleop_service.collect import ROBOT, CollectConfig, collect
+
+    setup_logging()
+    try:
+        config = CollectConfig(task=task, episodes=episodes, out=out / "dataset", seed=seed, hand_eye=hand_eye,
+                               keep_failures=True, max_episode_s=max_episode_s, port=port,
+                               timing="realtime" if realtime else "lockstep", views=["third_person"],
+                               policy_checkpoint=policy)
+    except ValueError as error:
+        fail(str(error))
+    driver = f"policy {policy}" if policy else "the scripted operator"
+    title = f"chorus demo: {task}, driven by {driver}, {'real time' if realtime else 'lockstep'}"
+    console.print(f"{title}\nlogs in {out / 'logs'}; Ctrl-C stops everything", highlight=False)
+    live = Live(console=console, auto_refresh=False)
+    video: list[SideBySideVideo] = []
+
+    def on_start(client, supervisor):
+        video.append(SideBySideVideo(client, Topics(ROBOT), out / "demo.mp4", fps=20.0, height=240))
+        last = [0.0]
+
+        def refresh() -> None:
+            if time.monotonic() - last[0] > 1.0:
+                last[0] = time.monotonic()
+                live.update(status_table(supervisor, poll_stats(client, "local"), title), refresh=True)
+
+        return refresh
+
+    def on_episode(outcome, report) -> None:
+        live.console.print(f"episode {outcome.episode} (seed {outcome.seed}): {outcome.end}; stages "
+                           f"{', '.join(outcome.stages) or 'none'}; {outcome.sim_s:.1f} s simulated in "
+                           f"{outcome.wall_s:.1f} s", highlight=False)
+
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with live:
+            report = collect(config, out / "logs", on_episode, on_start)
+    except RuntimeError as error:
+        fail(str(error))
+    except KeyboardInterrupt:
+        fail("interrupted", code=130)
+    finally:
+        frames = video[0].close() if video else 0
+    summary = {"task": task, "driver": driver, "timing": config.timing, "episodes": len(report.outcomes),
+               "successes": report.successes, "video_frames": frames,
+               "outcomes": [{"seed": o.seed, "end": o.end, "stages": o.stages, "sim_s": round(o.sim_s, 2)}
+                            for o in report.outcomes]}
+    (out / "demo.json").write_text(json.dumps(summary, indent=2) + "\n")
+    console.print(f"{report.successes}/{len(report.outcomes)} successful; video: {out / 'demo.mp4'} "
+                  f"({frames} frames, head camera | third person); episodes: {out / 'dataset'}", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("demo")(demo_command)
