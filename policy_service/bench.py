@@ -16,9 +16,10 @@ from policy_service.checkpoint import PolicyMeta, build_network
 from policy_service.config import PolicyConfig
 from policy_service.encoders import image_key
 from policy_service.policy import Policy
-from policy_service.synthetic import write_two_mode_dataset
+from policy_service.synthetic import expected_action, write_two_mode_dataset
 from policy_service.train import train
 from schemas.robot_spec import RobotSpec
+from services.recording.episodes import DatasetReader
 
 CASES = (("Choice", "choice", {}), ("BC", "bc", {}), ("DP-DDPM100", "diffusion", {"sampler": "ddpm"}),
          ("DP-DDIM10", "diffusion", {"sampler": "ddim", "sampler_steps": 10}))
@@ -103,4 +104,49 @@ def training_time(spec: RobotSpec, config: PolicyConfig | None = None, episodes:
     by_policy = {r["policy"]: r["seconds_per_epoch"] for r in rows}
     for row in rows:
         row["vs_bc"] = row["seconds_per_epoch"] / by_policy["BC"]
+    return rows
+
+
+def head_usage(spec: RobotSpec, proposals: int = 5, epsilons: tuple[float, ...] = (0.0, 0.05, 0.2),
+               epochs: int = 120, min_win_share: float = 0.05, separation: float = 0.3) -> list[dict[str, Any]]:
+    """What hard and relaxed winner-takes-all do with K proposals on two equally likely modes (the
+    synthetic data: proprioception only, a small network). Per ε: the heads that won less than
+    ``min_win_share`` of the last epoch, how close the best proposal comes to each mode, and where the
+    executed chunk lands, with every head selectable and with those dead heads masked. Distances are
+    RMS in units of the mode offset d, averaged over the demonstrated states."""
+    rows = []
+    with tempfile.TemporaryDirectory() as directory:
+        data = write_two_mode_dataset(Path(directory) / "data", spec, episodes=40, steps=4, separation=separation)
+        reader = DatasetReader(data)
+        states = [reader.load(i).arrays["observation.state"][0] for i in reader.episode_indices()[::2]]
+        for epsilon in epsilons:
+            config = PolicyConfig.model_validate({
+                "policy": "choice", "horizon": 4, "execute_steps": 2,
+                "encoder": {"cameras": {}, "state_hidden": 32, "state_features": 16},
+                "choice": {"num_proposals": proposals, "hidden": 128, "wta_epsilon": epsilon},
+                "train": {"epochs": epochs, "lr": 3e-3, "batch_size": 32, "warmup_steps": 10, "ema_decay": 0.95,
+                          "val_fraction": 0.0, "seed": 0}})
+            result = train(data, Path(directory) / f"eps{epsilon}", config, log=lambda _: None, progress=False)
+            policy = Policy.load(Path(directory) / f"eps{epsilon}")
+            share = torch.tensor(result.metrics[-1]["train_win_share"])
+            alive = share >= min_win_share
+            coverage, executed, masked = [], [], []
+            for state in states:
+                modes = [np.tile(expected_action(state, m, separation), (config.horizon, 1)) for m in (1, -1)]
+                distance = lambda chunk: min(float(np.sqrt(np.mean((chunk - m) ** 2))) for m in modes) / separation  # noqa: E731
+                batch = {"state": torch.from_numpy(np.array(state[None]))}
+                with torch.no_grad():
+                    feature = policy.network.encode(batch)
+                    chunks, scores = policy.network.head(feature)
+                    chunks = policy.network.action_normalizer.unnormalize(chunks)[0].numpy()
+                scores = scores[0]
+                coverage.append(max(min(float(np.sqrt(np.mean((c - m) ** 2))) for c in chunks) for m in modes) / separation)
+                executed.append(distance(chunks[int(scores.argmin())]))
+                masked.append(distance(chunks[int(scores.masked_fill(~alive, float("inf")).argmin())]))
+            rows.append({"wta_epsilon": epsilon, "proposals": proposals, "win_share": share.tolist(),
+                         "dead_heads": int((~alive).sum()), "worst_mode_coverage_d": float(np.mean(coverage)),
+                         "executed_to_mode_d": float(np.mean(executed)),
+                         "executed_on_a_mode": float(np.mean(np.array(executed) < 0.25)),
+                         "masked_executed_to_mode_d": float(np.mean(masked)),
+                         "masked_executed_on_a_mode": float(np.mean(np.array(masked) < 0.25))})
     return rows

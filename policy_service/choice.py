@@ -2,8 +2,10 @@
 
 Training: every proposal's MSE to the demonstration; the best proposal alone learns from it (winner takes
 all), and each score regresses its proposal's detached MSE. Inference: the proposal with the lowest
-score. Hard winner-takes-all can leave heads that never win and so never learn; ``wta_epsilon`` > 0 is
-the relaxed form, where the losers share that weight of the action loss, which keeps them near the data.
+score. Hard winner-takes-all can leave heads that never win and so never learn. Two remedies, both off
+by default: ``wta_epsilon`` > 0 is the relaxed form, where the losers share that weight of the action
+loss, which pulls them towards the data; ``min_win_share`` keeps heads that (almost) never won in the last
+training epoch out of the selection at inference.
 """
 
 from __future__ import annotations
@@ -63,6 +65,16 @@ class ChoiceHead(nn.Module):
         self.proposals = nn.Sequential(nn.Linear(features, config.hidden), nn.ReLU(), nn.Linear(config.hidden, outputs))
         self.scores = nn.Sequential(nn.Linear(features, config.hidden), nn.ReLU(),
                                     nn.Linear(config.hidden, config.num_proposals))
+        self.min_win_share = config.min_win_share
+        # Share of the last training epoch's samples each proposal won; saved with the weights.
+        self.register_buffer("win_share", torch.full((config.num_proposals,), 1.0 / config.num_proposals))
+
+    def selectable(self) -> torch.Tensor | None:
+        """Which proposals score-based selection may pick (None: all)."""
+        if self.min_win_share <= 0:
+            return None
+        allowed = self.win_share >= self.min_win_share
+        return allowed if allowed.any() else None
 
     def forward(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Proposals [B, K, T, A] and scores [B, K] (predicted MSE: lower is better)."""
@@ -74,14 +86,15 @@ class ChoiceHead(nn.Module):
 
 
 def select(proposals: torch.Tensor, scores: torch.Tensor, selection: str = "score", head: int = 0,
-           generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+           generator: torch.Generator | None = None,
+           allowed: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """The executed chunk [B, T, A] and the chosen index [B] (-1 for the mean). ``score``: the lowest
-    predicted MSE (the policy); the ablations: ``random`` (uniform), ``mean`` (average of the
-    proposals), ``head`` (always proposal ``head``)."""
+    predicted MSE (the policy) among the ``allowed`` proposals [K] (default all); the ablations:
+    ``random`` (uniform), ``mean`` (average of the proposals), ``head`` (always proposal ``head``)."""
     batch, count = scores.shape
     rows = torch.arange(batch, device=proposals.device)
     if selection == "score":
-        index = scores.argmin(dim=1)
+        index = (scores if allowed is None else scores.masked_fill(~allowed, float("inf"))).argmin(dim=1)
     elif selection == "random":
         index = torch.randint(0, count, (batch,), generator=generator).to(proposals.device)
     elif selection == "mean":

@@ -130,7 +130,39 @@ def bench_policy(
         console.print(table)
 
 
+def bench_choice_heads(
+    proposals: Annotated[int, typer.Option(help="K")] = 5,
+    min_win_share: Annotated[float, typer.Option(help="heads that won less than this share count as dead")] = 0.05,
+    threads: Annotated[int, typer.Option(help="torch threads")] = 1,
+    json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
+) -> None:
+    """Hard against relaxed winner-takes-all on two equally likely modes: dead heads, mode coverage, and
+    where the executed chunk lands with every head selectable and with dead heads masked."""
+    import torch
+
+    from policy_service import bench
+    from robots import default_spec
+
+    torch.set_num_threads(threads)
+    rows = bench.head_usage(default_spec(), proposals=proposals, min_win_share=min_win_share)
+    if json_output:
+        print(json.dumps(rows))
+        return
+    table = Table(title=f"Choice, K={proposals}, two equally likely modes +-d (synthetic, proprioception only); "
+                        f"distances RMS in units of d; dead: won < {min_win_share:g} of the last epoch")
+    for column in ("WTA epsilon", "win share per head", "dead heads", "best proposal to the farther mode",
+                   "executed to nearest mode", "executed on a mode", "dead masked: to mode", "dead masked: on a mode"):
+        table.add_column(column)
+    for r in rows:
+        table.add_row(f"{r['wta_epsilon']:g}", " ".join(f"{w:.2f}" for w in r["win_share"]), str(r["dead_heads"]),
+                      f"{r['worst_mode_coverage_d']:.2f}", f"{r['executed_to_mode_d']:.2f}",
+                      f"{r['executed_on_a_mode']:.0%}", f"{r['masked_executed_to_mode_d']:.2f}",
+                      f"{r['masked_executed_on_a_mode']:.0%}")
+    console.print(table)
+
+
 def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.command("train")(train_command)
     app.add_typer(policy_app, name="policy")
     bench_app.command("policy")(bench_policy)
+    bench_app.command("choice-heads")(bench_choice_heads)

@@ -57,6 +57,10 @@ class ChoiceConfig(_Strict):
     wta_epsilon: float = Field(
         default=0.0, ge=0.0, lt=1.0,
         description="relaxed winner-takes-all: losers share this weight of the action loss (0: hard WTA)")
+    min_win_share: float = Field(
+        default=0.0, ge=0.0, lt=1.0,
+        description="at inference, proposals that won less than this share of the last training epoch's samples "
+                    "are never selected (heads that never win never learn; 0: every head may be selected)")
 
 
 class BCConfig(_Strict):

@@ -31,6 +31,7 @@ class Action:
 class LossTerms:
     total: torch.Tensor
     parts: dict[str, torch.Tensor] = field(default_factory=dict)
+    winner: torch.Tensor | None = None  # Choice: [B] the best proposal of each sample
 
 
 class PolicyNetwork(nn.Module):
@@ -61,7 +62,7 @@ class PolicyNetwork(nn.Module):
         target = self.action_normalizer(action)
         if self.config.policy == "choice":
             terms = self.head.loss(feature, target, valid)
-            return LossTerms(terms.total, {"action": terms.action, "score": terms.score})
+            return LossTerms(terms.total, {"action": terms.action, "score": terms.score}, terms.winner)
         if self.config.policy == "bc":
             return LossTerms(self.head.loss(feature, target, valid))
         return LossTerms(self.head.loss(feature, target, valid, generator))
@@ -74,7 +75,7 @@ class PolicyNetwork(nn.Module):
         unnormalize = self.action_normalizer.unnormalize
         if self.config.policy == "choice":
             proposals, scores = self.head(feature)
-            chunk, index = select(proposals, scores, selection, head, generator)
+            chunk, index = select(proposals, scores, selection, head, generator, self.head.selectable())
             return Action(unnormalize(chunk), unnormalize(proposals), scores, index)
         if self.config.policy == "bc":
             return Action(unnormalize(self.head(feature)))

@@ -145,11 +145,15 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
             network.train()
             task = bar.add_task(f"epoch {epoch + 1}/{config.train.epochs}", total=batches)
             started, loss_sum = time.perf_counter(), 0.0
+            wins = torch.zeros(config.choice.num_proposals)
             for index in range(batches):
                 batch = data.batch(data.train, order[index * config.train.batch_size:(index + 1) * config.train.batch_size])
                 for group in optimizer.param_groups:
                     group["lr"] = learning_rate(step, total_steps, config)
-                loss = network.loss(batch["observation"], batch["action"], batch["valid"], generator).total
+                terms = network.loss(batch["observation"], batch["action"], batch["valid"], generator)
+                loss = terms.total
+                if terms.winner is not None:
+                    wins += torch.bincount(terms.winner, minlength=len(wins))
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(network.parameters(), config.train.grad_clip)
@@ -160,8 +164,12 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
                 bar.update(task, advance=1, description=f"epoch {epoch + 1}/{config.train.epochs} loss {loss_sum / (index + 1):.4f}")
             seconds = time.perf_counter() - started
             bar.remove_task(task)
+            if config.policy == "choice":
+                for model in (network, ema.model):
+                    model.head.win_share.copy_(wins / wins.sum())
             row = {"epoch": epoch + 1, "step": step, "train_loss": loss_sum / batches, "train_seconds": seconds,
                    "train_windows": len(data.train),
+                   **({"train_win_share": (wins / wins.sum()).tolist()} if config.policy == "choice" else {}),
                    **validate(ema.model, data)}
             meta = meta.model_copy(update={"epoch": epoch + 1, "step": step})
             save_training(out, network, ema.model, ema.updates, optimizer, meta, {"epoch": epoch + 1, "step": step})

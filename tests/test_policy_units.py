@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from policy_service.chunking import ActionChunker
-from policy_service.choice import choice_loss, masked_mse, select
+from policy_service.choice import ChoiceHead, choice_loss, masked_mse, select
+from policy_service.config import ChoiceConfig
 from policy_service.diffusion.schedule import NoiseSchedule, squared_cosine_betas
 from policy_service.diffusion.unet import ConditionalUnet1D
 from policy_service.ema import EMA
@@ -63,6 +64,18 @@ def test_selection_rules_of_the_policy_and_its_ablations():
     assert chunk.flatten().tolist() == [proposals[r, i, 0, 0].item() for r, i in enumerate(index.tolist())]
     with pytest.raises(ValueError, match="unknown selection"):
         select(proposals, scores, "best")
+    # Dead heads masked: the lowest score among the allowed proposals only.
+    _, index = select(proposals, scores, "score", allowed=torch.tensor([True, False, True]))
+    assert index.tolist() == [0, 2]
+
+
+def test_heads_that_rarely_won_are_kept_out_of_the_selection_when_asked():
+    head = ChoiceHead(4, 1, 1, ChoiceConfig(num_proposals=3, hidden=8, min_win_share=0.1))
+    head.win_share.copy_(torch.tensor([0.55, 0.05, 0.4]))
+    assert head.selectable().tolist() == [True, False, True]
+    head.win_share.copy_(torch.tensor([0.0, 0.0, 0.0]))
+    assert head.selectable() is None  # nothing would be left: every head stays selectable
+    assert ChoiceHead(4, 1, 1, ChoiceConfig(num_proposals=3, hidden=8)).selectable() is None  # off by default
 
 
 def test_chunks_execute_n_steps_then_predict_again():
