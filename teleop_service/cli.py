@@ -55,5 +55,22 @@ def cert(
     typer.echo(f"wrote {certfile} and {keyfile}")
 
 
+@teleop_app.command("scripted-eval")
+def scripted_eval(
+    task: Annotated[str, typer.Option(help="a task with a scripted operator")] = "dishwasher",
+    episodes: Annotated[int, typer.Option(min=1)] = 50,
+    seed: Annotated[int, typer.Option(help="the first episode's seed; the others follow")] = 0,
+    max_seconds: Annotated[float, typer.Option(help="simulated seconds an episode may last")] = 60.0,
+) -> None:
+    """Run the scripted operator in process (simulator and controller, no bus) and print how often each
+    stage is reached, episodes per minute and the strategies drawn."""
+    from teleop_service.scripted.evaluate import evaluate
+    from teleop_service.scripted.harness import OPERATORS
+
+    if task not in OPERATORS:
+        fail(f"no scripted operator for task {task!r}; there are: {', '.join(OPERATORS)}")
+    typer.echo(evaluate(task, episodes, seed, max_seconds).table())
+
+
 def register(app: typer.Typer) -> None:
     app.add_typer(teleop_app, name="teleop")

@@ -1,6 +1,6 @@
 """The scripted operator drives the robot only through device states (clutch, grip, stick, head
 buttons), draws a strategy per episode, is reproducible per seed, and (measured, in-process) slides
-and picks up the plate. Full-task success is printed, not asserted: the plan does not finish it yet."""
+and picks up the plate."""
 
 import numpy as np
 import pytest
@@ -29,26 +29,23 @@ def test_operator_only_produces_device_states():
         assert all(isinstance(getattr(state, b), bool) for b in ("head_track_left", "head_track_right", "head_track_off"))
 
 
-def test_strategies_differ_between_seeds():
+def test_strategies_differ_between_seeds_and_are_flat_scalars():
     strategies = [make_dishwasher_operator(SPEC, s).strategy for s in range(2)]
     assert strategies[0] != strategies[1]
-    assert {"first_hand", "handover_point", "rack_slot"} <= set(strategies[0])
+    assert {"slide_hand", "handover_x", "handover_y", "handover_z", "rack_slot"} <= set(strategies[0])
+    assert all(isinstance(v, (str, int, float, bool)) for v in strategies[0].values())
 
 
 def test_fixed_seed_is_deterministic():
-    a, b = run_episode(5, max_seconds=4), run_episode(5, max_seconds=4)
+    a, b = run_episode("dishwasher", 5, max_seconds=4), run_episode("dishwasher", 5, max_seconds=4)
     assert a.stages == b.stages and a.steps == b.steps and a.strategy == b.strategy
 
 
-def test_episodes_slide_the_plate_toward_the_edge():
-    """What the plan achieves so far: the slide. Pickup and success are printed, not asserted."""
-    slid, picked, success = 0, 0, 0
-    for seed in range(4):
-        trace = []
-        result = run_episode(seed, max_seconds=14, trace=trace)
-        start_x, end_x = trace[0][2][0], min(t[2][0] for t in trace)
-        slid += start_x - end_x >= 0.05
-        picked += "pickup" in result.stages
-        success += result.success
-    print(f"slid >= 5 cm {slid}/4, pickup {picked}/4, full success {success}/4")
-    assert slid >= 2
+def test_an_episode_slides_the_plate_over_the_edge_and_picks_it_up():
+    """Real physics in process: the plate is dragged until its rim overhangs the table edge, then pinched
+    under the rim and lifted (the simulator's pickup stage)."""
+    trace = []
+    result = run_episode("dishwasher", 1, max_seconds=22, trace=trace)
+    plate_x = [obs.scene["plate"][0][0] for _, _, obs in trace]
+    assert plate_x[0] - min(plate_x) >= 0.05
+    assert "pickup" in result.stages and "failure" not in result.stages

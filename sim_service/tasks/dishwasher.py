@@ -2,15 +2,15 @@
 
 Scene (world frame: the robot's pelvis at (0, 0, 0.995), facing +x, its left at +y):
 - A table in front: top surface at z = 0.87 (12 cm below the pelvis, 14 cm below the palms at the
-  default pose), its near edge at x = 0.35, 0.60 deep and 0.80 wide. At the default head pitch (0.3)
+  default pose), its near edge at x = 0.32, 0.60 deep and 0.80 wide. At the default head pitch (0.3)
   the head camera sees its far half; the plate near the edge comes into view when the head tilts down
   (pitch 0.7), as it does when it tracks a hand.
 - A thin plate on it (a disc 24 cm across, 1 cm thick, 0.3 kg, a free body), lying flat with its rim
   2-8 cm inside the near edge. A 1 cm disc flat on a table offers nothing to pinch: it has to be slid
   until its rim overhangs the edge (5-9 cm works), and then the curled index and middle fingers go
   under the rim and the thumb comes down on top (tests/test_sim_tasks.py does this with real physics).
-- A dishwasher to the robot's right and lower: a cabinet (0.6 x 0.48 m, top at z = 0.78, centred at
-  x = 0.30, y = -0.68) carrying a rack whose floor is at z = 0.80, with five dividers 8 cm tall, 4 cm
+- A dishwasher to the robot's right and lower: a cabinet (0.6 x 0.44 m, top at z = 0.78, centred at
+  x = 0.28, y = -0.62) carrying a rack whose floor is at z = 0.80, with five dividers 8 cm tall, 4 cm
   apart, that make four slots in which a plate stands upright (its face towards +-y). At the default
   head pose the rack is far outside the head camera's view; turning the head right (head_yaw -1.0 to
   -1.2 rad) brings its centre into the image.
@@ -38,7 +38,7 @@ from sim_service.tasks.base import StageEvent, Task
 
 # -- layout (metres, world frame) -----------------------------------------------------------------------
 TABLE_TOP_Z = 0.87
-TABLE_EDGE_X = 0.35  # the edge facing the robot
+TABLE_EDGE_X = 0.32  # the edge facing the robot: close enough that a pinch under an overhanging rim is in reach
 TABLE_DEPTH, TABLE_WIDTH, TABLE_THICKNESS = 0.60, 0.80, 0.04
 
 PLATE_RADIUS, PLATE_HALF_HEIGHT, PLATE_MASS = 0.12, 0.005, 0.3
@@ -46,7 +46,7 @@ PLATE_RADIUS, PLATE_HALF_HEIGHT, PLATE_MASS = 0.12, 0.005, 0.3
 TABLE_FRICTION, PLATE_FRICTION = 0.35, 0.5
 
 # Plate centre ranges. Training: the rim 2-8 cm inside the near edge, anywhere in front of the body.
-TRAIN_X = (TABLE_EDGE_X + PLATE_RADIUS + 0.02, TABLE_EDGE_X + PLATE_RADIUS + 0.08)  # 0.49 .. 0.55
+TRAIN_X = (TABLE_EDGE_X + PLATE_RADIUS + 0.02, TABLE_EDGE_X + PLATE_RADIUS + 0.08)  # 0.46 .. 0.52
 TRAIN_Y = (-0.15, 0.15)
 # Out of distribution, "just outside": 1-5 cm further in, or 1-6 cm further out to a side.
 OOD_X = (TRAIN_X[1] + 0.01, TRAIN_X[1] + 0.05)
@@ -59,12 +59,12 @@ PALETTE = {
 }
 OOD_COLOURS = {"green": (0.25, 0.70, 0.30, 1.0)}
 
-# The rack is as close as it can be while a turned head still sees it: nearer, it would sit too steeply
-# below the head camera even at head_yaw -1.2; this way the right arm reaches a standing plate's rim
-# without the waist (which the teleoperated upper body does not command).
-CABINET_CENTER = np.array([0.30, -0.68, 0.39])
-CABINET_HALF = np.array([0.30, 0.24, 0.39])  # top at z = 0.78
-RACK_CENTER_XY = np.array([0.30, -0.68])
+# The rack is where the right arm, without the waist (which the teleoperated upper body does not
+# command), lowers a plate hanging from its pinch into every slot, and a head turned right (yaw -1.0 to
+# -1.2) still sees it.
+CABINET_CENTER = np.array([0.28, -0.62, 0.39])
+CABINET_HALF = np.array([0.30, 0.22, 0.39])  # top at z = 0.78
+RACK_CENTER_XY = np.array([0.28, -0.62])
 RACK_FLOOR_TOP = 0.80
 RACK_HALF_LENGTH = 0.18  # along x
 DIVIDER_Y = (-0.08, -0.04, 0.0, 0.04, 0.08)  # relative to the rack centre: 4 slots, 3.6 cm clear

@@ -1,19 +1,18 @@
-"""The dishwasher plan, as a person would do it with two controllers:
+"""The dishwasher plan, as a person would do it with two controllers, watching the plate:
 
-1. slide: one hand's curled fingertips press on the plate's far half and drag it toward the robot
-   until its near rim overhangs the table edge by ~7 cm (a flat 1 cm disc cannot be pinched on the table);
-2. pickup: index and middle go under the overhanging rim, the thumb over it, squeeze, lift;
-3. handover: carry it to the handover point; the other hand pinches the plate's side rim, the first
-   lets go and withdraws;
-4. insertion: the second hand turns the plate upright (rim pinched at the top), carries it over the
-   chosen rack slot, lowers it in, lets go and withdraws.
+1. slide: curled fingertips press on the plate and drag it, stroke after stroke, until its near rim
+   overhangs the table edge and it lies in front of the left hand (a flat 1 cm disc cannot be pinched on
+   the table). Each stroke uses a hand that reaches the press point, and ends before the press point
+   would leave the table (pressing on the overhang would tip the plate);
+2. pickup: the left hand's index and middle go under the overhanging rim, the thumb over it, squeeze,
+   lift, and turn the plate up so it hangs from the pinch (face towards the side);
+3. handover: the right hand pinches the hanging plate's rear rim, the left lets go and withdraws; the
+   plate swings to hang below the right pinch;
+4. insertion: the right hand carries it over the chosen rack slot, lowers it in, lets go, withdraws.
 
-The head tracks the hand that is working at each phase (the rack is outside the initial view).
-Drawn per episode: which hand picks, the handover point, the rack slot, the slide's push point, speeds.
-
-Status: steps 1 and 2 are written; the slide moves the plate toward the edge in most episodes, but the
-pinch does not yet lift it (0 pickups in 12 episodes: the arm reaches only about x ≤ 0.40 m at table
-height with a level hand, and a slid plate tips). Steps 3 and 4 are not written yet.
+The head tracks the hand that is working (the rack is outside the initial view). Drawn per episode (see
+draw_strategy): which hand starts the slide, how far it is slid, the press and pinch details, where the
+handover happens, the rack slot, speeds.
 """
 
 from __future__ import annotations
@@ -29,26 +28,57 @@ from sim_service.tasks import dishwasher as dw
 from teleop_service.scripted.hand_model import (PINCH_GRIP, SQUEEZE_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y,
                                                 Pinch, pinch_geometry)
 from teleop_service.scripted.operator import ScriptedOperator
-from wbc_service.transforms import rotation_about
+from wbc_service.transforms import quat_to_matrix, rotation_about
 
 BASE_Z = 0.995  # the pelvis above the world origin: the scene constants below are world heights
 TABLE_Z = dw.TABLE_TOP_Z - BASE_Z
 EDGE_X = dw.TABLE_EDGE_X
 PLATE_TOP = TABLE_Z + 2 * dw.PLATE_HALF_HEIGHT
+# Where a press with curled fingertips is comfortable: within this horizontal distance of the shoulder
+# (measured with the IK at table height, fingers pitched down ~0.35 rad).
+SHOULDER_XY = {"left": np.array([0.0, 0.23]), "right": np.array([0.0, -0.23])}
+PRESS_REACH = 0.45
+PRESS_ON_TABLE = 0.02  # a press point stays this far inside the edge
+SLIDE_DONE = 0.01  # the plate centre at most this far short of where it should be
+FINGERS_CLEAR = 0.02  # the pinch point this far past the table edge: the fingers pass under the rim
+PRESS_CONTACT = 0.017  # the pinch point above the plate's top when the curled fingertips touch it
 OTHER = {"left": "right", "right": "left"}
 _PINCH: dict[str, Pinch] = {}
 
 
-def draw_strategy(rng: np.random.Generator) -> dict:
+def pinch_frame(out, normal) -> np.ndarray:
+    """Pinch frame (columns: out of the hand, normal x out, index-to-thumb normal)."""
+    out = np.asarray(out, float) / np.linalg.norm(out)
+    normal = np.asarray(normal, float)
+    normal = normal - out * (normal @ out)
+    normal /= np.linalg.norm(normal)
+    return np.stack([out, np.cross(normal, out), normal], axis=1)
+
+
+# The left hand holds the hanging plate by its top rim, fingers down; the right takes its rear rim,
+# fingers forward. Both pinch normals point to +y: these are the orientations the arms reach there.
+HANG_LEFT = pinch_frame([0, 0, -1], [0, 1, 0])
+ON_EDGE_LEFT = pinch_frame([1, 0, 0], [0, 1, 0])
+REAR_RIGHT = pinch_frame([1, 0, 0], [0, 1, 0])
+
+
+def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | bool]:
     return {
-        "first_hand": str(rng.choice(["left", "right"])),
-        "handover_point": [float(rng.uniform(0.30, 0.36)), float(rng.uniform(-0.04, 0.04)), float(rng.uniform(0.02, 0.08))],
-        "rack_slot": int(rng.integers(4)),
-        "overhang": float(rng.uniform(0.065, 0.08)),
-        "push_offset": float(rng.uniform(0.0, 0.02)),  # push point (pinch point) in from the near rim
-        "push_pitch": float(rng.uniform(0.25, 0.4)),
-        "press_height": float(rng.uniform(-0.012, -0.006)),
-        "push_grip": float(rng.uniform(0.5, 0.6)),
+        "slide_hand": str(rng.choice(["left", "right"])),  # the hand a stroke uses when both reach
+        "pinch_reach_y": float(rng.uniform(-0.06, -0.03)),  # the left pinch turns to reach no further right
+        "overhang": float(rng.uniform(0.07, 0.09)),
+        "press_pitch": float(rng.uniform(0.25, 0.4)),
+        "press_depth": float(rng.uniform(0.004, 0.008)),  # commanded below the fingertips' touch
+        "press_grip": float(rng.uniform(0.5, 0.6)),
+        "drag_speed": float(rng.uniform(0.04, 0.07)),
+        # Below the plate's underside on the way in: the ring and pinky tips ride ~1.5 cm above the index.
+        "finger_clearance": float(rng.uniform(0.02, 0.025)),
+        "pinch_depth": float(rng.uniform(0.02, 0.03)),  # how far past the rim the fingers go
+        "pinch_roll": float(rng.uniform(0.3, 0.5)),  # share of the roll that levels the curled fingers
+        "handover_x": float(rng.uniform(0.28, 0.33)),  # the plate's centre at the handover
+        "handover_y": float(rng.uniform(-0.25, -0.21)),
+        "handover_z": float(rng.uniform(0.05, 0.09)),
+        "rack_slot": int(rng.integers(len(dw.DIVIDER_Y) - 1)),
         "speed": float(rng.uniform(0.15, 0.25)),
     }
 
@@ -61,63 +91,235 @@ def make_dishwasher_operator(spec: RobotSpec, seed: int, strategy: dict | None =
         drawn.update(strategy)
     if not _PINCH:
         _PINCH.update(pinch_geometry(spec, spec_path))
-    return ScriptedOperator(lambda op: plan(op, drawn, _PINCH), rng, drawn)
+    return ScriptedOperator(lambda op: DishwasherPlan(op, drawn, _PINCH).run(), rng, drawn)
 
 
-def plan(op: ScriptedOperator, st: dict, pinch: dict[str, Pinch]) -> Iterator[None]:
-    a, b = st["first_hand"], OTHER[st["first_hand"]]
-    speed = st["speed"]
-    level = np.eye(3)  # pinch frame: out of the hand along +x (into the plate), thumb up
-    yield  # first observation
+def reaches(side: str, xy: np.ndarray) -> bool:
+    return float(np.linalg.norm(np.asarray(xy)[:2] - SHOULDER_XY[side])) <= PRESS_REACH
 
-    def plate() -> np.ndarray:
-        return op.obs.scene["plate"][0]
 
-    def at(side: str, point, R=level) -> np.ndarray:
-        return pinch[side].hand_pose_for(np.asarray(point, float), R)
+class DishwasherPlan:
+    def __init__(self, op: ScriptedOperator, strategy: dict, pinch: dict[str, Pinch]) -> None:
+        self.op, self.st, self.pinch = op, strategy, pinch
+        self.press_R = rotation_about("y", strategy["press_pitch"])
+        self.rest: dict[str, np.ndarray] = {}
 
-    # -- 1. slide the plate toward the edge --------------------------------------------------------------
-    op.phase = "slide"
-    op.press(f"head_track_{a}")
-    yield from op.pause()
-    p = plate()
-    # The slide keeps the hand's natural orientation (a level pinch that far out is beyond the wrist).
-    # Open fingers pointing forward and down: their tips reach past the pinch point onto the plate's
-    # near half, which is all the arm reaches at table height.
-    natural = rotation_about("y", st["push_pitch"])
-    push = np.array([p[0] - dw.PLATE_RADIUS + st["push_offset"], p[1], 0.0])
-    yield from op.move({a: at(a, [push[0], push[1], PLATE_TOP + 0.06], natural)}, speed,
-                       hands={a: (st["push_grip"], THUMB_OPPOSED_X, 0.0)})
-    yield from op.move({a: at(a, [push[0], push[1], PLATE_TOP + st['press_height']], natural)}, 0.08, precision=0.3)
-    yield from op.pause(0.1, 0.3)
-    # Drag until the near rim overhangs the edge by the drawn amount. The fingers slip a little, so
-    # the operator watches the plate and drags again if it is short (at most twice more).
-    for attempt in range(3):
-        p = plate()
-        travel = (p[0] - dw.PLATE_RADIUS) - (EDGE_X - st["overhang"])
-        if travel < 0.01:
-            break
-        x0 = p[0] - dw.PLATE_RADIUS + st["push_offset"]
-        if attempt:
-            yield from op.move({a: at(a, [x0, p[1], PLATE_TOP + 0.03], natural)}, speed)
-            yield from op.move({a: at(a, [x0, p[1], PLATE_TOP + st["press_height"]], natural)}, 0.08, precision=0.3)
-        yield from op.move({a: at(a, [x0 - 1.1 * travel, p[1], PLATE_TOP + st["press_height"]], natural)}, 0.06,
-                           precision=0.3)
-        yield from op.move({a: at(a, [x0 - 1.1 * travel, p[1], PLATE_TOP + 0.04], natural)}, 0.1)
-    yield from op.pause()
+    # -- what the operator sees -----------------------------------------------------------------------
 
-    # -- 2. pinch the overhanging rim and lift ------------------------------------------------------------
-    op.phase = "pinch"
-    op.press(f"head_track_{a}")
-    p = plate()
-    rim_x, y, zc = p[0] - dw.PLATE_RADIUS, p[1], p[2]
-    yield from op.move({a: at(a, [rim_x - 0.10, y, zc + 0.06])}, speed, hands={a: (PINCH_GRIP, THUMB_OPPOSED_X, 0.0)})
-    yield from op.move({a: at(a, [rim_x - 0.05, y, zc - 0.004])}, 0.12, precision=0.2)
-    yield from op.move({a: at(a, [rim_x + 0.012, y, zc - 0.003])}, 0.06, precision=0.2)
-    yield from op.pause(0.1, 0.25)
-    yield from op.shape_hand(a, SQUEEZE_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y, seconds=0.6)
-    op.phase = "lift"
-    yield from op.move({a: at(a, [rim_x - 0.04, y, zc + 0.08])}, 0.12, precision=0.5)
-    yield from op.move({a: at(a, [rim_x - 0.06, y, zc + 0.16])}, 0.12, precision=0.5)
-    yield from op.wait(1.0)
-    yield from op.pause()
+    def plate(self) -> np.ndarray:
+        return self.op.obs.scene["plate"][0]
+
+    def plate_normal(self) -> np.ndarray:
+        return quat_to_matrix(self.op.obs.scene["plate"][1])[:, 2]
+
+    def at(self, side: str, point, R=np.eye(3)) -> np.ndarray:
+        return self.pinch[side].hand_pose_for(np.asarray(point, float), R)
+
+    def pinch_now(self, side: str) -> np.ndarray:
+        """The commanded pinch point (where the operator is steering it)."""
+        goal = self.op.arms[side].goal
+        return self.pinch[side].pinch_point(goal if goal is not None else self.op.hand_target(side))
+
+    def park(self, side: str) -> Iterator[None]:
+        """Bring a hand back to where it started, out of the way, and let go of its trigger."""
+        yield from self.op.move({side: self.rest[side]}, self.st["speed"], hands={side: (0.0, 0.0, 0.0)})
+        self.op.release(side)
+
+    # -- the plan -------------------------------------------------------------------------------------
+
+    def run(self) -> Iterator[None]:
+        op = self.op
+        yield  # the first observation
+        self.rest = {side: op.obs.hands[side].copy() for side in ("left", "right")}
+        op.phase = "slide"
+        yield from self.slide()
+        op.phase = "pickup"
+        yield from self.pick_up()
+        op.phase = "handover"
+        yield from self.hand_over()
+        op.phase = "insertion"
+        yield from self.insert()
+        op.phase = "done"
+
+    # -- 1. slide ---------------------------------------------------------------------------------------
+
+    def stroke_for(self, side: str, centre: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """(press point, end point) of the longest stroke toward ``wanted`` that ``side`` can make. The
+        press point lies ahead of the centre along the drag, so the plate trails behind the fingertips
+        like a towed load instead of turning about them; it is as near the centre as the hand reaches,
+        the whole stroke is within reach, and the press point stays on the table."""
+        travel = wanted - centre
+        ahead = travel / max(np.linalg.norm(travel), 1e-9)
+        for lead in np.arange(0.0, dw.PLATE_RADIUS - 0.014, 0.01):
+            press = centre + lead * ahead
+            if reaches(side, press):
+                break
+        else:
+            return None
+        best = None
+        for s in np.linspace(0.1, 1.0, 10):
+            end = press + s * travel
+            if end[0] < EDGE_X + PRESS_ON_TABLE or not reaches(side, end):
+                break
+            best = end
+        return None if best is None else (press, best)
+
+    def choose_stroke(self, centre: np.ndarray, wanted: np.ndarray) -> tuple[str, np.ndarray, np.ndarray] | None:
+        """The next stroke: the drawn hand's when it is at least half as long as the other's."""
+        preferred = self.st["slide_hand"]
+        strokes = {side: self.stroke_for(side, centre, wanted) for side in (preferred, OTHER[preferred])}
+        length = {side: 0.0 if s is None else float(np.linalg.norm(s[1] - s[0])) for side, s in strokes.items()}
+        side = preferred if length[preferred] >= 0.5 * max(length.values()) else OTHER[preferred]
+        return (side, *strokes[side]) if length[side] >= 0.01 else None
+
+    def slide(self) -> Iterator[None]:
+        """Pull the plate straight toward the body until its near rim overhangs the edge: sideways the
+        fingertips slip (the plate turns about them), so the pinch comes to the plate instead."""
+        op = self.op
+        # Far enough out that the turned pinch's fingertips pass under the rim clear of the table edge.
+        inset = dw.PLATE_RADIUS - self.st["pinch_depth"]
+        clear = EDGE_X - FINGERS_CLEAR + inset * np.cos(self.pinch_yaw(self.plate()[1]))
+        wanted_x = min(EDGE_X + dw.PLATE_RADIUS - self.st["overhang"], clear)
+        side_before = None
+        for _ in range(5):
+            centre = self.plate()[:2]
+            wanted = np.array([wanted_x, centre[1]])
+            if centre[0] - wanted_x < SLIDE_DONE:
+                break
+            chosen = self.choose_stroke(centre, wanted)
+            if chosen is None:
+                break
+            side, press, end = chosen
+            if side_before is not None and side_before != side:
+                yield from self.park(side_before)
+            side_before = side
+            yield from self.drag(side, press, end, wanted_x)
+        if side_before == "right":
+            yield from self.park("right")
+        yield from op.pause()
+
+    def drag(self, side: str, press: np.ndarray, end: np.ndarray, wanted_x: float) -> Iterator[None]:
+        op, st = self.op, self.st
+        op.press(f"head_track_{side}")
+        # Pressed lightly: the fingers are compliant, and a hard press bends them and shoves the plate.
+        press_z = PLATE_TOP + PRESS_CONTACT - st["press_depth"]
+        yield from op.move({side: self.at(side, [*press, PLATE_TOP + 0.05], self.press_R)}, st["speed"],
+                           hands={side: (st["press_grip"], THUMB_OPPOSED_X, 0.0)})
+        yield from op.move({side: self.at(side, [*press, press_z], self.press_R)}, 0.08, precision=0.3)
+        yield from op.pause(0.1, 0.3)
+        # Watch the plate: stop when it is where it should be, or the hand at the stroke's end.
+        start = self.plate()[:2].copy()
+        direction = (end - press) / max(np.linalg.norm(end - press), 1e-9)
+
+        goal = self.at(side, [*end, press_z], self.press_R)
+
+        def arrived() -> bool:
+            centre = self.plate()[:2]
+            return (centre[0] <= wanted_x
+                    or (centre - start) @ direction >= np.linalg.norm(end - press) - 0.003
+                    or np.linalg.norm(self.op.arms[side].goal[:3, 3] - goal[:3, 3]) < 0.002)
+
+        yield from op.track(side, lambda: goal, st["drag_speed"], arrived,
+                            timeout=2.0 * float(np.linalg.norm(end - press)) / st["drag_speed"] + 1.0, precision=0.3)
+        lifted = self.pinch_now(side)
+        yield from op.move({side: self.at(side, [lifted[0], lifted[1], PLATE_TOP + 0.05], self.press_R)}, 0.1)
+
+    # -- 2. pickup --------------------------------------------------------------------------------------
+
+    def pinch_yaw(self, plate_y: float) -> float:
+        """How far the left pinch turns toward the plate's centre (about z, negative: pointing right)
+        so that the rim point it takes is within the arm's reach."""
+        inset = dw.PLATE_RADIUS - self.st["pinch_depth"]
+        return -float(np.arcsin(np.clip((self.st["pinch_reach_y"] - plate_y) / inset, 0.0, 0.75)))
+
+    def pick_up(self) -> Iterator[None]:
+        op, st = self.op, self.st
+        a = "left"
+        op.press(f"head_track_{a}")
+        p = self.plate()
+        yaw = self.pinch_yaw(p[1])
+        out = np.array([np.cos(yaw), np.sin(yaw)])
+        turned = rotation_about("z", yaw) @ rotation_about("x", st["pinch_roll"] * self.pinch[a].level_roll)
+        rim = p[:2] - dw.PLATE_RADIUS * out
+
+        def at_rim(along: float, z: float) -> np.ndarray:
+            return self.at(a, [*(rim + along * out), z], turned)
+
+        # Come in below the plate's underside, slide under the overhanging rim, then rise to touch it:
+        # fingertips that meet the rim's edge would push the plate back onto the table.
+        zc = p[2]
+        below = zc - dw.PLATE_HALF_HEIGHT - st["finger_clearance"]
+        yield from op.move({a: at_rim(-0.10, zc + 0.06)}, st["speed"], hands={a: (PINCH_GRIP, THUMB_OPPOSED_X, 0.0)})
+        yield from op.move({a: at_rim(-0.05, below)}, 0.12, precision=0.2)
+        yield from op.move({a: at_rim(st["pinch_depth"], below)}, 0.06, precision=0.2)
+        yield from op.move({a: at_rim(st["pinch_depth"], zc - 0.002)}, 0.03, precision=0.2)
+        yield from op.pause(0.1, 0.25)
+        yield from op.shape_hand(a, SQUEEZE_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y, seconds=0.6)
+        # Up and a little back (the far rim slides on the table, then leaves it), clear of the table.
+        yield from op.move({a: at_rim(st["pinch_depth"] - 0.01, zc + 0.15)}, 0.08, precision=0.5)
+        yield from op.pause()
+
+    # -- 3. handover ------------------------------------------------------------------------------------
+
+    def hand_over(self) -> Iterator[None]:
+        op, st = self.op, self.st
+        a, b = "left", "right"
+        centre = np.array([st["handover_x"], st["handover_y"], st["handover_z"]])
+        inset = dw.PLATE_RADIUS - st["pinch_depth"]
+        # Roll it on edge (thumb outward), tip it to hang from the pinch, high enough to clear the
+        # table, then carry it over. Turned in one go, the wrist runs into its limits on the way.
+        top = centre + np.array([0.0, 0.0, inset])
+        here = self.pinch_now(a)
+        held = op.arms[a].goal[:3, :3] @ self.pinch[a].hand_R_pinch
+        middle = np.array([top[0] - 0.04, 0.0, here[2] + 0.02])  # in front of the body, where the wrist turns
+        yield from op.move({a: self.at(a, middle, held)}, st["speed"], precision=0.5)
+        yield from op.move({a: self.at(a, middle, ON_EDGE_LEFT)}, 0.1, precision=0.5)
+        yield from op.move({a: self.at(a, [middle[0], middle[1], top[2]], HANG_LEFT)}, 0.1, precision=0.5)
+        yield from op.move({a: self.at(a, top, HANG_LEFT)}, st["speed"], precision=0.5)
+        yield from op.wait(0.6)  # let it stop swinging
+        op.press(f"head_track_{b}")
+        # The right hand takes the rear rim, from behind, thumb on the +y face.
+        p, normal = self.plate(), self.plate_normal()
+        rear = np.array([-1.0, 0.0, 0.0])
+        rear -= normal * (rear @ normal)
+        rear /= np.linalg.norm(rear)
+        grasp = pinch_frame(-rear, normal if normal[1] > 0 else -normal)
+        yield from op.move({b: self.at(b, p + rear * (dw.PLATE_RADIUS + 0.06), grasp)}, st["speed"],
+                           hands={b: (PINCH_GRIP, THUMB_OPPOSED_X, 0.0)})
+        yield from op.move({b: self.at(b, p + rear * inset, grasp)}, 0.06, precision=0.2)
+        yield from op.pause(0.1, 0.25)
+        yield from op.shape_hand(b, SQUEEZE_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y, seconds=0.6)
+        yield from op.pause()
+        # The left lets go and withdraws up, out of the plate's way.
+        yield from op.shape_hand(a, 0.0, 0.0, 0.0, seconds=0.5)
+        up = self.pinch_now(a) + np.array([0.0, 0.04, 0.08])
+        yield from op.move({a: self.at(a, up, HANG_LEFT)}, 0.1)
+        yield from self.park(a)
+
+    # -- 4. insertion -----------------------------------------------------------------------------------
+
+    def insert(self) -> Iterator[None]:
+        op, st = self.op, self.st
+        b = "right"
+        op.press(f"head_track_{b}")
+        yield from op.wait(0.8)  # the plate settles hanging below the pinch
+        slot = op.obs.scene[f"rack_slot_{st['rack_slot']}"][0]
+        floor = slot[2] - dw.DIVIDER_HALF[2]
+        standing = np.array([slot[0], slot[1], floor + dw.PLATE_RADIUS + 0.003])  # its centre, resting
+        grasp = op.arms[b].goal[:3, :3] @ self.pinch[b].hand_R_pinch
+
+        def pinch_for(centre: np.ndarray) -> np.ndarray:
+            # The plate hangs where it hangs: keep its observed offset from the pinch.
+            offset = self.plate() - self.pinch[b].pinch_point(op.obs.hands[b])
+            return centre - offset
+
+        above = standing + np.array([0.0, 0.0, 0.10])
+        yield from op.move({b: self.at(b, pinch_for(above), grasp)}, st["speed"], precision=0.5)
+        yield from op.wait(0.5)
+        yield from op.move({b: self.at(b, pinch_for(above), grasp)}, 0.05, precision=0.3)
+        yield from op.move({b: self.at(b, pinch_for(standing), grasp)}, 0.04, precision=0.3)
+        yield from op.pause(0.3, 0.6)
+        yield from op.shape_hand(b, 0.0, 0.0, 0.0, seconds=0.5)
+        up = self.pinch_now(b) + np.array([-0.03, 0.03, 0.10])
+        yield from op.move({b: self.at(b, up, grasp)}, 0.1)
+        yield from op.wait(1.5)

@@ -19,13 +19,16 @@ from sim_service.tasks.scene_utils import apply_default_pose, pinch_in_hand_fram
 PINCH_GRIP = 0.9 / 1.65
 SQUEEZE_GRIP = 1.3 / 1.65
 THUMB_OPPOSED_X = 1.818 / 2.09
-THUMB_SQUEEZE_Y = 0.8
+THUMB_SQUEEZE_Y = 0.6
 
 
 @dataclass(frozen=True)
 class Pinch:
     offset: np.ndarray  # the pinch point in the hand (end-effector site) frame
     hand_R_pinch: np.ndarray  # pinch frame (out of the hand, normal x out, index->thumb normal) in the hand frame
+    # The curled fingers' tips rise from the index to the pinky: turning the pinch frame this much about
+    # its out axis puts them level (what slides them all under a thin rim).
+    level_roll: float
 
     def hand_pose_for(self, pinch_position: np.ndarray, pinch_R: np.ndarray) -> np.ndarray:
         """base_T_hand that puts the pinch point at ``pinch_position`` with the pinch frame ``pinch_R``."""
@@ -45,8 +48,14 @@ def pinch_geometry(spec: RobotSpec, spec_path: Path, variant: str = "shelf") -> 
     apply_default_pose(model, data, spec)
     out = {}
     for side in ("left", "right"):
-        for joint, value in (("index", 0.9), ("middle", 0.9), ("thumb_yaw", -1.818), ("thumb_pitch", 0.4)):
+        for joint, value in (("index", 0.9), ("middle", 0.9), ("ring", 0.9), ("pinky", 0.9), ("thumb_yaw", -1.818),
+                             ("thumb_pitch", 0.4)):
             data.qpos[model.jnt_qposadr[model.joint(f"{side}_{joint}").id]] = value
         offset, hand_R_pinch = pinch_in_hand_frame(model, data, side)
-        out[side] = Pinch(offset=offset, hand_R_pinch=hand_R_pinch)
+        mujoco.mj_kinematics(model, data)
+        site = model.site(f"{side}_hand_ee").id
+        world_R_pinch = data.site_xmat[site].reshape(3, 3) @ hand_R_pinch
+        row = world_R_pinch.T @ (data.geom_xpos[model.geom(f"{side}_pinky_tip").id]
+                                 - data.geom_xpos[model.geom(f"{side}_index_tip").id])
+        out[side] = Pinch(offset=offset, hand_R_pinch=hand_R_pinch, level_roll=float(np.arctan(-row[2] / row[1])))
     return out

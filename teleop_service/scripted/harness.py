@@ -14,13 +14,15 @@ from schemas.messages import SCHEMA_VERSION, Header, TeleopCommand
 from sim_service.simulation import Simulation
 from sim_service.tasks import TASKS
 from teleop_service.scripted.dishwasher import make_dishwasher_operator
+from teleop_service.scripted.observation import observation_in_base_frame, pose_matrix
 from teleop_service.scripted.operator import Observation, ScriptedOperator
 from teleop_service.service import command_fields
 from wbc_service.controller import ControllerConfig, WholeBodyController
 from wbc_service.ik import ArmIK
-from wbc_service.transforms import quat_to_matrix
 
 OPERATOR_EVERY = 5  # 100 Hz ticks per 20 Hz operator tick
+# task -> make_<task>_operator(spec, seed, strategy, spec_path)
+OPERATORS = {"dishwasher": make_dishwasher_operator}
 
 
 @dataclass
@@ -35,53 +37,45 @@ class EpisodeResult:
 
 
 class _Stack:
-    """Built once per process: compiling the scene and the IK models costs far more than an episode reset."""
+    """Built once per task and process: compiling the scene and the IK models costs far more than an
+    episode reset. A free-standing task's base is kinematic (it follows the base command exactly)."""
 
-    def __init__(self) -> None:
+    def __init__(self, task: str) -> None:
         self.spec = default_spec()
-        self.sim = Simulation(self.spec, DEFAULT_SPEC_PATH, "shelf", TASKS["dishwasher"](self.spec))
-        self.mjcf = variant_path(DEFAULT_SPEC_PATH, self.spec, "shelf")
+        variant = TASKS[task].variant
+        self.sim = Simulation(self.spec, DEFAULT_SPEC_PATH, variant, TASKS[task](self.spec),
+                              kinematic_base=variant == "free")
+        self.mjcf = variant_path(DEFAULT_SPEC_PATH, self.spec, variant)
         self.ik = ArmIK(self.spec, self.mjcf)  # the controller's
         self.fk = ArmIK(self.spec, self.mjcf)  # the operator's eyes: forward kinematics only
 
 
-_STACK: _Stack | None = None
+_STACKS: dict[str, _Stack] = {}
 
 
-def _stack() -> _Stack:
-    global _STACK
-    if _STACK is None:
-        _STACK = _Stack()
-    return _STACK
+def _stack(task: str = "dishwasher") -> _Stack:
+    if task not in _STACKS:
+        _STACKS[task] = _Stack(task)
+    return _STACKS[task]
 
 
 def observe(stack: _Stack) -> Observation:
     sim = stack.sim
     q, _, _ = sim.joint_state()
-    world_T_base = np.eye(4)
-    world_T_base[:3, :3] = quat_to_matrix(sim.data.xquat[sim.base_body])
-    world_T_base[:3, 3] = sim.data.xpos[sim.base_body]
-    base_T_world = np.linalg.inv(world_T_base)
-    frames = stack.fk.forward(q)
-    scene = {}
-    for name, (p, quat) in sim.scene_poses().items():
-        R = base_T_world[:3, :3] @ quat_to_matrix(quat)
-        from wbc_service.transforms import matrix_to_quat
-        scene[name] = (base_T_world[:3, :3] @ p + base_T_world[:3, 3], matrix_to_quat(R))
-    return Observation(time=float(sim.data.time), joint_positions=q,
-                       hands={"left": frames["left_hand"], "right": frames["right_hand"]}, scene=scene)
+    world_T_base = pose_matrix(sim.data.xpos[sim.base_body], sim.data.xquat[sim.base_body])
+    return observation_in_base_frame(float(sim.data.time), q, world_T_base, sim.scene_poses(), stack.fk)
 
 
-def run_episode(seed: int, strategy: dict | None = None, max_seconds: float = 60.0,
+def run_episode(task: str, seed: int, strategy: dict | None = None, max_seconds: float = 60.0,
                 trace: list | None = None) -> EpisodeResult:
-    """One dishwasher episode under the scripted operator. ``trace``, if given, collects per operator tick
-    (time, phase, plate position in the base frame)."""
+    """One episode of ``task`` under its scripted operator. ``trace``, if given, collects per operator
+    tick (time, phase, the observation)."""
     started = time.perf_counter()
-    stack = _stack()
+    stack = _stack(task)
     sim, spec = stack.sim, stack.spec
     episode = sim.reset(seed)
     controller = WholeBodyController(spec, stack.ik, ControllerConfig(robot_R_device=np.eye(3)), sim.joint_state()[0])
-    operator: ScriptedOperator = make_dishwasher_operator(spec, seed, strategy)
+    operator: ScriptedOperator = OPERATORS[task](spec, seed, strategy, DEFAULT_SPEC_PATH)
     upper = spec.upper_body_indices
     stages: dict[str, float] = {}
     command, seq, steps = None, 0, 0
@@ -94,9 +88,11 @@ def run_episode(seed: int, strategy: dict | None = None, max_seconds: float = 60
                                     **command_fields(state, "scripted"))
             seq += 1
             if trace is not None:
-                trace.append((obs.time, operator.phase, obs.scene["plate"][0].copy(), obs.hands, operator))
+                trace.append((obs.time, operator.phase, obs))
         out = controller.step(sim.control_dt, command, 0.0, None, float("inf"))
         sim.set_targets(upper, out.upper_body)
+        if sim.kinematic_base:
+            sim.base_command = np.array([out.base.vx, out.base.vy, out.base.yaw_rate])
         for event in sim.step():
             key = event.stage if event.kind == "stage" else event.kind
             stages.setdefault(key, float(sim.data.time))

@@ -37,6 +37,8 @@ class Observation:
     joint_positions: np.ndarray
     hands: dict[str, np.ndarray]  # "left"/"right" -> base_T_hand (4x4), from forward kinematics
     scene: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (position, quat wxyz)
+    world_T_base: np.ndarray = field(default_factory=lambda: np.eye(4))  # where the robot stands (free base)
+    world_T_base: np.ndarray = field(default_factory=lambda: np.eye(4))  # where the robot stands (4x4)
 
 
 class Wobble:
@@ -61,6 +63,7 @@ class Arm:
     controller_0: np.ndarray | None = None  # device_T_controller when the trigger was pressed
     hand_0: np.ndarray | None = None  # the hand target latched then
     target: np.ndarray | None = None  # what the clutch makes of the current controller pose
+    goal: np.ndarray | None = None  # the hand pose the operator is steering the clutch to now
     precision: float = 1.0  # scales the wobble: careful near contacts
 
 
@@ -175,8 +178,8 @@ class ScriptedOperator:
     def _hold_wobble(self) -> None:
         # An engaged controller is never perfectly still.
         for side, arm in self.arms.items():
-            if arm.engaged and getattr(arm, "_goal", None) is not None:
-                position, quat = self._controller_for(side, arm._goal)
+            if arm.engaged and arm.goal is not None:
+                position, quat = self._controller_for(side, arm.goal)
                 arm.state.position = position + arm.precision * self.wobble[side](self.obs.time)
                 arm.state.orientation = quat
 
@@ -202,10 +205,36 @@ class ScriptedOperator:
                 via = np.eye(4)
                 via[:3, 3] = start[:3, 3] + s * (goal[:3, 3] - start[:3, 3])
                 via[:3, :3] = quat_to_matrix(slerp(matrix_to_quat(start[:3, :3]), matrix_to_quat(goal[:3, :3]), s))
-                self.arms[side]._goal = via
+                self.arms[side].goal = via
             for side, (g, x, y) in (hands or {}).items():
                 g0, x0, y0 = hand_start[side]
                 self.set_hand(side, g0 + s * (g - g0), x0 + s * (x - x0), y0 + s * (y - y0))
+            self._hold_wobble()
+            yield
+
+    def track(self, side: str, goal: Callable[[], np.ndarray], speed: float, until: Callable[[], bool],
+              timeout: float, precision: float = 1.0, angular_speed: float = 0.8) -> Iterator[None]:
+        """Steer a hand toward ``goal()`` (re-read every tick, so it can follow what the operator sees)
+        at most ``speed`` m/s, until ``until()`` holds or ``timeout`` s pass: what a person does while
+        watching an object move under the hand."""
+        self.engage(side)
+        arm = self.arms[side]
+        arm.precision = precision
+        if arm.goal is None:
+            arm.goal = self.hand_target(side).copy()
+        speed *= float(self.rng.uniform(0.85, 1.15))
+        for _ in range(max(1, int(round(timeout / DT)))):
+            if until():
+                return
+            wanted, current = goal(), arm.goal
+            step = wanted[:3, 3] - current[:3, 3]
+            distance = float(np.linalg.norm(step))
+            via = np.eye(4)
+            via[:3, 3] = current[:3, 3] + step * min(1.0, speed * DT / max(distance, 1e-9))
+            q0, q1 = matrix_to_quat(current[:3, :3]), matrix_to_quat(wanted[:3, :3])
+            angle = 2 * np.arccos(min(1.0, abs(float(np.dot(q0, q1)))))
+            via[:3, :3] = quat_to_matrix(slerp(q0, q1, min(1.0, angular_speed * DT / max(angle, 1e-9))))
+            arm.goal = via
             self._hold_wobble()
             yield
 
@@ -228,7 +257,7 @@ class ScriptedOperator:
         hand holds meanwhile."""
         self.release(side)
         arm = self.arms[side]
-        arm._goal = None
+        arm.goal = None
         start = arm.state.position.copy()
         rest = REST[side] + self.rng.normal(0, 0.02, 3)
         steps = max(1, int(round(seconds / DT)))

@@ -1,0 +1,53 @@
+"""Measure a scripted operator: N seeded episodes in process (see harness.py), how far each got, and
+which strategies were drawn."""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+from sim_service.tasks import TASKS
+from teleop_service.scripted.harness import EpisodeResult, run_episode
+
+
+@dataclass
+class Evaluation:
+    task: str
+    results: list[EpisodeResult]
+    wall_s: float
+
+    @property
+    def stages(self) -> tuple[str, ...]:
+        return (*TASKS[self.task].stages, "success")
+
+    def reached(self, stage: str) -> int:
+        return sum(stage in r.stages for r in self.results)
+
+    def table(self) -> str:
+        n = len(self.results)
+        lines = [f"task {self.task}: {n} episodes, {n / max(self.wall_s, 1e-9) * 60:.1f} episodes/min "
+                 f"({self.wall_s:.0f} s wall)", "", f"{'stage':<12} {'reached':>8} {'rate':>6}"]
+        for stage in self.stages:
+            lines.append(f"{stage:<12} {self.reached(stage):>8} {self.reached(stage) / max(n, 1):>6.0%}")
+        failures = Counter(r.last_phase for r in self.results if not r.success)
+        if failures:
+            lines += ["", "unfinished episodes by the operator's last phase: "
+                      + ", ".join(f"{phase} {count}" for phase, count in failures.most_common())]
+        lines += ["", "strategies drawn:"]
+        keys = sorted({k for r in self.results for k in r.strategy})
+        for key in keys:
+            values = [r.strategy[key] for r in self.results if key in r.strategy]
+            if all(isinstance(v, float) for v in values):
+                lines.append(f"  {key:<18} min {min(values):.3f}  mean {sum(values) / len(values):.3f}  max {max(values):.3f}")
+            else:
+                counts = Counter(values)
+                lines.append(f"  {key:<18} " + "  ".join(f"{v}: {c}" for v, c in sorted(counts.items(), key=str)))
+        return "\n".join(lines)
+
+
+def evaluate(task: str, episodes: int, seed: int = 0, max_seconds: float = 60.0) -> Evaluation:
+    """Episodes with seeds ``seed`` .. ``seed + episodes - 1``."""
+    started = time.perf_counter()
+    results = [run_episode(task, s, max_seconds=max_seconds) for s in range(seed, seed + episodes)]
+    return Evaluation(task=task, results=results, wall_s=time.perf_counter() - started)
