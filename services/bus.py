@@ -155,6 +155,16 @@ class Publisher(Generic[M]):
         self._publisher.undeclare()
 
 
+RECENT = 16  # messages each subscriber remembers for lockstep visibility
+
+
+def visible(received: Received, horizon: dict[tuple[str, str], int]) -> bool:
+    """Whether a message is within what the lockstep clock has announced (key, producer) -> last sequence
+    number. A stream the clock never announces (a producer outside the loop) is always visible."""
+    header = received.message.header
+    return header.seq <= horizon.get((received.key, header.producer), header.seq)
+
+
 class Subscriber(Generic[M]):
     """Receives one message type on a key expression (wildcards allowed).
 
@@ -174,6 +184,9 @@ class Subscriber(Generic[M]):
         self._callback = callback
         self._check = check
         self._buffer: deque[Received[M]] = deque(maxlen=depth)
+        # The last few messages whatever the depth: in lockstep ``latest`` may have to skip newer ones.
+        self._recent: deque[Received[M]] = deque(maxlen=RECENT)
+        self._bus = bus
         self._cond = threading.Condition()
         self._last_seq: dict[tuple[str, str], int] = {}
         self.dropped = 0
@@ -202,6 +215,7 @@ class Subscriber(Generic[M]):
             if len(self._buffer) == self._buffer.maxlen and self._buffer.maxlen > 1:
                 self.dropped += 1
             self._buffer.append(received)
+            self._recent.append(received)
             self._cond.notify_all()
         if self._callback is not None:
             try:
@@ -218,9 +232,17 @@ class Subscriber(Generic[M]):
             return self._cond.wait_for(lambda: self._last_seq.get((key, producer), -1) >= seq, timeout)
 
     def latest(self) -> Received[M] | None:
-        """The newest message received (it stays available), or None."""
+        """The newest message received (it stays available), or None. In lockstep, the newest one the
+        clock has announced: an output another service published during the current tick is not yet
+        an input (DESIGN §5a), however early it arrived."""
         with self._cond:
-            return self._buffer[-1] if self._buffer else None
+            horizon = self._bus.horizon
+            if horizon is None:
+                return self._buffer[-1] if self._buffer else None
+            for received in reversed(self._recent):
+                if visible(received, horizon):
+                    return received
+            return None
 
     def get(self, timeout: float | None = None) -> Received[M] | None:
         """Pop the oldest buffered message, waiting up to ``timeout`` seconds; None on timeout."""
@@ -252,6 +274,8 @@ class Bus:
         self._declared: list[Any] = []
         self.publishers: list[Publisher] = []
         self.subscribers: list[Subscriber] = []
+        # Lockstep followers set this before each step: what the clock announced, (key, producer) -> seq.
+        self.horizon: dict[tuple[str, str], int] | None = None
         self._lock = threading.Lock()
         self._closed = False
         self.session = zenoh.open(self.config.to_zenoh())

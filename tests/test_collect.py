@@ -23,20 +23,27 @@ HEAD = SPEC.indices(("head",))
 UPPER_HEAD = [list(SPEC.upper_body_indices).index(i) for i in HEAD]
 
 
-def collect(tmp_path, name: str, *args: str) -> tuple[subprocess.CompletedProcess, DatasetReader]:
-    out = tmp_path / name
+def collect(directory, name: str, *args: str) -> tuple[subprocess.CompletedProcess, DatasetReader]:
+    out = directory / name
     result = chorus("collect", "--task", "dishwasher", "--out", str(out), "--keep-failures", "--resolution", "32",
-                    "--cameras", "head_rgb,head_depth", "--port", str(free_port()), "--log-dir", str(tmp_path / f"{name}-logs"),
+                    "--cameras", "head_rgb,head_depth", "--port", str(free_port()), "--log-dir", str(directory / f"{name}-logs"),
                     *args, timeout=400)
     assert result.returncode == 0, result.stdout + result.stderr
     return result, DatasetReader(out)
 
 
-def test_collect_two_episodes_over_zenoh(tmp_path):
-    result, dataset = collect(tmp_path, "two", "--episodes", "2", "--seed", "5", "--max-episode-s", "4")
+@pytest.fixture(scope="module")
+def two_episodes(tmp_path_factory):
+    directory = tmp_path_factory.mktemp("collect")
+    result, dataset = collect(directory, "two", "--episodes", "2", "--seed", "5", "--max-episode-s", "4")
+    return directory, result, dataset
+
+
+def test_collect_two_episodes_over_zenoh(two_episodes):
+    directory, result, dataset = two_episodes
     metas = list(dataset.episodes())
     assert len(metas) == 2
-    summary = json.loads((tmp_path / "two" / "collect.json").read_text())
+    summary = json.loads((directory / "two" / "collect.json").read_text())
     assert summary["episodes"] == 2 and summary["committed"] == 2 and summary["real_time_factor"] > 0
     for meta in metas:
         # The strategy the operator played is stored with the episode, flat, with the hand-eye setting.
@@ -54,15 +61,19 @@ def test_collect_two_episodes_over_zenoh(tmp_path):
     assert "episodes per minute" in result.stdout
 
 
-def test_without_hand_eye_the_head_never_moves(tmp_path):
-    _, with_eye = collect(tmp_path, "eye", "--episodes", "1", "--seed", "1", "--max-episode-s", "3")
-    _, without = collect(tmp_path, "fixed", "--episodes", "1", "--seed", "1", "--max-episode-s", "3",
-                         "--no-hand-eye")
-    moving = with_eye.load(0).arrays["observation.state"][:, UPPER_HEAD]
-    fixed = without.load(0).arrays["observation.state"][:, UPPER_HEAD]
+def test_a_seed_gives_the_same_episode_bit_for_bit_and_no_hand_eye_fixes_the_head(two_episodes):
+    directory, _, first = two_episodes
+    _, again = collect(directory, "again", "--episodes", "1", "--seed", "5", "--max-episode-s", "3")
+    _, fixed = collect(directory, "fixed", "--episodes", "1", "--seed", "5", "--max-episode-s", "3", "--no-hand-eye")
+    a, b = first.load(0).arrays, again.load(0).arrays
+    steps = 50  # both runs are longer; they end at different moments
+    for name in ("observation.state", "action", "observation.images.head_rgb", "observation.images.head_depth"):
+        assert np.array_equal(a[name][:steps], b[name][:steps]), name
+    moving = a["observation.state"][:, UPPER_HEAD]
+    still = fixed.load(0).arrays["observation.state"][:, UPPER_HEAD]
     assert np.ptp(moving, axis=0).max() > 0.05  # the head tracks the working hand
-    assert np.ptp(fixed, axis=0).max() < 0.01
-    assert without.episode_meta(0).strategy["hand_eye"] is False
+    assert np.ptp(still, axis=0).max() < 0.01
+    assert fixed.episode_meta(0).strategy["hand_eye"] is False
 
 
 def test_an_operator_that_vanishes_mid_motion_leaves_the_robot_holding(tmp_path, router):

@@ -87,6 +87,11 @@ def stats_of(bus, name: str) -> ServiceStats | None:
     return replies[0][1] if replies else None
 
 
+def settled_stats(bus, name: str) -> ServiceStats:
+    """A service busy with 10,000 messages may let a query time out: ask again."""
+    return wait_for(lambda: stats_of(bus, name), 30, what=f"{name} to answer a stats query")
+
+
 def test_fuzzed_input_is_rejected_counted_and_survived(tmp_path, router):
     rng = random.Random(20261213)
     payloads, reasons = [], Counter()
@@ -111,17 +116,17 @@ def test_fuzzed_input_is_rejected_counted_and_survived(tmp_path, router):
             raw = bus.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
             for payload in payloads:
                 raw.put(payload)
-            wait_for(lambda: stats_of(bus, "monitor").rejected.get(key, {}) == dict(reasons), 60, interval=0.5,
+            wait_for(lambda: settled_stats(bus, "monitor").rejected.get(key, {}) == dict(reasons), 60, interval=0.5,
                      what=f"all {COUNT} rejections counted by reason")
             assert service.poll() is None
 
-            before = stats_of(bus, "monitor").received.get(key, 0)
+            before = settled_stats(bus, "monitor").received.get(key, 0)
             publisher = bus.publisher(key, RobotState)
             template = robot_state()
             fields = {name: getattr(template, name) for name in RobotState.model_fields if name != "header"}
             for _ in range(20):
                 publisher.publish(**fields)
-            wait_for(lambda: stats_of(bus, "monitor").received.get(key, 0) == before + 20, 10,
+            wait_for(lambda: settled_stats(bus, "monitor").received.get(key, 0) == before + 20, 10,
                      what="the valid messages after the fuzz")
             stats = stats_of(bus, "monitor")
             assert stats.custom["last_seq"] == 19

@@ -4,6 +4,7 @@ and BaseVelocity out at 100 Hz; the command source switched by a query or the te
 from __future__ import annotations
 
 import logging
+from collections import deque
 from typing import Literal
 
 import numpy as np
@@ -14,7 +15,7 @@ from schemas.codec import DecodeError
 from schemas.messages import (BaseVelocity, PolicyCommand, RobotState, SourceState, SwitchSource, TaskEvent,
                               TeleopCommand, UpperBodyTargets)
 from schemas.topics import service_query
-from services.bus import Received
+from services.bus import RECENT, Received, visible
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.service import Service
@@ -73,7 +74,7 @@ class WbcService(Service):
         self.initial_source = params.source
         self.teleop = self.bus.subscriber(topics.teleop_command, TeleopCommand)
         self.state = self.bus.subscriber(topics.state, RobotState, spec=spec)
-        self._policy_latest: dict[tuple[str, str], Received] = {}
+        self._policy_recent: dict[tuple[str, str], deque[Received]] = {}
         self.bus.subscriber(f"{topics.prefix}/policy/*/*/command", PolicyCommand, spec=spec,
                             check=self._check_policy, callback=self._keep_policy)
         self.upper_pub = self.bus.publisher(topics.cmd_upper, UpperBodyTargets)
@@ -95,9 +96,17 @@ class WbcService(Service):
             raise DecodeError("out_of_range", f"{command.policy}@{command.version}: targets outside the limits of {names}")
 
     def _keep_policy(self, received: Received) -> None:
-        """The newest command of each policy version (two versions may run side by side during a swap)."""
+        """The last commands of each policy version (two versions may run side by side during a swap)."""
         command = received.message
-        self._policy_latest[(command.policy, command.version)] = received
+        self._policy_recent.setdefault((command.policy, command.version), deque(maxlen=RECENT)).append(received)
+
+    def _policy_latest(self, key: tuple[str, str]) -> Received | None:
+        """The newest command of a version; in lockstep the newest the clock has announced."""
+        horizon = self.bus.horizon
+        for received in reversed(self._policy_recent.get(key, ())):
+            if horizon is None or visible(received, horizon):
+                return received
+        return None
 
     def _on_task_event(self, received: Received) -> None:
         if received.message.kind == "episode_start":
@@ -143,7 +152,7 @@ class WbcService(Service):
         dt = 1.0 / self.rates["loop"]
         teleop = self.teleop.latest()
         policy_key = self.controller.active_policy
-        policy = self._policy_latest.get(policy_key) if policy_key else None
+        policy = self._policy_latest(policy_key) if policy_key else None
         out = self.controller.step(dt, teleop.message if teleop else None, self.age_s(teleop),
                                    policy.message if policy else None, self.age_s(policy))
         for event in out.events:
