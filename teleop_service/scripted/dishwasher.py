@@ -55,11 +55,11 @@ def pinch_frame(out, normal) -> np.ndarray:
     return np.stack([out, np.cross(normal, out), normal], axis=1)
 
 
-# The left hand holds the hanging plate by its top rim, fingers down; the right takes its rear rim,
-# fingers forward. Both pinch normals point to +y: these are the orientations the arms reach there.
-HANG_LEFT = pinch_frame([0, 0, -1], [0, 1, 0])
-ON_EDGE_LEFT = pinch_frame([1, 0, 0], [0, 1, 0])
-REAR_RIGHT = pinch_frame([1, 0, 0], [0, 1, 0])
+# The right hand stands the plate on edge beside the rack, thumb on its +y face (the way that arm
+# reaches there), then tips it forward so that it half hangs from the pinch at its upper rear rim.
+ON_EDGE_RIGHT = pinch_frame([1, 0, 0], [0, 1, 0])
+TIPPED_RIGHT = pinch_frame([1, 0, -1], [0, 1, 0])
+SLOT_NORMAL = np.array([0.0, 1.0, 0.0])  # a plate stands in a slot with its face towards +-y
 
 
 def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | bool]:
@@ -75,9 +75,11 @@ def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | boo
         "finger_clearance": float(rng.uniform(0.02, 0.025)),
         "pinch_depth": float(rng.uniform(0.02, 0.03)),  # how far past the rim the fingers go
         "pinch_roll": float(rng.uniform(0.3, 0.5)),  # share of the roll that levels the curled fingers
-        "handover_x": float(rng.uniform(0.28, 0.33)),  # the plate's centre at the handover
-        "handover_y": float(rng.uniform(-0.25, -0.21)),
-        "handover_z": float(rng.uniform(0.05, 0.09)),
+        "handover_x": float(rng.uniform(0.34, 0.38)),  # the plate's centre at the handover
+        "handover_y": float(rng.uniform(-0.10, -0.05)),
+        "handover_z": float(rng.uniform(-0.06, -0.04)),
+        "handover_left_yaw": float(rng.uniform(0.6, 0.8)),  # the left's pinch turned right (rad)
+        "handover_right_yaw": float(rng.uniform(0.35, 0.5)),  # the right's turned left (rad)
         "rack_slot": int(rng.integers(len(dw.DIVIDER_Y) - 1)),
         "speed": float(rng.uniform(0.15, 0.25)),
     }
@@ -121,8 +123,11 @@ class DishwasherPlan:
         return self.pinch[side].pinch_point(goal if goal is not None else self.op.hand_target(side))
 
     def park(self, side: str) -> Iterator[None]:
-        """Bring a hand back to where it started, out of the way, and let go of its trigger."""
-        yield from self.op.move({side: self.rest[side]}, self.st["speed"], hands={side: (0.0, 0.0, 0.0)})
+        """Bring a hand up, then back to where it started, out of the way, and let go of its trigger."""
+        up = self.op.arms[side].goal.copy()
+        up[2, 3] = max(up[2, 3], self.rest[side][2, 3]) + 0.05
+        yield from self.op.move({side: up}, self.st["speed"], hands={side: (0.0, 0.0, 0.0)})
+        yield from self.op.move({side: self.rest[side]}, self.st["speed"])
         self.op.release(side)
 
     # -- the plan -------------------------------------------------------------------------------------
@@ -232,94 +237,123 @@ class DishwasherPlan:
         inset = dw.PLATE_RADIUS - self.st["pinch_depth"]
         return -float(np.arcsin(np.clip((self.st["pinch_reach_y"] - plate_y) / inset, 0.0, 0.75)))
 
-    def pick_up(self) -> Iterator[None]:
+    def level_pinch(self, side: str, yaw: float) -> np.ndarray:
+        """A pinch frame, thumb up, turned ``yaw`` about z, rolled (drawn share) to level the fingers."""
+        return rotation_about("z", yaw) @ rotation_about("x", self.st["pinch_roll"] * self.pinch[side].level_roll)
+
+    def pinch_rim(self, side: str, yaw: float) -> Iterator[None]:
+        """Pinch a flat plate's rim (on the table or held up by the other hand) where the pinch,
+        turned ``yaw``, points at the plate's centre: come in below the plate's underside, slide under
+        the rim, rise to touch it, squeeze. Fingertips that meet the rim's edge would push the plate."""
         op, st = self.op, self.st
+        p = self.plate()
+        out = np.array([np.cos(yaw), np.sin(yaw)])
+        frame = self.level_pinch(side, yaw)
+        rim = p[:2] - dw.PLATE_RADIUS * out
+
+        def at_rim(along: float, z: float) -> np.ndarray:
+            return self.at(side, [*(rim + along * out), z], frame)
+
+        # The height of the plate's mid-plane at the rim point (a held plate droops a little).
+        n = self.plate_normal()
+        zc = p[2] - dw.PLATE_RADIUS * (n[0] * -out[0] + n[1] * -out[1]) / n[2]
+        below = zc - dw.PLATE_HALF_HEIGHT - st["finger_clearance"]
+        yield from op.move({side: at_rim(-0.10, zc + 0.06)}, st["speed"], hands={side: (PINCH_GRIP, THUMB_OPPOSED_X, 0.0)})
+        yield from op.move({side: at_rim(-0.05, below)}, 0.12, precision=0.2)
+        yield from op.move({side: at_rim(st["pinch_depth"], below)}, 0.06, precision=0.2)
+        yield from op.move({side: at_rim(st["pinch_depth"], zc - 0.002)}, 0.03, precision=0.2)
+        yield from op.pause(0.1, 0.25)
+        yield from op.shape_hand(side, SQUEEZE_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y, seconds=0.6)
+
+    def align_plate(self, side: str, wanted_normal) -> Iterator[None]:
+        """Turn the holding hand until the plate's face normal is ``wanted_normal`` (either way): a
+        plate pinched at its rim droops and turns in the pinch, and the operator corrects by eye."""
+        wanted = np.asarray(wanted_normal, float)
+        for _ in range(3):
+            n = self.plate_normal()
+            n = n if n @ wanted > 0 else -n
+            axis = np.cross(n, wanted)
+            angle = float(np.arcsin(min(1.0, np.linalg.norm(axis))))
+            if angle < np.deg2rad(4.0):
+                return
+            axis /= np.linalg.norm(axis)
+            K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+            turn = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+            goal = self.op.arms[side].goal
+            held = goal[:3, :3] @ self.pinch[side].hand_R_pinch
+            yield from self.op.move({side: self.at(side, self.pinch_now(side), turn @ held)}, 0.1, precision=0.5)
+            yield from self.op.wait(0.4)
+
+    def held_frame(self, side: str) -> np.ndarray:
+        """The pinch frame the operator is steering ``side`` to now."""
+        return self.op.arms[side].goal[:3, :3] @ self.pinch[side].hand_R_pinch
+
+    def carry(self, side: str, centre, frame: np.ndarray, speed: float) -> Iterator[None]:
+        """Move the held plate's centre to ``centre`` with the pinch frame ``frame``, keeping the
+        plate's observed offset from the pinch (it hangs where it hangs)."""
+        offset = self.plate() - self.pinch[side].pinch_point(self.op.obs.hands[side])
+        held_R = self.op.arms[side].goal[:3, :3] @ self.pinch[side].hand_R_pinch
+        offset = frame @ held_R.T @ offset  # the plate turns with the hand
+        yield from self.op.move({side: self.at(side, np.asarray(centre) - offset, frame)}, speed, precision=0.5)
+
+    def pick_up(self) -> Iterator[None]:
+        op = self.op
         a = "left"
         op.press(f"head_track_{a}")
         p = self.plate()
         yaw = self.pinch_yaw(p[1])
-        out = np.array([np.cos(yaw), np.sin(yaw)])
-        turned = rotation_about("z", yaw) @ rotation_about("x", st["pinch_roll"] * self.pinch[a].level_roll)
-        rim = p[:2] - dw.PLATE_RADIUS * out
-
-        def at_rim(along: float, z: float) -> np.ndarray:
-            return self.at(a, [*(rim + along * out), z], turned)
-
-        # Come in below the plate's underside, slide under the overhanging rim, then rise to touch it:
-        # fingertips that meet the rim's edge would push the plate back onto the table.
-        zc = p[2]
-        below = zc - dw.PLATE_HALF_HEIGHT - st["finger_clearance"]
-        yield from op.move({a: at_rim(-0.10, zc + 0.06)}, st["speed"], hands={a: (PINCH_GRIP, THUMB_OPPOSED_X, 0.0)})
-        yield from op.move({a: at_rim(-0.05, below)}, 0.12, precision=0.2)
-        yield from op.move({a: at_rim(st["pinch_depth"], below)}, 0.06, precision=0.2)
-        yield from op.move({a: at_rim(st["pinch_depth"], zc - 0.002)}, 0.03, precision=0.2)
-        yield from op.pause(0.1, 0.25)
-        yield from op.shape_hand(a, SQUEEZE_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y, seconds=0.6)
+        yield from self.pinch_rim(a, yaw)
         # Up and a little back (the far rim slides on the table, then leaves it), clear of the table.
-        yield from op.move({a: at_rim(st["pinch_depth"] - 0.01, zc + 0.15)}, 0.08, precision=0.5)
+        out = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        lifted = self.pinch_now(a) - 0.01 * out + np.array([0.0, 0.0, 0.15])
+        yield from op.move({a: self.at(a, lifted, self.level_pinch(a, yaw))}, 0.08, precision=0.5)
         yield from op.pause()
 
     # -- 3. handover ------------------------------------------------------------------------------------
 
     def hand_over(self) -> Iterator[None]:
+        """Flat, low over the table edge: the left holds the plate by its rear-left rim, the right
+        takes the rear-right rim, the left lets go."""
         op, st = self.op, self.st
         a, b = "left", "right"
         centre = np.array([st["handover_x"], st["handover_y"], st["handover_z"]])
-        inset = dw.PLATE_RADIUS - st["pinch_depth"]
-        # Roll it on edge (thumb outward), tip it to hang from the pinch, high enough to clear the
-        # table, then carry it over. Turned in one go, the wrist runs into its limits on the way.
-        top = centre + np.array([0.0, 0.0, inset])
-        here = self.pinch_now(a)
-        held = op.arms[a].goal[:3, :3] @ self.pinch[a].hand_R_pinch
-        middle = np.array([top[0] - 0.04, 0.0, here[2] + 0.02])  # in front of the body, where the wrist turns
-        yield from op.move({a: self.at(a, middle, held)}, st["speed"], precision=0.5)
-        yield from op.move({a: self.at(a, middle, ON_EDGE_LEFT)}, 0.1, precision=0.5)
-        yield from op.move({a: self.at(a, [middle[0], middle[1], top[2]], HANG_LEFT)}, 0.1, precision=0.5)
-        yield from op.move({a: self.at(a, top, HANG_LEFT)}, st["speed"], precision=0.5)
-        yield from op.wait(0.6)  # let it stop swinging
-        op.press(f"head_track_{b}")
-        # The right hand takes the rear rim, from behind, thumb on the +y face.
-        p, normal = self.plate(), self.plate_normal()
-        rear = np.array([-1.0, 0.0, 0.0])
-        rear -= normal * (rear @ normal)
-        rear /= np.linalg.norm(rear)
-        grasp = pinch_frame(-rear, normal if normal[1] > 0 else -normal)
-        yield from op.move({b: self.at(b, p + rear * (dw.PLATE_RADIUS + 0.06), grasp)}, st["speed"],
-                           hands={b: (PINCH_GRIP, THUMB_OPPOSED_X, 0.0)})
-        yield from op.move({b: self.at(b, p + rear * inset, grasp)}, 0.06, precision=0.2)
-        yield from op.pause(0.1, 0.25)
-        yield from op.shape_hand(b, SQUEEZE_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y, seconds=0.6)
+        yield from self.carry(a, centre, self.level_pinch(a, -st["handover_left_yaw"]), st["speed"])
         yield from op.pause()
-        # The left lets go and withdraws up, out of the plate's way.
+        yield from self.align_plate(a, [0.0, 0.0, 1.0])
+        op.press(f"head_track_{b}")
+        yield from self.pinch_rim(b, st["handover_right_yaw"])
+        yield from op.pause()
+        # The left lets go and draws back, down and out of the plate's way.
         yield from op.shape_hand(a, 0.0, 0.0, 0.0, seconds=0.5)
-        up = self.pinch_now(a) + np.array([0.0, 0.04, 0.08])
-        yield from op.move({a: self.at(a, up, HANG_LEFT)}, 0.1)
+        held = op.arms[a].goal[:3, :3] @ self.pinch[a].hand_R_pinch
+        back = self.pinch_now(a) - 0.06 * held[:, 0] + np.array([0.0, 0.0, -0.03])
+        yield from op.move({a: self.at(a, back, held)}, 0.1)
         yield from self.park(a)
 
     # -- 4. insertion -----------------------------------------------------------------------------------
 
     def insert(self) -> Iterator[None]:
+        """The right carries the plate toward the rack, stands it on edge there (each turn about one
+        axis: turned in one go the wrist runs into its limits), lowers it into the slot, lets go."""
         op, st = self.op, self.st
         b = "right"
         op.press(f"head_track_{b}")
-        yield from op.wait(0.8)  # the plate settles hanging below the pinch
         slot = op.obs.scene[f"rack_slot_{st['rack_slot']}"][0]
         floor = slot[2] - dw.DIVIDER_HALF[2]
         standing = np.array([slot[0], slot[1], floor + dw.PLATE_RADIUS + 0.003])  # its centre, resting
-        grasp = op.arms[b].goal[:3, :3] @ self.pinch[b].hand_R_pinch
-
-        def pinch_for(centre: np.ndarray) -> np.ndarray:
-            # The plate hangs where it hangs: keep its observed offset from the pinch.
-            offset = self.plate() - self.pinch[b].pinch_point(op.obs.hands[b])
-            return centre - offset
-
+        beside = np.array([slot[0], -0.40, 0.02])
+        yield from self.carry(b, beside, self.level_pinch(b, 0.0), st["speed"])
+        yield from self.carry(b, beside, ON_EDGE_RIGHT, 0.1)
+        yield from self.carry(b, beside, TIPPED_RIGHT, 0.1)
+        yield from op.wait(0.5)  # it settles in the pinch
+        yield from self.align_plate(b, SLOT_NORMAL)
         above = standing + np.array([0.0, 0.0, 0.10])
-        yield from op.move({b: self.at(b, pinch_for(above), grasp)}, st["speed"], precision=0.5)
-        yield from op.wait(0.5)
-        yield from op.move({b: self.at(b, pinch_for(above), grasp)}, 0.05, precision=0.3)
-        yield from op.move({b: self.at(b, pinch_for(standing), grasp)}, 0.04, precision=0.3)
+        yield from self.carry(b, above, self.held_frame(b), st["speed"])
+        yield from self.align_plate(b, SLOT_NORMAL)
+        yield from self.carry(b, above, self.held_frame(b), 0.05)
+        yield from self.carry(b, standing, self.held_frame(b), 0.04)
         yield from op.pause(0.3, 0.6)
         yield from op.shape_hand(b, 0.0, 0.0, 0.0, seconds=0.5)
-        up = self.pinch_now(b) + np.array([-0.03, 0.03, 0.10])
-        yield from op.move({b: self.at(b, up, grasp)}, 0.1)
+        up = self.pinch_now(b) + np.array([-0.03, 0.0, 0.10])
+        yield from op.move({b: self.at(b, up, self.held_frame(b))}, 0.1)
         yield from op.wait(1.5)
