@@ -23,12 +23,14 @@ class PolicyLoadError(ValueError):
     """An exported policy that cannot be used, with the file and the reason."""
 
 
-def build_mlp(hidden: tuple[int, ...] = (256, 128), activation: str = "elu"):
-    """The torch MLP that training uses and ``export_policy`` expects: Linear/activation pairs."""
+def build_mlp(hidden: tuple[int, ...] = (128, 128), activation: str = "elu", inputs: int = OBS_SIZE,
+              outputs: int = NUM_LEG_JOINTS):
+    """The torch MLP that training uses and ``export_policy`` expects: Linear/activation pairs (the
+    default sizes are the policy's; training builds its critic with other ones)."""
     import torch.nn as nn
 
     act = {"elu": nn.ELU, "tanh": nn.Tanh, "relu": nn.ReLU}[activation]
-    sizes = [OBS_SIZE, *hidden, NUM_LEG_JOINTS]
+    sizes = [inputs, *hidden, outputs]
     layers: list = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
         layers.append(nn.Linear(a, b))
@@ -68,6 +70,16 @@ class Policy:
         act = ACTIVATIONS[self.activation]
         for i, (w, b) in enumerate(self.weights):
             x = w @ x + b
+            if i < len(self.weights) - 1:
+                x = act(x)
+        return x.astype(np.float64)
+
+    def batch(self, observations: np.ndarray) -> np.ndarray:
+        """(N, 12) actions for (N, 1470) observations (evaluation runs many robots at once)."""
+        x = np.asarray(observations, dtype=np.float32)
+        act = ACTIVATIONS[self.activation]
+        for i, (w, b) in enumerate(self.weights):
+            x = x @ w.T + b
             if i < len(self.weights) - 1:
                 x = act(x)
         return x.astype(np.float64)

@@ -379,7 +379,7 @@ def _register_subcommands() -> None:
     register_teleop(app)
     register_collect(app)
     register_demo(app)
-    register_locomotion(app)
+    register_locomotion(app, bench_app)
     register_policy(app, bench_app)
 
 

@@ -216,10 +216,10 @@ def test_service_keeps_the_free_robot_standing_over_zenoh(tmp_path, router):
             height0 = states.latest().message.ground_truth.world_T_base.position[2]
             first = bus.stats.received.get(topics.cmd_legs, 0)
             heights = []
-            for _ in range(30):  # 3 s
+            for _ in range(100):  # 10 s
                 time.sleep(0.1)
                 heights.append(states.latest().message.ground_truth.world_T_base.position[2])
-            assert bus.stats.received.get(topics.cmd_legs, 0) - first > 100  # ~100 Hz targets
+            assert bus.stats.received.get(topics.cmd_legs, 0) - first > 300  # ~100 Hz targets
             assert legs.latest().message.position.shape == (12,)
             assert np.abs(np.array(heights) - height0).max() < 0.05
             w, x, y, z = states.latest().message.ground_truth.world_T_base.orientation

@@ -1,6 +1,8 @@
 """Locomotion training: the batched observation equals the service's builder, environment shapes,
 reward signs, a PPO iteration, bit-exact resume, and the exported actor (normaliser folded in)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -143,7 +145,7 @@ def test_resume_continues_bit_for_bit(tmp_path):
     lines_a = (tmp_path / "a" / "progress.jsonl").read_text().splitlines()
     lines_b = (tmp_path / "b" / "progress.jsonl").read_text().splitlines()
     import json
-    strip = lambda line: {k: v for k, v in json.loads(line).items() if "per_s" not in k}  # noqa: E731
+    strip = lambda line: {k: v for k, v in json.loads(line).items() if "per_s" not in k and k != "time_s"}  # noqa: E731
     assert [strip(x) for x in lines_a] == [strip(x) for x in lines_b]
 
 
@@ -154,8 +156,29 @@ def test_exported_actor_loads_and_matches_torch(tmp_path):
     policy = load_policy(directory)
     obs = trainer.env.obs
     with torch.no_grad():
-        mean, _ = trainer.ppo.model(torch.from_numpy(obs))
+        mean = trainer.ppo.model(torch.from_numpy(obs))
     for i in range(len(obs)):
         np.testing.assert_allclose(policy(obs[i]), mean[i].numpy(), atol=1e-5)
     assert policy.config["metadata"]["gait_period_s"] == 0.64
     trainer.env.close()
+
+
+def test_a_short_training_run_improves_its_reward():
+    """Smoke test of learning in the real environment: a few PPO iterations raise the reward. PPO moves
+    the policy's mean by only ~0.01-0.04 rad an iteration (the KL trust region), so the problem is made
+    one a few iterations can show: one-step episodes whose reward is the action-rate penalty alone, i.e.
+    -|action|^2 (the previous action is zero after a reset), and an actor that starts 0.2 rad away from
+    the optimum, zero."""
+    cfg = TrainConfig(seed=0)
+    cfg.env.num_envs, cfg.env.threads, cfg.env.push_force_n = 16, 1, 0.0
+    cfg.env.episode_s = cfg.env.control_dt
+    weights = {f.name: 0.0 for f in dataclasses.fields(RewardConfig) if not f.name.endswith(("_sigma", "_rad", "_m"))}
+    cfg.reward = dataclasses.replace(RewardConfig(), **{**weights, "action_rate": -1.0})
+    cfg.ppo.hidden, cfg.ppo.critic_hidden = (32, 32), (32, 32)
+    cfg.ppo.horizon, cfg.ppo.epochs, cfg.ppo.minibatches = 25, 4, 2
+    trainer = Trainer(cfg)
+    with torch.no_grad():
+        trainer.ppo.model.actor[-1].bias.fill_(0.2)
+    rewards = [trainer.run_iteration()["mean_reward"] for _ in range(10)]
+    trainer.env.close()
+    assert np.mean(rewards[-3:]) > np.mean(rewards[:3]) + 0.1, rewards

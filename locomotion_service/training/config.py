@@ -9,7 +9,7 @@ from pathlib import Path
 
 @dataclass
 class EnvConfig:
-    num_envs: int = 128
+    num_envs: int = 256
     physics_dt: float = 0.005  # s; the policy runs at 100 Hz, so 2 substeps
     control_dt: float = 0.01
     gait_period_s: float = 0.64  # must equal the service's (LocomotionParams.gait_period_s)
@@ -35,7 +35,7 @@ class EnvConfig:
     # the sim-to-sim check in eval (full model) catches what the difference costs. The observation and the
     # exported policy are legs-only either way.
     freeze_upper_body: bool = True
-    threads: int = 2  # physics threads (mj_step releases the GIL)
+    threads: int = 2  # the mujoco.rollout thread pool
 
 
 @dataclass
@@ -62,19 +62,26 @@ class RewardConfig:
 
 @dataclass
 class PPOConfig:
-    hidden: tuple[int, ...] = (256, 128)  # locomotion_service.policy.build_mlp
-    critic_hidden: tuple[int, ...] = (256, 128)
+    # The actor's first layer (1470 inputs) is most of the update's cost: 128 wide trains ~1.8x faster
+    # than 256 on these cores. The critic reads the small privileged input (training/privileged.py).
+    hidden: tuple[int, ...] = (128, 128)  # locomotion_service.policy.build_mlp
+    critic_hidden: tuple[int, ...] = (128, 128)
     activation: str = "elu"
     init_log_std: float = -1.2  # std 0.3 rad
-    horizon: int = 32  # steps per env per iteration
+    horizon: int = 24  # steps per env per iteration
     epochs: int = 4
     minibatches: int = 4
     gamma: float = 0.99
+    # Rewards are about 1 a step, so unscaled returns are about 1 / (1 - gamma) = 100: a critic whose
+    # output starts near 0 spends thousands of Adam steps just reaching that range, and its advantages
+    # are noise meanwhile. Scaled, the returns are O(1). (Logged rewards are unscaled.)
+    reward_scale: float = 0.01
     lam: float = 0.95
     clip: float = 0.2
     value_coef: float = 1.0
     entropy_coef: float = 0.002
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-3  # the actor's start; then adapted from the KL
+    critic_learning_rate: float = 1e-3
     desired_kl: float = 0.01  # adaptive learning rate (0: fixed)
     max_grad_norm: float = 1.0
     obs_norm_eps: float = 1e-2  # added to the variance: std >= 0.1
@@ -85,7 +92,7 @@ class TrainConfig:
     seed: int = 0
     iterations: int = 1_000_000  # usually bounded by --minutes
     checkpoint_every: int = 25
-    torch_threads: int = 1
+    torch_threads: int = 2  # the update runs after the rollout, so both take both cores in turn
     env: EnvConfig = field(default_factory=EnvConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)

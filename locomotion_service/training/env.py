@@ -1,6 +1,8 @@
-"""Batched environments: N copies of the free-standing default robot, one MjModel copy and one MjData
-each (the copies carry each episode's randomised masses and floor friction), stepped by a small
-thread pool (mj_step releases the GIL).
+"""Batched environments: N copies of the free-standing default robot, one MjModel copy each (the copies
+carry each episode's randomised masses and floor friction), stepped together by one persistent
+mujoco.rollout.Rollout thread pool: the whole batch's physics is one C call per policy step, and the
+state of every environment lives in one (N, nstate) array, so nothing is looped over in Python except
+the few environments that reset.
 
 The training model is the simulator's (Simulation.compensate_gravity: upper body PD + gravity
 feedforward, held at its default targets) with three changes: a 5 ms physics step (2 substeps per 10 ms
@@ -16,21 +18,22 @@ locomotion_service.observation.ObservationBuilder (tests prove they are equal el
 from __future__ import annotations
 
 import copy
-from concurrent.futures import ThreadPoolExecutor
-
 import mujoco
 import numpy as np
+from mujoco import rollout
 
 from locomotion_service.observation import (BACKWARD_SCALE, CLIP, CONSTANT, FORWARD_SCALE, FRAME_LAYOUT,
                                             FRAME_SIZE, FRAMES, LATERAL_SCALE, NUM_LEG_JOINTS, VELOCITY_SCALE,
                                             YAW_SCALE)
 from locomotion_service.training.config import EnvConfig, RewardConfig
+from locomotion_service.training.privileged import PRIVILEGED_SIZE, privileged_observation
 from locomotion_service.training.rewards import compute_rewards
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.simulation import Simulation
 from sim_service.tasks.scene_utils import apply_default_pose
 
-STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS  # time, qpos, qvel (the robot has no act, history or plugins)
+CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED  # targets, then pushes
 FOOT_CONTYPE = 8
 
 
@@ -160,12 +163,20 @@ def freeze_joints(robot: mujoco.MjSpec, defaults: dict[str, float]) -> None:
 
 
 def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
+    """The free robot as training steps it, with sensors for what the rewards read (sole heights and leg
+    actuator forces) next to the IMU, so one rollout call returns everything a step needs."""
     spec = spec or default_spec()
     robot = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, spec, "free")))
     Simulation.compensate_gravity(robot, spec)  # a frozen link keeps its gravcomp, as the PD-held one has
     if cfg.freeze_upper_body:
         frozen = set(upper_body_joints(spec))
         freeze_joints(robot, {j.name: j.default for j in spec.joints if j.name in frozen})
+    for side in ("left", "right"):
+        robot.add_sensor(name=f"{side}_foot_position", type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+                         objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{side}_foot_site")
+    for name in (spec.joint_names[i] for i in spec.leg_indices):
+        robot.add_sensor(name=f"{name}_force", type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
+                         objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname=name)
     model = robot.compile()
     model.opt.timestep = cfg.physics_dt
     model.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
@@ -179,6 +190,12 @@ def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
     return model
 
 
+def quat_z_row(quat: np.ndarray) -> np.ndarray:
+    """(N, 3): the third row of the rotation matrix of (N, 4) wxyz quaternions (world z in body axes)."""
+    w, x, y, z = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
+    return np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)
+
+
 class BatchedEnv:
     def __init__(self, cfg: EnvConfig, reward_cfg: RewardConfig, seed: int = 0) -> None:
         substeps = cfg.control_dt / cfg.physics_dt
@@ -190,7 +207,10 @@ class BatchedEnv:
         m = self.base_model
         n = self.num = cfg.num_envs
         self.models = [copy.deepcopy(m) for _ in range(n)]
-        self.datas = [mujoco.MjData(model) for model in self.models]
+        self.scratch = mujoco.MjData(m)  # resets are computed here, then copied into the state array
+        threads = max(1, cfg.threads)
+        self.roller = rollout.Rollout(nthread=threads if threads > 1 else 0)
+        self.thread_datas = [mujoco.MjData(m) for _ in range(threads)]
         leg = spec.leg_indices
         names = [spec.joint_names[i] for i in leg]
         self.default = spec.default_positions()[leg]
@@ -200,7 +220,6 @@ class BatchedEnv:
         self.leg_qpos = np.array([m.jnt_qposadr[m.joint(nm).id] for nm in names])
         self.leg_qvel = np.array([m.jnt_dofadr[m.joint(nm).id] for nm in names])
         self.pelvis = m.body("pelvis").id
-        self.foot_sites = [m.site("left_foot_site").id, m.site("right_foot_site").id]
         self.floor = m.geom("floor").id
 
         def sensor(name):
@@ -208,13 +227,24 @@ class BatchedEnv:
             return slice(m.sensor_adr[i], m.sensor_adr[i] + m.sensor_dim[i])
 
         self.gyro_slice, self.quat_slice = sensor("imu_gyro"), sensor("imu_quat")
-        robot_bodies = np.arange(1, m.nbody)  # everything but the world
-        self.robot_bodies = robot_bodies
+        self.foot_slices = [sensor("left_foot_position"), sensor("right_foot_position")]
+        self.force_adr = np.array([m.sensor_adr[m.sensor(f"{nm}_force").id] for nm in names])
+        self.state_size = mujoco.mj_stateSize(m, STATE)
+        if self.state_size != 1 + m.nq + m.nv:
+            raise ValueError("the training robot must have no actuator activations, history or plugins")
+        self.qpos_at, self.qvel_at = 1, 1 + m.nq  # the state is [time, qpos, qvel]
+        self.control_size = mujoco.mj_stateSize(m, CONTROL)
+        self.push_at = m.nu + 6 * self.pelvis  # xfrc_applied follows ctrl; force before torque
+        self.robot_bodies = np.arange(1, m.nbody)  # everything but the world
         self.nominal_mass = m.body_mass.copy()
         self.nominal_inertia = m.body_inertia.copy()
-        self.state_size = mujoco.mj_stateSize(m, STATE)
         self.rng = np.random.default_rng(seed)
         self.obs_builder = BatchedObservation(n, self.default, cfg.gait_period_s, cfg.control_dt)
+        self.state = np.zeros((n, self.state_size))
+        self.sensors = np.zeros((n, m.nsensordata))  # the sensors of the latest physics step
+        self.control = np.zeros((n, self.substeps, self.control_size))
+        self.state_out = np.zeros((n, self.substeps, self.state_size))
+        self.sensor_out = np.zeros((n, self.substeps, m.nsensordata))
         self.command = np.zeros((n, 4))
         self.command_timer = np.zeros(n)
         self.push_timer = np.zeros(n)
@@ -226,9 +256,16 @@ class BatchedEnv:
         self.mass_scale = np.ones(n)
         self.friction = np.ones(n)
         self.obs = np.zeros((n, FRAME_SIZE * FRAMES), dtype=np.float32)
+        self.critic_obs = np.zeros((n, FRAME_SIZE + PRIVILEGED_SIZE), dtype=np.float32)
         self.max_steps = int(round(cfg.episode_s / cfg.control_dt))
-        self.pool = ThreadPoolExecutor(cfg.threads) if cfg.threads > 1 else None
-        self.chunks = np.array_split(np.arange(n), max(1, cfg.threads))
+
+    # -- views of the batch state ----------------------------------------------------------------------
+
+    def qpos(self) -> np.ndarray:
+        return self.state[:, self.qpos_at:self.qvel_at]
+
+    def qvel(self) -> np.ndarray:
+        return self.state[:, self.qvel_at:]
 
     # -- episodes ------------------------------------------------------------------------------------
 
@@ -241,26 +278,33 @@ class BatchedEnv:
         self.command[ids] = cmd
         self.command_timer[ids] = c.command_resample_s
 
+    def _apply_randomisation(self, i: int) -> None:
+        model = self.models[i]
+        model.body_mass[self.robot_bodies] = self.nominal_mass[self.robot_bodies] * self.mass_scale[i]
+        model.body_inertia[self.robot_bodies] = self.nominal_inertia[self.robot_bodies] * self.mass_scale[i]
+        model.geom_friction[self.floor, 0] = self.friction[i]
+
     def _reset_envs(self, ids: np.ndarray) -> None:
-        c, r = self.cfg, self.rng
+        c, r, data = self.cfg, self.rng, self.scratch
         for i in ids:
-            model, data = self.models[i], self.datas[i]
-            scale = r.uniform(*c.mass_scale_range)
-            friction = r.uniform(*c.friction_range)
-            model.body_mass[self.robot_bodies] = self.nominal_mass[self.robot_bodies] * scale
-            model.body_inertia[self.robot_bodies] = self.nominal_inertia[self.robot_bodies] * scale
-            model.geom_friction[self.floor, 0] = friction
-            self.mass_scale[i], self.friction[i] = scale, friction
+            self.mass_scale[i] = r.uniform(*c.mass_scale_range)
+            self.friction[i] = r.uniform(*c.friction_range)
+            self._apply_randomisation(i)
+            model = self.models[i]
             if self.cfg.freeze_upper_body:  # only the legs are left: the base from the home keyframe
                 mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
             else:
+                mujoco.mj_resetData(model, data)
                 apply_default_pose(model, data, self.spec)
             yaw = r.uniform(-np.pi, np.pi)
             data.qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
             data.qpos[self.leg_qpos] = self.default + r.uniform(-c.init_joint_noise, c.init_joint_noise, 12)
+            data.qvel[:] = 0.0
             data.ctrl[self.leg_act] = self.default
             data.time = 0.0
             mujoco.mj_forward(model, data)
+            mujoco.mj_getState(model, data, self.state[i], STATE)
+            self.sensors[i] = data.sensordata
         self._sample_commands(ids)
         self.push_timer[ids] = r.uniform(*c.push_interval_s, len(ids))
         self.push_left[ids] = 0
@@ -274,31 +318,34 @@ class BatchedEnv:
     def reset(self) -> np.ndarray:
         self._reset_envs(np.arange(self.num))
         self.obs = self._observe()
+        self.critic_obs = self._critic_observe()
         return self.obs
 
-    def _read(self) -> dict[str, np.ndarray]:
-        d = self.datas
-        q = np.stack([x.qpos[self.leg_qpos] for x in d])
-        v = np.stack([x.qvel[self.leg_qvel] for x in d])
-        quat = np.stack([x.sensordata[self.quat_slice] for x in d])
-        gyro = np.stack([x.sensordata[self.gyro_slice] for x in d])
-        return {"q": q, "v": v, "quat": quat, "gyro": gyro}
+    def _observe(self, ids: np.ndarray | None = None) -> np.ndarray:
+        rows = slice(None) if ids is None else ids
+        q = self.qpos()[rows][:, self.leg_qpos]
+        v = self.qvel()[rows][:, self.leg_qvel]
+        quat, gyro = self.sensors[rows, self.quat_slice], self.sensors[rows, self.gyro_slice]
+        return self.obs_builder.step(q, v, quat, gyro, self.command[rows], self.previous_action[rows], ids=ids)
 
-    def _observe(self, read: dict | None = None, ids: np.ndarray | None = None) -> np.ndarray:
-        r = read or self._read()
-        if ids is None:
-            return self.obs_builder.step(r["q"], r["v"], r["quat"], r["gyro"], self.command, self.previous_action)
-        return self.obs_builder.step(r["q"][ids], r["v"][ids], r["quat"][ids], r["gyro"][ids], self.command[ids],
-                                     self.previous_action[ids], ids=ids)
+    def _critic_observe(self) -> np.ndarray:
+        return privileged_observation(self.obs[:, -FRAME_SIZE:], self.qpos(), self.qvel(), self.foot_heights(),
+                                      self.push_force * (self.push_left > 0)[:, None], self.mass_scale,
+                                      self.friction)
+
+    def foot_heights(self) -> np.ndarray:
+        return np.stack([self.sensors[:, s][:, 2] for s in self.foot_slices], axis=1)
 
     # -- stepping ------------------------------------------------------------------------------------
 
-    def _physics(self, chunk: np.ndarray, targets: np.ndarray) -> None:
-        for i in chunk:
-            model, data = self.models[i], self.datas[i]
-            data.ctrl[self.leg_act] = targets[i]
-            for _ in range(self.substeps):
-                mujoco.mj_step(model, data)
+    def _physics(self, targets: np.ndarray) -> None:
+        self.control[:, :, self.leg_act] = targets[:, None, :]
+        pushing = (self.push_left > 0)[:, None]
+        self.control[:, :, self.push_at:self.push_at + 2] = (self.push_force * pushing)[:, None, :]
+        self.roller.rollout(self.models, self.thread_datas, self.state, self.control, control_spec=CONTROL,
+                            nstep=self.substeps, state=self.state_out, sensordata=self.sensor_out, skip_checks=True)
+        self.state[:] = self.state_out[:, -1]
+        self.sensors[:] = self.sensor_out[:, -1]
 
     def step(self, action: np.ndarray):
         """action (N, 12): leg targets minus default. Returns obs, reward, terminated, truncated, info;
@@ -307,7 +354,6 @@ class BatchedEnv:
         action = np.asarray(action, dtype=np.float64)
         targets = np.clip(self.default + action, self.lower, self.upper)
         applied = targets - self.default  # what the observation's previous_action will see
-        # pushes
         self.push_timer -= c.control_dt
         start = self.push_timer <= 0
         if start.any():
@@ -317,87 +363,71 @@ class BatchedEnv:
             self.push_force[ids] = np.stack([np.cos(angle), np.sin(angle)], axis=1) * magnitude[:, None]
             self.push_left[ids] = int(round(c.push_duration_s / c.control_dt))
             self.push_timer[ids] = self.rng.uniform(*c.push_interval_s, len(ids))
-        for i in range(self.num):
-            xfrc = self.datas[i].xfrc_applied[self.pelvis]
-            xfrc[:2] = self.push_force[i] if self.push_left[i] > 0 else 0.0
+        self._physics(targets)
         self.push_left = np.maximum(self.push_left - 1, 0)
-        if self.pool is None:
-            self._physics(np.arange(self.num), targets)
-        else:
-            list(self.pool.map(lambda ch: self._physics(ch, targets), self.chunks))
-        read = self._read()
-        d = self.datas
-        height = np.array([x.qpos[2] for x in d])
-        lin_world = np.stack([x.qvel[0:3] for x in d])
-        ang_local = np.stack([x.qvel[3:6] for x in d])
-        xmat = np.stack([x.xmat[self.pelvis] for x in d]).reshape(-1, 3, 3)
-        yaw_rate = np.einsum("nj,nj->n", xmat[:, 2, :], ang_local)
-        torque = np.stack([x.actuator_force[self.leg_act] for x in d])
-        feet = np.stack([[x.site_xpos[s][2] for s in self.foot_sites] for x in d])
-        rpy = roll_pitch_yaw_batch(read["quat"])
+        qpos, qvel = self.qpos(), self.qvel()
+        leg_v = qvel[:, self.leg_qvel]
+        quat = self.sensors[:, self.quat_slice]
+        rpy = roll_pitch_yaw_batch(quat)
+        # the free joint: world linear velocity, body-frame angular velocity
+        lin_world, ang_local = qvel[:, 0:3], qvel[:, 3:6]
+        yaw_rate = np.einsum("nj,nj->n", quat_z_row(qpos[:, 3:7]), ang_local)
         cy, sy = np.cos(rpy[:, 2]), np.sin(rpy[:, 2])
         lin_heading = np.stack([cy * lin_world[:, 0] + sy * lin_world[:, 1],
                                 -sy * lin_world[:, 0] + cy * lin_world[:, 1], lin_world[:, 2]], axis=1)
-        upright_z = 1 - 2 * (read["quat"][:, 1] ** 2 + read["quat"][:, 2] ** 2)
+        upright_z = 1 - 2 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)
         tilt = np.arccos(np.clip(upright_z, -1.0, 1.0))
-        terminated = (height < c.fall_height_m) | (tilt > c.fall_tilt_rad)
+        terminated = (qpos[:, 2] < c.fall_height_m) | (tilt > c.fall_tilt_rad)
         self.episode_step += 1
         truncated = (self.episode_step >= self.max_steps) & ~terminated
-        joint_accel = (read["v"] - self.previous_velocity) / c.control_dt
+        joint_accel = (leg_v - self.previous_velocity) / c.control_dt
         reward, terms = compute_rewards(
             self.reward_cfg, command=self.command, base_lin_vel=lin_heading, yaw_rate=yaw_rate,
-            roll_pitch=rpy[:, :2], base_ang_vel=read["gyro"], joint_offset=read["q"] - self.default,
-            phase=self.obs_builder.phase, foot_height=feet, action=applied, previous_action=self.previous_action,
-            torque=torque, joint_accel=joint_accel, terminated=terminated)
+            roll_pitch=rpy[:, :2], base_ang_vel=self.sensors[:, self.gyro_slice],
+            joint_offset=qpos[:, self.leg_qpos] - self.default, phase=self.obs_builder.phase,
+            foot_height=self.foot_heights(), action=applied, previous_action=self.previous_action,
+            torque=self.sensors[:, self.force_adr], joint_accel=joint_accel, terminated=terminated)
         self.previous_action = applied
-        self.previous_velocity = read["v"]
-        # commands resample
+        self.previous_velocity = leg_v
         self.command_timer -= c.control_dt
         due = np.flatnonzero(self.command_timer <= 0)
         if len(due):
             self._sample_commands(due)
         done = terminated | truncated
-        obs = self._observe(read)
+        obs = self._observe()
         if done.any():
             ids = np.flatnonzero(done)
             self._reset_envs(ids)
             obs[ids] = self._observe(ids=ids)  # only the reset envs' builders step again
         self.obs = obs
+        self.critic_obs = self._critic_observe()
         info = {"terms": terms, "lin_vel": lin_heading, "yaw_rate": yaw_rate}
         return obs, reward, terminated, truncated, info
 
     # -- checkpoints ---------------------------------------------------------------------------------
 
     def get_state(self) -> tuple[dict[str, np.ndarray], dict]:
-        mj = np.zeros((self.num, self.state_size))
-        for i, (model, data) in enumerate(zip(self.models, self.datas)):
-            mujoco.mj_getState(model, data, mj[i], STATE)
         ob = self.obs_builder
-        arrays = {"mj_state": mj, "mass_scale": self.mass_scale, "friction": self.friction,
-                  "command": self.command, "command_timer": self.command_timer, "push_timer": self.push_timer,
-                  "push_left": self.push_left, "push_force": self.push_force, "episode_step": self.episode_step,
-                  "previous_action": self.previous_action, "previous_velocity": self.previous_velocity,
-                  "obs": self.obs, "obs_history": ob.history, "obs_phase_time": ob.phase_time,
-                  "obs_empty": ob.empty.astype(np.uint8)}
+        arrays = {"mj_state": self.state, "sensors": self.sensors, "mass_scale": self.mass_scale,
+                  "friction": self.friction, "command": self.command, "command_timer": self.command_timer,
+                  "push_timer": self.push_timer, "push_left": self.push_left, "push_force": self.push_force,
+                  "episode_step": self.episode_step, "previous_action": self.previous_action,
+                  "previous_velocity": self.previous_velocity, "obs": self.obs, "critic_obs": self.critic_obs,
+                  "obs_history": ob.history, "obs_phase_time": ob.phase_time, "obs_empty": ob.empty.astype(np.uint8)}
         return {k: np.ascontiguousarray(v) for k, v in arrays.items()}, {"rng": self.rng.bit_generator.state}
 
     def set_state(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
-        for i, (model, data) in enumerate(zip(self.models, self.datas)):
-            scale = float(arrays["mass_scale"][i])
-            model.body_mass[self.robot_bodies] = self.nominal_mass[self.robot_bodies] * scale
-            model.body_inertia[self.robot_bodies] = self.nominal_inertia[self.robot_bodies] * scale
-            model.geom_friction[self.floor, 0] = float(arrays["friction"][i])
-            mujoco.mj_resetData(model, data)
-            mujoco.mj_setState(model, data, arrays["mj_state"][i], STATE)
-            mujoco.mj_forward(model, data)
+        self.state[:] = arrays["mj_state"]
+        self.sensors[:] = arrays["sensors"]
         for name in ("mass_scale", "friction", "command", "command_timer", "push_timer", "push_left", "push_force",
-                     "episode_step", "previous_action", "previous_velocity", "obs"):
+                     "episode_step", "previous_action", "previous_velocity", "obs", "critic_obs"):
             setattr(self, name, arrays[name].copy())
+        for i in range(self.num):
+            self._apply_randomisation(i)
         ob = self.obs_builder
         ob.history, ob.phase_time = arrays["obs_history"].copy(), arrays["obs_phase_time"].copy()
         ob.empty = arrays["obs_empty"].astype(bool)
         self.rng.bit_generator.state = meta["rng"]
 
     def close(self) -> None:
-        if self.pool is not None:
-            self.pool.shutdown()
+        self.roller.close()

@@ -34,13 +34,14 @@ class Trainer:
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
         generator = torch.Generator().manual_seed(cfg.seed)
-        self.ppo = PPO(cfg.ppo, generator)  # its weights come from the global seed above
         self.env = BatchedEnv(cfg.env, cfg.reward, seed=cfg.seed)
         self.obs = self.env.reset()
-        self.ppo.norm.update(self.obs)
-        self.ppo.sync_norm()
+        # its weights come from the global seed above
+        self.ppo = PPO(cfg.ppo, generator, critic_size=self.env.critic_obs.shape[1])
+        self.ppo.update_norms(self.obs, self.env.critic_obs)
         self.iteration = 0
         self.samples = 0
+        self.train_time_s = 0.0  # wall time of all iterations, across resumes (the learning curve's x axis)
         self.episode_return = np.zeros(cfg.env.num_envs)
         self.episode_length = np.zeros(cfg.env.num_envs)
         self.finished_returns: list[float] = []
@@ -51,6 +52,7 @@ class Trainer:
         T, N = cfg.horizon, env.num
         t0 = time.perf_counter()
         obs_buf = np.zeros((T, N, self.obs.shape[1]), dtype=np.float32)
+        critic_buf = np.zeros((T, N, env.critic_obs.shape[1]), dtype=np.float32)
         act_buf = torch.zeros(T, N, 12)
         logp_buf, val_buf, mean_buf = torch.zeros(T, N), torch.zeros(T, N), torch.zeros(T, N, 12)
         log_std_old = ppo.model.log_std.detach().clone()
@@ -58,11 +60,11 @@ class Trainer:
         falls = 0
         term_sums: dict[str, float] = {}
         for t in range(T):
-            action, logp, value = ppo.act(self.obs)
-            obs_buf[t] = self.obs
+            action, logp, value = ppo.act(self.obs, env.critic_obs)
+            obs_buf[t], critic_buf[t] = self.obs, env.critic_obs
             act_buf[t], logp_buf[t], val_buf[t], mean_buf[t] = action, logp, value, ppo.last_mean
             self.obs, reward, terminated, truncated, info = env.step(action.numpy().astype(np.float64))
-            rew_buf[t] = torch.from_numpy(reward).float()
+            rew_buf[t] = torch.from_numpy(reward * cfg.reward_scale).float()
             done_buf[t] = torch.from_numpy((terminated | truncated).astype(np.float32))
             timeout_buf[t] = torch.from_numpy(truncated.astype(np.float32))
             falls += int(terminated.sum())
@@ -75,19 +77,23 @@ class Trainer:
                 self.finished_lengths.append(float(self.episode_length[i]))
                 self.episode_return[i] = self.episode_length[i] = 0.0
         t_rollout = time.perf_counter() - t0
-        last_value = ppo.value(self.obs)
+        last_value = ppo.value(env.critic_obs)
         advantages, returns = ppo.gae(rew_buf, val_buf, done_buf, timeout_buf, last_value)
-        stats = ppo.update(torch.from_numpy(obs_buf.reshape(T * N, -1)), act_buf.reshape(T * N, -1),
-                           logp_buf.reshape(-1), advantages.reshape(-1), returns.reshape(-1),
-                           mean_buf.reshape(T * N, -1), log_std_old)
-        ppo.norm.update(obs_buf.reshape(T * N, -1))
-        ppo.sync_norm()
+        t_update = time.perf_counter()
+        stats = ppo.update(torch.from_numpy(obs_buf.reshape(T * N, -1)), torch.from_numpy(critic_buf.reshape(T * N, -1)),
+                           act_buf.reshape(T * N, -1), logp_buf.reshape(-1), advantages.reshape(-1),
+                           returns.reshape(-1), mean_buf.reshape(T * N, -1), log_std_old)
+        t_update = time.perf_counter() - t_update
+        ppo.update_norms(obs_buf.reshape(T * N, -1), critic_buf.reshape(T * N, -1))
         elapsed = time.perf_counter() - t0
         self.iteration += 1
         self.samples += T * N
+        self.train_time_s += elapsed
         recent_r, recent_l = self.finished_returns[-100:], self.finished_lengths[-100:]
-        row = {"iteration": self.iteration, "samples": self.samples, "samples_per_s": T * N / elapsed,
-               "rollout_samples_per_s": T * N / t_rollout, "mean_reward": float(rew_buf.mean()),
+        row = {"iteration": self.iteration, "samples": self.samples, "time_s": self.train_time_s,
+               "samples_per_s": T * N / elapsed,
+               "rollout_samples_per_s": T * N / t_rollout, "update_samples_per_s": T * N / t_update,
+               "mean_reward": float(rew_buf.mean()) / cfg.reward_scale,
                "falls": falls, "episode_return": float(np.mean(recent_r)) if recent_r else None,
                "episode_length_s": float(np.mean(recent_l)) * self.cfg.env.control_dt if recent_l else None,
                "action_std": float(ppo.model.log_std.detach().exp().mean()),
@@ -107,7 +113,8 @@ class Trainer:
         save_torch(tensors, str(stem) + ".ppo.safetensors")
         save_np({**{f"env.{k}": v for k, v in env_arrays.items()},
                  **{f"trainer.{k}": v for k, v in trainer_arrays.items()}}, str(stem) + ".env.safetensors")
-        meta = {"iteration": self.iteration, "samples": self.samples, "config": self.cfg.to_dict(),
+        meta = {"iteration": self.iteration, "samples": self.samples, "train_time_s": self.train_time_s,
+                "config": self.cfg.to_dict(),
                 "ppo": ppo_meta, "env": env_meta}
         (Path(str(stem) + ".json")).write_text(json.dumps(meta, indent=1))
         (directory / "last.json").write_text(json.dumps({"checkpoint": stem.name}) + "\n")
@@ -128,7 +135,7 @@ class Trainer:
         self.episode_length = arrays["trainer.episode_length"].copy()
         self.finished_returns = list(arrays["trainer.finished_returns"])
         self.finished_lengths = list(arrays["trainer.finished_lengths"])
-        self.iteration, self.samples = meta["iteration"], meta["samples"]
+        self.iteration, self.samples, self.train_time_s = meta["iteration"], meta["samples"], meta["train_time_s"]
 
     def export(self, directory: Path, extra: dict | None = None) -> Path:
         metadata = {"iteration": self.iteration, "samples": self.samples, "seed": self.cfg.seed,

@@ -1,0 +1,112 @@
+"""Locomotion evaluation: the explicit-PD sim-to-sim robot, the evaluation measures on a zero policy (the
+default pose, which PD alone holds up), the export check against a training checkpoint, the report
+table and the learning-curve picture."""
+
+import json
+
+import mujoco
+import numpy as np
+import torch
+from PIL import Image
+
+import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
+from locomotion_service.policy import build_mlp, export_policy, load_policy
+from locomotion_service.training import evaluate as ev
+from locomotion_service.training.report import format_evaluation, plot_learning_curve
+from locomotion_service.training.sim_to_sim import SimToSimEnv, explicit_pd_model
+from locomotion_service.training.train import train
+from robots import default_spec
+from tests.test_locomotion_training import tiny_config
+
+torch.set_num_threads(1)
+SPEC = default_spec()
+
+
+def zero_policy(tmp_path):
+    net = build_mlp((8,))
+    with torch.no_grad():
+        net[-1].weight.zero_()
+        net[-1].bias.zero_()
+    return load_policy(export_policy(net, tmp_path / "zero"))
+
+
+def test_the_sim_to_sim_robot_has_torque_motors_on_the_legs_only():
+    model = explicit_pd_model(0.001)
+    assert model.opt.timestep == 0.001
+    for i, joint in enumerate(SPEC.joints):
+        actuator = model.actuator(joint.name)
+        if i in SPEC.leg_indices:
+            assert actuator.biastype[0] == mujoco.mjtBias.mjBIAS_NONE and actuator.gainprm[0] == 1.0
+            np.testing.assert_allclose(actuator.ctrlrange, [-joint.effort_limit, joint.effort_limit])
+        else:  # the upper body stays a position servo
+            assert actuator.biastype[0] == mujoco.mjtBias.mjBIAS_AFFINE and actuator.gainprm[0] == joint.kp
+    assert model.nu == len(SPEC.joints) and model.nv == 6 + len(SPEC.joints)  # the full robot
+
+
+def test_explicit_pd_holds_the_default_pose_at_plus_minus_10_percent(tmp_path):
+    act = ev.batched(zero_policy(tmp_path))
+    sim = SimToSimEnv(np.array([0.9, 1.1]), np.array([1.1, 0.9]))
+    stand = np.zeros((2, 4))
+    obs = sim.reset(stand)
+    height0 = sim.measure()["height"]
+    for _ in range(100):  # 1 s, 1000 explicit PD steps
+        obs = sim.step(act(obs), stand, np.zeros((2, 2)))
+    assert not sim.fallen.any()
+    assert np.abs(sim.measure()["height"] - height0).max() < 0.03
+    sim.close()
+
+
+def test_tracking_and_drift_of_a_zero_policy_in_the_training_simulator(tmp_path):
+    act = ev.batched(zero_policy(tmp_path))
+    grid = [(0.0, 0.0, 0.0, 0.0), (0.5, 0.0, 0.0, 1.0)]
+    sim = ev.TrainingSim(2)
+    rows = ev.tracking(sim, act, grid, seconds=1.0, settle_s=0.5)
+    sim.close()
+    # the zero policy stands still: its error is the command itself
+    assert rows[0]["rmse_lin"] < 0.05 and abs(rows[1]["rmse_vx"] - 0.5) < 0.05 and rows[1]["falls"] == 0
+    assert ev.summary(rows)["rmse_lin"] == rows[1]["rmse_lin"]
+    sim = ev.TrainingSim(1)
+    drift = ev.stand_drift(sim, act, seconds=1.0, settle_s=0.2)
+    sim.close()
+    assert drift["falls"] == 0 and drift["drift_m"] < 0.02
+
+
+def test_a_push_topples_the_training_robot_and_the_fall_is_kept(tmp_path):
+    act = ev.batched(zero_policy(tmp_path))
+    sim = ev.TrainingSim(2)
+    stand = np.zeros((2, 4))
+    obs = sim.reset(stand)
+    push = np.array([[0.0, 0.0], [3000.0, 0.0]])
+    for t in range(150):
+        obs = sim.step(act(obs), stand, push if t < 10 else np.zeros((2, 2)))
+    assert sim.fallen.tolist() == [False, True]
+    sim.close()
+
+
+def test_the_export_check_compares_against_the_checkpoint(tmp_path):
+    run = tmp_path / "run"
+    train(run, tiny_config(), iterations=2, log=lambda *_: None)
+    policy = load_policy(run / "policy")
+    obs = np.random.default_rng(0).uniform(-2, 2, (6, policy.weights[0][0].shape[1])).astype(np.float32)
+    assert ev.export_difference(run, policy, obs) < 1e-5
+    np.testing.assert_allclose(policy.batch(obs), np.stack([policy(o) for o in obs]), atol=1e-5)
+
+
+def test_report_table_and_learning_curve(tmp_path):
+    row = {"command": [0.5, 0.0, 0.0, 1.0], "rmse_vx": 0.1, "rmse_vy": 0.02, "rmse_lin": 0.102, "rmse_yaw": 0.05,
+           "falls": 0, "runs": 1}
+    section = {"tracking": [row], "push_n": {"forward": 150.0}, "stand": {"seconds": 10.0, "drift_m": 0.01,
+                                                                          "yaw_drift_rad": 0.0, "falls": 0}}
+    text = format_evaluation({"training": section, "random_commands": {"falls": 0, "minutes": 10.0,
+                                                                      "falls_per_minute": 0.0},
+                              "export_max_abs_difference": 1e-7})
+    assert "| +0.5 | +0.0 | +0.0 | 1 | 0.100 | 0.020 | 0.050 | 0/1 |" in text
+    assert "forward 150 N" in text and "0 falls in 10.0 robot-minutes" in text
+    progress = tmp_path / "progress.jsonl"
+    rows = [{"iteration": i, "samples": 1000 * i, "time_s": 2.0 * i, "episode_length_s": None if i < 2 else 0.1 * i,
+             "r.lin_vel": 0.5, "r.ang_vel": 0.3} for i in range(1, 30)]
+    progress.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    out = plot_learning_curve(progress, tmp_path / "curve.png")
+    with Image.open(out) as image:
+        assert image.size == (960, 640)
+        assert len(image.getcolors(maxcolors=1 << 16)) > 2  # something was drawn
