@@ -13,7 +13,8 @@ locomotion_app = typer.Typer(help="The RL locomotion policy: training, evaluatio
 @locomotion_app.command()
 def train(
     out: Annotated[Path, typer.Option("--out", help="the run directory (checkpoints, progress, policy/)")],
-    config: Annotated[Optional[Path], typer.Option(help="JSON or YAML with TrainConfig fields to override")] = None,
+    config: Annotated[Optional[Path], typer.Option(help="JSON or YAML with TrainConfig fields to override (with "
+                                                        "--resume: a new stage of the run from its last checkpoint)")] = None,
     minutes: Annotated[Optional[float], typer.Option(help="stop after this much wall time")] = None,
     seed: Annotated[Optional[int], typer.Option(help="the run's seed (a new run only)")] = None,
     resume: Annotated[bool, typer.Option(help="continue the run in --out from its last checkpoint")] = False,
@@ -23,13 +24,16 @@ def train(
     from locomotion_service.training.config import TrainConfig
     from locomotion_service.training.train import train as run_training
 
-    if resume and (config is not None or seed is not None):
-        raise typer.BadParameter("--resume uses the run's own config and seed")
-    cfg = TrainConfig.load(config) if config else TrainConfig()
+    from locomotion_service.training.config import read_overrides
+
+    if resume and seed is not None:
+        raise typer.BadParameter("--resume keeps the run's seed")
+    cfg = TrainConfig.load(config) if config and not resume else TrainConfig()
     if seed is not None:
         cfg.seed = seed
+    overrides = read_overrides(config) if config and resume else None
     try:
-        run_training(out, None if resume else cfg, minutes=minutes, resume=resume, log=typer.echo)
+        run_training(out, None if resume else cfg, minutes=minutes, resume=resume, overrides=overrides, log=typer.echo)
     except (FileExistsError, FileNotFoundError) as error:
         typer.echo(f"error: {error}", err=True)
         raise typer.Exit(1)

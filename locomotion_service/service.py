@@ -10,6 +10,7 @@ last ones sent so that a switch never jumps.
 from __future__ import annotations
 
 import logging
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -24,9 +25,19 @@ from services.rate_loop import Tick
 from services.service import Service
 
 
+SHIPPED_POLICIES = Path(__file__).parent / "policies"
+
+
+def resolve_policy(name_or_path: str) -> Path:
+    """A shipped policy by name, else the path as given (so a manifest needs no absolute paths)."""
+    shipped = SHIPPED_POLICIES / name_or_path
+    return shipped if "/" not in name_or_path and shipped.is_dir() else Path(name_or_path)
+
+
 class LocomotionParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    policy: str | None = Field(default=None, description="exported policy directory; none: stand only")
+    policy: str | None = Field(default=None, description="a shipped policy's name (locomotion_service/policies/NAME) "
+                                                         "or an exported policy directory; none: stand only")
     gait_period_s: float = Field(default=0.64, gt=0.0, le=5.0)
     stale_after_s: float = Field(default=0.05, gt=0.0)
     command_timeout_s: float = Field(default=0.2, gt=0.0)
@@ -46,7 +57,7 @@ class LocomotionService(Service):
         self.default = spec.default_positions()[self.leg_indices]
         lower, upper = spec.limits()
         self.lower, self.upper = lower[self.leg_indices], upper[self.leg_indices]
-        self.policy: Policy | None = load_policy(self.params.policy) if self.params.policy else None
+        self.policy: Policy | None = load_policy(resolve_policy(self.params.policy)) if self.params.policy else None
         self.stand = StandController(spec)
         self.observation = ObservationBuilder(self.default, self.params.gait_period_s, 1.0 / self.rates["loop"])
         self.state_sub = self.bus.subscriber(self.topics.state, RobotState, spec=spec)

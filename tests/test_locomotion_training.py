@@ -149,6 +149,17 @@ def test_resume_continues_bit_for_bit(tmp_path):
     assert [strip(x) for x in lines_a] == [strip(x) for x in lines_b]
 
 
+def test_a_resume_can_start_a_new_stage_with_overrides(tmp_path):
+    train(tmp_path / "run", tiny_config(), iterations=2, log=lambda *_: None)
+    resumed = train(tmp_path / "run", iterations=3, resume=True, overrides={"reward": {"gait": 2.0}},
+                    log=lambda *_: None)
+    assert resumed.iteration == 3 and resumed.cfg.reward.gait == 2.0
+    import json
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["reward"]["gait"] == 2.0
+    stage = json.loads((tmp_path / "run" / "stages.jsonl").read_text())
+    assert stage == {"from_iteration": 2, "overrides": {"reward": {"gait": 2.0}}}
+
+
 def test_exported_actor_loads_and_matches_torch(tmp_path):
     trainer = Trainer(tiny_config())
     trainer.run_iteration()  # a non-trivial normaliser

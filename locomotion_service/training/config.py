@@ -107,14 +107,27 @@ class TrainConfig:
     @classmethod
     def load(cls, path: str | Path) -> "TrainConfig":
         """JSON (or YAML) with any subset of the fields; unknown keys are an error."""
-        text = Path(path).read_text()
-        if str(path).endswith((".yaml", ".yml")):
-            import yaml
+        return cls.from_dict(read_overrides(path))
 
-            data = yaml.safe_load(text) or {}
-        else:
-            data = json.loads(text)
-        return cls.from_dict(data)
+    def with_overrides(self, overrides: dict) -> "TrainConfig":
+        """This configuration with ``overrides`` (any subset of the fields, nested) applied on top."""
+        return TrainConfig.from_dict(_merge(self.to_dict(), overrides))
+
+
+def read_overrides(path: str | Path) -> dict:
+    text = Path(path).read_text()
+    if str(path).endswith((".yaml", ".yml")):
+        import yaml
+
+        return yaml.safe_load(text) or {}
+    return json.loads(text)
+
+
+def _merge(base: dict, overrides: dict) -> dict:
+    out = dict(base)
+    for key, value in overrides.items():
+        out[key] = _merge(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+    return out
 
 
 def _build(cls, data: dict):

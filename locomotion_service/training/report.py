@@ -67,11 +67,21 @@ def _smooth(y: np.ndarray, window: int) -> np.ndarray:
 
 
 def plot_learning_curve(progress: str | Path, out: str | Path) -> Path:
-    """Two panels against training wall time, with the sample count on the top axis of each."""
-    rows = [json.loads(line) for line in Path(progress).read_text().splitlines() if line.strip()]
+    """Two panels against training wall time, with the sample count on the top axis of each and a
+    vertical line where a new stage (stages.jsonl beside the progress file) began."""
+    by_iteration = {}  # after a resume the iterations since the last checkpoint run again: keep the latest
+    for line in Path(progress).read_text().splitlines():
+        if line.strip():
+            row = json.loads(line)
+            by_iteration[row["iteration"]] = row
+    rows = [by_iteration[i] for i in sorted(by_iteration)]
     if not rows:
         raise ValueError(f"{progress} has no iterations")
     minutes = np.array([r["time_s"] for r in rows]) / 60
+    stages_path = Path(progress).parent / "stages.jsonl"
+    stage_starts = [json.loads(line)["from_iteration"] for line in stages_path.read_text().splitlines()
+                    if line.strip()] if stages_path.is_file() else []
+    iterations = np.array([r["iteration"] for r in rows])
     samples = np.array([r["samples"] for r in rows]) / 1e6
     image = Image.new("RGB", (WIDTH, HEIGHT), "white")
     draw = ImageDraw.Draw(image)
@@ -96,6 +106,11 @@ def plot_learning_curve(progress: str | Path, out: str | Path) -> Path:
             py = y1 - frac * (y1 - y0)
             draw.line([(x0 - 4, py), (x0, py)], fill="black")
             draw.text((x0 - 48, py - 6), f"{lo + frac * (hi - lo):.2f}", fill="black")
+        for start in stage_starts:
+            index = min(int(np.searchsorted(iterations, start)), len(rows) - 1)
+            px = x0 + minutes[index] / t_max * (x1 - x0)
+            draw.line([(px, y0), (px, y1)], fill=(200, 200, 200), width=1)
+            draw.text((px + 3, y0 + 3), f"stage from it {start}", fill="gray")
         points = [(x0 + m / t_max * (x1 - x0), y1 - (v - lo) / (hi - lo) * (y1 - y0))
                   for m, v in zip(minutes, y) if np.isfinite(v)]
         if len(points) > 1:

@@ -143,16 +143,33 @@ class Trainer:
         return export_policy(self.ppo.model.export_actor(), directory, self.cfg.ppo.activation, metadata)
 
 
+def _stop_on_sigterm() -> list:
+    """SIGTERM (``kill PID``) ends the run after the current iteration, with its checkpoint saved. The
+    returned list becomes non-empty then."""
+    import signal
+    import threading
+
+    requested: list = []
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: requested.append(True))
+    return requested
+
+
 def train(out: str | Path, cfg: TrainConfig | None = None, minutes: float | None = None,
-          iterations: int | None = None, resume: bool = False, log=print) -> Trainer:
+          iterations: int | None = None, resume: bool = False, overrides: dict | None = None, log=print) -> Trainer:
     """Train into the run directory ``out`` until ``minutes`` of wall time or ``iterations`` in total
-    (the config's iterations when neither is given). With resume, the config is the run's own."""
+    (the config's iterations when neither is given). With resume, the config is the run's own, with
+    ``overrides`` applied from this iteration on (a new stage: say, a changed reward); each stage is
+    recorded in stages.jsonl with the iteration it starts at, so the run can be repeated exactly."""
     out = Path(out)
     checkpoints = out / "checkpoints"
     if resume:
         if not (checkpoints / "last.json").is_file():
             raise FileNotFoundError(f"{out} has no checkpoint to resume from")
         cfg = TrainConfig.from_dict(json.loads((out / "config.json").read_text()))
+        if overrides:
+            cfg = cfg.with_overrides(overrides)
+            (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
     else:
         if (checkpoints / "last.json").is_file():
             raise FileExistsError(f"{out} already holds a run; pass resume to continue it")
@@ -163,11 +180,16 @@ def train(out: str | Path, cfg: TrainConfig | None = None, minutes: float | None
     if resume:
         trainer.load(checkpoints)
         log(f"resumed {out} at iteration {trainer.iteration} ({trainer.samples} samples)")
+        if overrides:
+            with (out / "stages.jsonl").open("a") as stages:
+                stages.write(json.dumps({"from_iteration": trainer.iteration, "overrides": overrides}) + "\n")
+            log(f"new stage from iteration {trainer.iteration}: {overrides}")
+    stop = _stop_on_sigterm()
     target = iterations if iterations is not None else cfg.iterations
     deadline = time.monotonic() + minutes * 60 if minutes is not None else None
     progress = (out / "progress.jsonl").open("a")
     try:
-        while trainer.iteration < target and (deadline is None or time.monotonic() < deadline):
+        while trainer.iteration < target and (deadline is None or time.monotonic() < deadline) and not stop:
             row = trainer.run_iteration()
             progress.write(json.dumps(row) + "\n")
             progress.flush()
