@@ -16,13 +16,14 @@ from sim_service.tasks import TASKS
 from teleop_service.scripted.dishwasher import make_dishwasher_operator
 from teleop_service.scripted.observation import observation_in_base_frame, pose_matrix
 from teleop_service.scripted.operator import Observation, ScriptedOperator
+from teleop_service.scripted.wiping import make_wiping_operator
 from teleop_service.service import command_fields
 from wbc_service.controller import ControllerConfig, WholeBodyController
 from wbc_service.ik import ArmIK
 
 OPERATOR_EVERY = 5  # 100 Hz ticks per 20 Hz operator tick
 # task -> make_<task>_operator(spec, seed, strategy, spec_path)
-OPERATORS = {"dishwasher": make_dishwasher_operator}
+OPERATORS = {"dishwasher": make_dishwasher_operator, "wiping": make_wiping_operator}
 
 
 @dataclass
