@@ -2,7 +2,7 @@
 
 Scene (world frame: the robot starts near the origin, pelvis at z = 0.985, facing +x, its left at +y):
 - A small stand to the robot's right (top 0.30 x 0.24 m at z = 0.85, centred at x = 0.08, y = -0.50)
-  with an eraser on it: a felt block 15 x 6 x 2.5 cm, felt face down, with a handle 10 x 3 x 2.5 cm on
+  with an eraser on it: a felt block 15 x 6 x 2.5 cm, felt face down, with a handle 10 x 1.5 x 2.5 cm on
   top, 0.1 kg. At the start it is outside the
   head camera's view; the head has to turn right and look down (e.g. yaw -1.0, pitch 0.6) to see it.
 - A whiteboard to the robot's left, 1.3 m away: a vertical board 1.2 m wide and 0.8 m tall (z 0.8 to
@@ -48,8 +48,8 @@ STAND_TOP_Z = 0.85
 STAND_HALF = (0.15, 0.12, 0.02)  # the top slab
 
 ERASER_HALF = np.array([0.075, 0.03, 0.0125])  # the felt block: 15 x 6 x 2.5 cm
-# A whiteboard eraser's handle, on top of the block: 10 x 3 x 2.5 cm, what a hand closes around.
-HANDLE_HALF = np.array([0.05, 0.015, 0.0125])
+# A whiteboard eraser's handle, a ridge on top of the block: 10 x 1.5 x 2.5 cm, what a hand pinches.
+HANDLE_HALF = np.array([0.05, 0.0075, 0.0125])
 HANDLE_Z = ERASER_HALF[2] + HANDLE_HALF[2]  # its centre above the block's
 ERASER_MASS, HANDLE_MASS = 0.08, 0.02
 ERASER_FRICTION = 0.8  # felt and plastic: the hand's 1.0 wins against fingers, the board's applies there

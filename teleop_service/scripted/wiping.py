@@ -15,8 +15,8 @@ walk while turning), the sweep pattern (rows or columns), which half of the ink 
 and speeds.
 
 Status: steps 1 and 3 work (the head sees the eraser; the walk reaches the standing spot, closed loop
-on the kinematic base), but the grasp of step 2 does not hold yet: closing the hand around the handle
-pushes the eraser aside instead of lifting it, so no episode gets past pickup (run_episode("wiping",
+on the kinematic base), but the grasp of step 2 does not hold yet: the squeeze tilts the eraser up by
+about a centimetre and it slips out as the hand lifts, so no episode gets past pickup (run_episode("wiping",
 seed) of harness.py). Step 4 is written and untried for that reason.
 """
 
@@ -37,9 +37,10 @@ from teleop_service.scripted.hand_model import THUMB_OPPOSED_X
 from teleop_service.scripted.operator import ScriptedOperator
 
 HAND = "right"  # the stand is on the robot's right
-# Fingers pre-curled 0.45 rad (7 cm from the thumb: the tips stay off the stand), then 1.0 rad: a squeeze.
-OPEN_GRIP, CLOSED_GRIP = 0.45 / 1.65, 1.3 / 1.65
-THUMB_OPEN_Y, THUMB_SQUEEZE_Y = 0.0, 1.0
+# Fingers curled 0.9 rad (their tips stay above the block) with the thumb opposed: 4 cm apart, around the
+# 1.5 cm handle; then fingers 1.4 and thumb 0.8: a squeeze.
+OPEN_GRIP, CLOSED_GRIP = 0.9 / 1.65, 1.4 / 1.65
+THUMB_OPEN_Y, THUMB_SQUEEZE_Y = 0.0, 0.8
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,7 @@ def eraser_grasp(spec: RobotSpec, spec_path: Path) -> Grasp:
     data = mujoco.MjData(model)
     apply_default_pose(model, data, spec)
     for joint, value in (("index", OPEN_GRIP * 1.65), ("middle", OPEN_GRIP * 1.65),
-                         ("thumb_yaw", -2.09 * THUMB_OPPOSED_X), ("thumb_pitch", 0.0)):
+                         ("thumb_yaw", -2.09 * THUMB_OPPOSED_X), ("thumb_pitch", THUMB_OPEN_Y)):
         data.qpos[model.jnt_qposadr[model.joint(f"{HAND}_{joint}").id]] = value
     offset, hand_R_pinch = pinch_in_hand_frame(model, data, HAND)
     return Grasp(offset=offset, hand_R_grasp=hand_R_pinch)
