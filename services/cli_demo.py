@@ -24,6 +24,8 @@ def demo_command(
                                            help="wall-clock services as on a robot, or the simulator as the clock")] = True,
     hand_eye: Annotated[bool, typer.Option("--hand-eye/--no-hand-eye", help="head tracks the working hand")] = True,
     max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
+    resolution: Annotated[int, typer.Option(help="robot camera images are RESOLUTION x RESOLUTION (a policy sees "
+                                                  "them: match its training data)")] = 96,
     out: Annotated[Path, typer.Option(help="where demo.mp4, the dataset and the logs go")] = Path("demo"),
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7461,
 ) -> None:
@@ -37,6 +39,7 @@ def demo_command(
     try:
         config = CollectConfig(task=task, episodes=episodes, out=out / "dataset", seed=seed, hand_eye=hand_eye,
                                keep_failures=True, max_episode_s=max_episode_s, port=port,
+                               camera_resolution=(resolution, resolution),
                                timing="realtime" if realtime else "lockstep", views=["third_person"],
                                policy_checkpoint=policy)
     except ValueError as error:
