@@ -41,11 +41,12 @@ def test_fixed_seed_is_deterministic():
     assert a.stages == b.stages and a.steps == b.steps and a.strategy == b.strategy
 
 
-def test_an_episode_slides_the_plate_over_the_edge_and_picks_it_up():
-    """Real physics in process: the plate is dragged until its rim overhangs the table edge, then pinched
-    under the rim and lifted (the simulator's pickup stage)."""
+def test_an_episode_loads_the_plate_into_the_rack():
+    """Real physics in process, through the controller: the plate is dragged until its rim overhangs
+    the table edge, pinched under the rim and lifted, handed from the left hand to the right, and stood
+    in the drawn rack slot; the simulator's stage detectors report every stage and success."""
     trace = []
-    result = run_episode("dishwasher", 1, max_seconds=22, trace=trace)
+    result = run_episode("dishwasher", 1, max_seconds=60, trace=trace)
     plate_x = [obs.scene["plate"][0][0] for _, _, obs in trace]
     assert plate_x[0] - min(plate_x) >= 0.05
-    assert "pickup" in result.stages and "failure" not in result.stages
+    assert list(result.stages) == ["pickup", "handover", "insertion", "success"]

@@ -6,7 +6,7 @@ Scene (world frame: the robot's pelvis at (0, 0, 0.995), facing +x, its left at 
   the head camera sees its far half; the plate near the edge comes into view when the head tilts down
   (pitch 0.7), as it does when it tracks a hand.
 - A thin plate on it (a disc 24 cm across, 1 cm thick, 0.3 kg, a free body), lying flat with its rim
-  2-8 cm inside the near edge. A 1 cm disc flat on a table offers nothing to pinch: it has to be slid
+  2-5 cm inside the near edge. A 1 cm disc flat on a table offers nothing to pinch: it has to be slid
   until its rim overhangs the edge (5-9 cm works), and then the curled index and middle fingers go
   under the rim and the thumb comes down on top (tests/test_sim_tasks.py does this with real physics).
 - A dishwasher to the robot's right and lower: a cabinet (0.6 x 0.44 m, top at z = 0.78, centred at
@@ -42,11 +42,12 @@ TABLE_EDGE_X = 0.32  # the edge facing the robot: close enough that a pinch unde
 TABLE_DEPTH, TABLE_WIDTH, TABLE_THICKNESS = 0.60, 0.80, 0.04
 
 PLATE_RADIUS, PLATE_HALF_HEIGHT, PLATE_MASS = 0.12, 0.005, 0.3
-# Glazed ceramic: 0.35 on the table (the table's friction, by priority), the hand's 1.0 against fingers.
-TABLE_FRICTION, PLATE_FRICTION = 0.35, 0.5
+# Glazed ceramic: 0.25 on a laminate table top (the table's friction, by priority), the hand's 1.0
+# against fingers.
+TABLE_FRICTION, PLATE_FRICTION = 0.25, 0.5
 
-# Plate centre ranges. Training: the rim 2-8 cm inside the near edge, anywhere in front of the body.
-TRAIN_X = (TABLE_EDGE_X + PLATE_RADIUS + 0.02, TABLE_EDGE_X + PLATE_RADIUS + 0.08)  # 0.46 .. 0.52
+# Plate centre ranges. Training: the rim 2-5 cm inside the near edge, anywhere in front of the body.
+TRAIN_X = (TABLE_EDGE_X + PLATE_RADIUS + 0.02, TABLE_EDGE_X + PLATE_RADIUS + 0.05)  # 0.46 .. 0.49
 TRAIN_Y = (-0.15, 0.15)
 # Out of distribution, "just outside": 1-5 cm further in, or 1-6 cm further out to a side.
 OOD_X = (TRAIN_X[1] + 0.01, TRAIN_X[1] + 0.05)

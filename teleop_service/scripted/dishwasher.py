@@ -37,11 +37,13 @@ PLATE_TOP = TABLE_Z + 2 * dw.PLATE_HALF_HEIGHT
 # Where a press with curled fingertips is comfortable: within this horizontal distance of the shoulder
 # (measured with the IK at table height, fingers pitched down ~0.35 rad).
 SHOULDER_XY = {"left": np.array([0.0, 0.23]), "right": np.array([0.0, -0.23])}
-PRESS_REACH = 0.45
+PRESS_REACH = 0.46
 PRESS_ON_TABLE = 0.02  # a press point stays this far inside the edge
 SLIDE_DONE = 0.01  # the plate centre at most this far short of where it should be
 FINGERS_CLEAR = 0.02  # the pinch point this far past the table edge: the fingers pass under the rim
 PRESS_CONTACT = 0.017  # the pinch point above the plate's top when the curled fingertips touch it
+SLIP = 0.01  # the fingers this far ahead of the plate along a stroke: they slip, press harder
+PRESS_HARDER = 0.012  # at most this much deeper than the drawn press
 OTHER = {"left": "right", "right": "left"}
 _PINCH: dict[str, Pinch] = {}
 
@@ -125,7 +127,7 @@ class DishwasherPlan:
     def park(self, side: str) -> Iterator[None]:
         """Bring a hand up, then back to where it started, out of the way, and let go of its trigger."""
         up = self.op.arms[side].goal.copy()
-        up[2, 3] = max(up[2, 3], self.rest[side][2, 3]) + 0.05
+        up[:3, 3] += [-0.03, 0.0, 0.05]
         yield from self.op.move({side: up}, self.st["speed"], hands={side: (0.0, 0.0, 0.0)})
         yield from self.op.move({side: self.rest[side]}, self.st["speed"])
         self.op.release(side)
@@ -155,7 +157,7 @@ class DishwasherPlan:
         the whole stroke is within reach, and the press point stays on the table."""
         travel = wanted - centre
         ahead = travel / max(np.linalg.norm(travel), 1e-9)
-        for lead in np.arange(0.0, dw.PLATE_RADIUS - 0.014, 0.01):
+        for lead in np.arange(0.0, dw.PLATE_RADIUS - 0.01, 0.01):
             press = centre + lead * ahead
             if reaches(side, press):
                 break
@@ -186,7 +188,7 @@ class DishwasherPlan:
         clear = EDGE_X - FINGERS_CLEAR + inset * np.cos(self.pinch_yaw(self.plate()[1]))
         wanted_x = min(EDGE_X + dw.PLATE_RADIUS - self.st["overhang"], clear)
         side_before = None
-        for _ in range(5):
+        for _ in range(8):
             centre = self.plate()[:2]
             wanted = np.array([wanted_x, centre[1]])
             if centre[0] - wanted_x < SLIDE_DONE:
@@ -208,26 +210,37 @@ class DishwasherPlan:
         op.press(f"head_track_{side}")
         # Pressed lightly: the fingers are compliant, and a hard press bends them and shoves the plate.
         press_z = PLATE_TOP + PRESS_CONTACT - st["press_depth"]
-        yield from op.move({side: self.at(side, [*press, PLATE_TOP + 0.05], self.press_R)}, st["speed"],
+        # Come down moving along the stroke already: curled fingertips that land still bend and shove
+        # the plate forward.
+        hover = press - 0.015 * (end - press) / max(float(np.linalg.norm(end - press)), 1e-9)
+        yield from op.move({side: self.at(side, [*hover, PLATE_TOP + 0.05], self.press_R)}, st["speed"],
                            hands={side: (st["press_grip"], THUMB_OPPOSED_X, 0.0)})
-        yield from op.move({side: self.at(side, [*press, press_z], self.press_R)}, 0.08, precision=0.3)
+        yield from op.move({side: self.at(side, [*hover, PLATE_TOP + 0.03], self.press_R)}, 0.08, precision=0.3)
+        yield from op.move({side: self.at(side, [*press, press_z], self.press_R)}, 0.06, precision=0.3)
         yield from op.pause(0.1, 0.3)
-        # Watch the plate: stop when it is where it should be, or the hand at the stroke's end.
+        # Watch the plate: press harder while it lags behind the fingers (they slip), and stop when it
+        # is where it should be or the hand is at the stroke's end.
         start = self.plate()[:2].copy()
-        direction = (end - press) / max(np.linalg.norm(end - press), 1e-9)
+        length = float(np.linalg.norm(end - press))
+        direction = (end - press) / max(length, 1e-9)
+        harder = [0.0]
 
-        goal = self.at(side, [*end, press_z], self.press_R)
+        def goal() -> np.ndarray:
+            fingers = self.pinch[side].pinch_point(self.op.obs.hands[side])[:2]
+            lag = (fingers - press) @ direction - (self.plate()[:2] - start) @ direction
+            if lag > SLIP:
+                harder[0] = min(PRESS_HARDER, harder[0] + 0.0005)
+            return self.at(side, [*end, press_z - harder[0]], self.press_R)
 
         def arrived() -> bool:
             centre = self.plate()[:2]
-            return (centre[0] <= wanted_x
-                    or (centre - start) @ direction >= np.linalg.norm(end - press) - 0.003
-                    or np.linalg.norm(self.op.arms[side].goal[:3, 3] - goal[:3, 3]) < 0.002)
+            return (centre[0] <= wanted_x or (centre - start) @ direction >= length - 0.003
+                    or float(np.linalg.norm(self.pinch_now(side)[:2] - end)) < 0.002)
 
-        yield from op.track(side, lambda: goal, st["drag_speed"], arrived,
-                            timeout=2.0 * float(np.linalg.norm(end - press)) / st["drag_speed"] + 1.0, precision=0.3)
+        yield from op.track(side, goal, st["drag_speed"], arrived, timeout=2.0 * length / st["drag_speed"] + 1.0,
+                            precision=0.3)
         lifted = self.pinch_now(side)
-        yield from op.move({side: self.at(side, [lifted[0], lifted[1], PLATE_TOP + 0.05], self.press_R)}, 0.1)
+        yield from op.move({side: self.at(side, [lifted[0], lifted[1], PLATE_TOP + 0.06], self.press_R)}, 0.1)
 
     # -- 2. pickup --------------------------------------------------------------------------------------
 
