@@ -97,7 +97,8 @@ def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | boo
         "face_stand": float(rng.uniform(0.4, 0.7)),  # how far the robot turns right to face the stand
         "pattern": str(rng.choice(["rows", "columns"])),
         "first_half": str(rng.choice(["near", "far"])),  # the board's half nearer the robot's right hand first
-        "grasp_height": float(rng.uniform(0.006, 0.011)),  # the grasp point above the handle's centre: the curling tips pass over the block
+        # The grasp point above the handle's centre: the curling fingertips pass over the felt block.
+        "grasp_height": float(rng.uniform(0.006, 0.011)),
         "press_depth": float(rng.uniform(0.008, 0.015)),  # commanded into the board
         "sweep_speed": float(rng.uniform(0.12, 0.2)),
         "speed": float(rng.uniform(0.15, 0.25)),
