@@ -25,7 +25,7 @@ from schemas.topics import Topics
 from services.bus import Bus, Received
 from teleop_service.devices.base import DeviceState
 from teleop_service.scripted.observation import observation_in_base_frame, pose_matrix
-from teleop_service.scripted.operator import ScriptedOperator
+from teleop_service.scripted.operator import DT, ScriptedOperator
 from wbc_service.ik import ArmIK
 
 OperatorFactory = Callable[[RobotSpec, int, dict | None, Path], ScriptedOperator]
@@ -54,6 +54,8 @@ class ScriptedDevice:
         self.operator: ScriptedOperator | None = None
         self.episode: int | None = None
         self.episode_start_ns = 0
+        self._last: DeviceState | None = None  # the last answer, and the simulated time it was made at
+        self._last_time = 0.0
         self.episodes_played = 0
         self._lock = threading.Lock()
         self._started: TaskEvent | None = None
@@ -83,6 +85,7 @@ class ScriptedDevice:
             self.operator = self.make_operator(self.spec, seed, started.strategy, self.spec_path)
             self.episode = started.episode
             self.episode_start_ns = started.header.stamp_ns
+            self._last, self._last_time = None, 0.0
             self.episodes_played += 1
         state, scene = self.state.latest(), self.scene.latest()
         if self.operator is None or state is None or scene is None or scene.message.episode != self.episode:
@@ -98,7 +101,13 @@ class ScriptedDevice:
         observation = observation_in_base_frame((robot.header.stamp_ns - self.episode_start_ns) / 1e9, robot.position,
                                                 world_T_base,
                                                 world_scene, self.fk)
+        # The plan advances with simulated time, one operator tick per 50 ms of it: a simulator slower
+        # than the wall clock (a loaded machine) then slows the operator down instead of leaving the
+        # physics behind its hands. In lockstep every call is exactly one tick.
+        if self._last is not None and observation.time - self._last_time < 0.9 * DT:
+            return self._last
         device = self.operator(observation)
+        self._last, self._last_time = device, observation.time
         if not self.hand_eye:
             device.head_track_left = device.head_track_right = device.head_track_off = False
         return device
