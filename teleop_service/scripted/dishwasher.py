@@ -39,7 +39,7 @@ PLATE_TOP = TABLE_Z + 2 * dw.PLATE_HALF_HEIGHT
 SHOULDER_XY = {"left": np.array([0.0, 0.23]), "right": np.array([0.0, -0.23])}
 PRESS_REACH = 0.46
 PRESS_ON_TABLE = 0.02  # a press point stays this far inside the edge
-SLIDE_DONE = 0.01  # the plate centre at most this far short of where it should be
+SLIDE_DONE = 0.02  # the plate centre at most this far short of where it should be (short strokes slip)
 FINGERS_CLEAR = 0.02  # the pinch point this far past the table edge: the fingers pass under the rim
 PRESS_CONTACT = 0.017  # the pinch point above the plate's top when the curled fingertips touch it
 SLIP = 0.01  # the fingers this far ahead of the plate along a stroke: they slip, press harder
@@ -125,9 +125,10 @@ class DishwasherPlan:
         return self.pinch[side].pinch_point(goal if goal is not None else self.op.hand_target(side))
 
     def park(self, side: str) -> Iterator[None]:
-        """Bring a hand up, then back to where it started, out of the way, and let go of its trigger."""
-        up = self.op.arms[side].goal.copy()
-        up[:3, 3] += [-0.03, 0.0, 0.05]
+        """Bring a hand up (relaxing the wrist to its rest orientation: kept, it can pin the arm at its
+        limits), then back to where it started, out of the way, and let go of its trigger."""
+        up = self.rest[side].copy()
+        up[:3, 3] = self.op.arms[side].goal[:3, 3] + [-0.03, 0.0, 0.12]
         yield from self.op.move({side: up}, self.st["speed"], hands={side: (0.0, 0.0, 0.0)})
         yield from self.op.move({side: self.rest[side]}, self.st["speed"])
         self.op.release(side)
@@ -191,7 +192,7 @@ class DishwasherPlan:
         for _ in range(8):
             centre = self.plate()[:2]
             wanted = np.array([wanted_x, centre[1]])
-            if centre[0] - wanted_x < SLIDE_DONE:
+            if centre[0] <= min(clear, wanted_x + SLIDE_DONE):
                 break
             chosen = self.choose_stroke(centre, wanted)
             if chosen is None:
