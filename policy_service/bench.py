@@ -43,39 +43,40 @@ def observation(config: PolicyConfig, spec: RobotSpec, rng: np.random.Generator)
     return out
 
 
-def _time(function: Any, iterations: int, warmup: int) -> np.ndarray:
-    for _ in range(warmup):
-        function()
-    samples = []
-    for _ in range(iterations):
-        started = time.perf_counter()
-        function()
-        samples.append(time.perf_counter() - started)
-    return np.array(samples) * 1e3
-
-
 def latency(spec: RobotSpec, config: PolicyConfig | None = None, iterations: int = 50,
-            ddpm_iterations: int = 5) -> list[dict[str, Any]]:
-    """p50/p90 ms per prediction, batch 1, untrained weights (latency does not depend on them)."""
+            ddpm_every: int = 10) -> list[dict[str, Any]]:
+    """p50/p90 ms per prediction, batch 1, untrained weights (latency does not depend on them). The
+    cases take turns, one prediction each a round (DDPM-100 every ``ddpm_every`` rounds), so a change
+    of load on the machine hits them all alike and their ratios hold."""
     base = config or PolicyConfig()
     rng = np.random.default_rng(0)
-    rows = []
+    calls: dict[str, Any] = {}
     for label, kind, options in CASES:
         torch.manual_seed(0)
         config = base.model_copy(update={"policy": kind})
         policy = Policy(build_network(_meta(config, spec)), _meta(config, spec), **options)
         inputs = observation(config, spec, rng)
-        count = ddpm_iterations if options.get("sampler") == "ddpm" else iterations
-        samples = _time(lambda: policy.predict(inputs), count, warmup=2 if count < 10 else 5)
-        rows.append({"case": label, "iterations": count, "p50_ms": float(np.median(samples)),
-                     "p90_ms": float(np.percentile(samples, 90))})
-    encoder_policy = Policy(build_network(_meta(base, spec)), _meta(base, spec))
+        calls[label] = (lambda p, x: lambda: p.predict(x))(policy, inputs)
+    encoder = Policy(build_network(_meta(base, spec)), _meta(base, spec)).network
     batch = {k: torch.from_numpy(np.asarray(v)[None]) for k, v in observation(base, spec, rng).items()}
     batch["state"] = batch.pop("observation.state")
-    with torch.no_grad():
-        samples = _time(lambda: encoder_policy.network.encode(batch), iterations, warmup=5)
-    rows.append({"case": "encoder alone", "iterations": iterations, "p50_ms": float(np.median(samples)),
-                 "p90_ms": float(np.percentile(samples, 90))})
+
+    def encode() -> None:
+        with torch.no_grad():
+            encoder.encode(batch)
+
+    calls["encoder alone"] = encode
+    samples: dict[str, list[float]] = {label: [] for label in calls}
+    for round_index in range(-2, iterations):  # two rounds of warm-up
+        for label, call in calls.items():
+            if label == "DP-DDPM100" and round_index % ddpm_every:
+                continue
+            started = time.perf_counter()
+            call()
+            if round_index >= 0:
+                samples[label].append((time.perf_counter() - started) * 1e3)
+    rows = [{"case": label, "iterations": len(values), "p50_ms": float(np.median(values)),
+             "p90_ms": float(np.percentile(values, 90))} for label, values in samples.items()]
     by_case = {r["case"]: r["p50_ms"] for r in rows}
     for row in rows:
         row["vs_bc"] = row["p50_ms"] / by_case["BC"]
@@ -84,23 +85,29 @@ def latency(spec: RobotSpec, config: PolicyConfig | None = None, iterations: int
 
 
 def training_time(spec: RobotSpec, config: PolicyConfig | None = None, episodes: int = 8, steps: int = 40,
-                  epochs: int = 2) -> list[dict[str, Any]]:
-    """Seconds per training epoch (the last of ``epochs``: the first pays one-time costs) of each policy
-    on the same synthetic dataset of ``episodes`` x ``steps`` windows with the config's cameras at the
-    robot's resolution."""
+                  rounds: int = 3) -> list[dict[str, Any]]:
+    """Seconds per training epoch of each policy on the same synthetic dataset (``episodes`` x ``steps``
+    windows, the config's cameras at the robot's resolution). The policies take turns, one epoch each a
+    round (a run resumed from its checkpoint); the median over every round but the first, which pays
+    one-time costs."""
     base = config or PolicyConfig()
     sizes = {camera.name: camera.height for camera in spec.cameras}
     size = max((sizes.get(name, 128) for name in base.encoder.cameras), default=128)
-    rows = []
+    policies = (("Choice", "choice"), ("BC", "bc"), ("DP", "diffusion"))
+    seconds: dict[str, list[float]] = {label: [] for label, _ in policies}
+    windows = 0
     with tempfile.TemporaryDirectory() as directory:
         data = write_two_mode_dataset(Path(directory) / "data", spec, episodes=episodes, steps=steps,
                                       cameras=base.encoder.cameras, image_size=size)
-        for label, kind in (("Choice", "choice"), ("BC", "bc"), ("DP", "diffusion")):
-            config = base.model_copy(update={"policy": kind, "train": base.train.model_copy(update={"epochs": epochs})})
-            result = train(data, Path(directory) / kind, config, log=lambda _: None, progress=False)
-            last = result.metrics[-1]
-            rows.append({"policy": label, "windows": last["train_windows"], "batch_size": config.train.batch_size,
-                         "seconds_per_epoch": last["train_seconds"]})
+        for round_index in range(1, rounds + 1):
+            for label, kind in policies:
+                config = base.model_copy(update={"policy": kind})
+                result = train(data, Path(directory) / kind, None if round_index > 1 else config,
+                               resume=round_index > 1, epochs=round_index, log=lambda _: None, progress=False)
+                seconds[label].append(result.metrics[-1]["train_seconds"])
+                windows = result.metrics[-1]["train_windows"]
+    rows = [{"policy": label, "windows": windows, "batch_size": base.train.batch_size,
+             "seconds_per_epoch": float(np.median(values[1:] or values))} for label, values in seconds.items()]
     by_policy = {r["policy"]: r["seconds_per_epoch"] for r in rows}
     for row in rows:
         row["vs_bc"] = row["seconds_per_epoch"] / by_policy["BC"]

@@ -87,7 +87,7 @@ def report(
 
 
 def bench_policy(
-    iterations: Annotated[int, typer.Option(help="predictions timed per case (DDPM-100: a tenth, at least 3)")] = 50,
+    iterations: Annotated[int, typer.Option(help="rounds: one prediction of each case a round (DDPM-100 every tenth)")] = 50,
     training: Annotated[bool, typer.Option(help="also time a training epoch of each policy")] = True,
     threads: Annotated[int, typer.Option(help="torch threads")] = 2,
     config: Annotated[Optional[Path], typer.Option(help="PolicyConfig file (default: the defaults)")] = None,
@@ -104,7 +104,7 @@ def bench_policy(
     torch.set_num_threads(threads)
     settings = PolicyConfig.load(config) if config else PolicyConfig()
     spec = default_spec()
-    rows = bench.latency(spec, settings, iterations=iterations, ddpm_iterations=max(3, iterations // 10))
+    rows = bench.latency(spec, settings, iterations=iterations)
     train_rows = bench.training_time(spec, settings) if training else []
     if json_output:
         print(json.dumps({"latency": rows, "training": train_rows}))

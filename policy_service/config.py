@@ -19,9 +19,9 @@ class _Strict(BaseModel):
 
 
 class EncoderConfig(_Strict):
-    """The observation encoder. Defaults keep the whole Choice Policy well inside a 20 Hz tick on two
-    CPU cores (see BENCHMARKS.md, `chorus bench policy`): the head RGB-D camera at 96x96 through
-    half-width ResNet-18-GN trunks, plus proprioception."""
+    """The observation encoder. The defaults keep the whole Choice Policy inside half a 20 Hz tick on one
+    CPU thread (BENCHMARKS.md, `chorus bench policy`): the head RGB-D camera at 96x96, each image through
+    a ResNet-18-GN of width 24 (ResNet-18 has 64: several times the cost), plus proprioception."""
 
     cameras: dict[str, CameraKind] = Field(
         default={"head_rgb": "rgb", "head_depth": "depth"},
@@ -30,7 +30,7 @@ class EncoderConfig(_Strict):
     image_size: int = Field(default=96, ge=64, le=512,
                             description="frames are resized to this square size; the trunk downsamples 32x and the "
                                         "spatial softmax needs a map of at least 2x2")
-    resnet_width: int = Field(default=32, ge=8, le=128, description="channels of the first stage (64 in ResNet-18)")
+    resnet_width: int = Field(default=24, ge=8, le=128, description="channels of the first stage (64 in ResNet-18)")
     camera_features: int = Field(default=64, ge=8, description="features per camera")
     keypoints: int = Field(default=32, ge=4, description="spatial-softmax keypoints per camera")
     state_hidden: int = Field(default=256, ge=8)

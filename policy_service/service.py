@@ -40,7 +40,8 @@ class PolicyParams(BaseModel):
     stale_after_s: float = Field(default=0.25, gt=0, description="older inputs: publish nothing (the controller holds)")
     shadow: bool = Field(default=False, description="run without publishing; compare with compare_with")
     compare_with: str | None = Field(default=None, description="NAME@VERSION of the policy that drives the robot")
-    threads: int | None = Field(default=None, ge=1, description="torch threads")
+    threads: int = Field(default=1, ge=1, description="torch threads: 1 where other services share the cores (two "
+                                                     "threads on busy cores spin-wait for each other, many times slower)")
     seed: int = Field(default=0, ge=0, description="random selection and diffusion noise")
 
     @field_validator("compare_with")
@@ -61,8 +62,7 @@ class PolicyService(Service):
         import torch
 
         params = self.params
-        if params.threads:
-            torch.set_num_threads(params.threads)
+        torch.set_num_threads(params.threads)
         self.policy = Policy.load(params.checkpoint, selection=params.selection, head=params.head,
                                   sampler=params.sampler, sampler_steps=params.sampler_steps, seed=params.seed)
         meta = self.policy.meta
