@@ -92,3 +92,12 @@ def test_swapping_versions_during_a_rollout_misses_no_controller_tick_and_never_
     custom = shadow_stats.custom
     assert custom["shadow"] is True and custom["published"] == 0 and custom["compared"] > 0
     assert custom["action_rmse_rad"] > 0 and custom["action_max_abs_rad"] >= custom["action_rmse_rad"]
+
+
+def test_chorus_swap_takes_a_source_or_to_but_not_both():
+    both = chorus("swap", "teleop", "--to", "choice@v1")
+    assert both.returncode == 2 and "one of them" in both.stderr
+    neither = chorus("swap")
+    assert neither.returncode == 2 and "--to NAME@VERSION" in neither.stderr
+    bad = chorus("swap", "--to", "choice")
+    assert bad.returncode == 2 and "neither 'teleop' nor 'policy:NAME@VERSION'" in bad.stderr
