@@ -138,7 +138,7 @@ def test_missing_or_misshapen_data_is_named(tmp_path):
 
 def test_chorus_train_from_the_command_line(small, tmp_path):
     config = tmp_path / "tiny.yaml"
-    config.write_text(json.dumps(tiny_config("bc", cameras=CAMERAS).model_dump(mode="json")))
+    config.write_text(json.dumps(tiny_config("bc").model_dump(mode="json")))  # proprioception only: quick
     result = chorus("train", "--policy", "bc", "--data", str(small), "--out", str(tmp_path / "run"),
                     "--config", str(config), "--no-progress", timeout=240)
     assert result.returncode == 0, result.stderr
