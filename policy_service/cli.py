@@ -89,7 +89,7 @@ def report(
 def bench_policy(
     iterations: Annotated[int, typer.Option(help="rounds: one prediction of each case a round (DDPM-100 every tenth)")] = 50,
     training: Annotated[bool, typer.Option(help="also time a training epoch of each policy")] = True,
-    threads: Annotated[int, typer.Option(help="torch threads")] = 2,
+    threads: Annotated[int, typer.Option(help="torch threads (the service uses 1)")] = 1,
     config: Annotated[Optional[Path], typer.Option(help="PolicyConfig file (default: the defaults)")] = None,
     json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
 ) -> None:
