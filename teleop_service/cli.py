@@ -60,7 +60,8 @@ def scripted_eval(
     task: Annotated[str, typer.Option(help="a task with a scripted operator")] = "dishwasher",
     episodes: Annotated[int, typer.Option(min=1)] = 50,
     seed: Annotated[int, typer.Option(help="the first episode's seed; the others follow")] = 0,
-    max_seconds: Annotated[float, typer.Option(help="simulated seconds an episode may last")] = 60.0,
+    max_seconds: Annotated[float, typer.Option(help="simulated seconds an episode may last")] = 90.0,
+    workers: Annotated[int, typer.Option(min=1, help="episodes run in this many processes")] = 1,
 ) -> None:
     """Run the scripted operator in process (simulator and controller, no bus) and print how often each
     stage is reached, episodes per minute and the strategies drawn."""
@@ -69,7 +70,7 @@ def scripted_eval(
 
     if task not in OPERATORS:
         fail(f"no scripted operator for task {task!r}; there are: {', '.join(OPERATORS)}")
-    typer.echo(evaluate(task, episodes, seed, max_seconds).table())
+    typer.echo(evaluate(task, episodes, seed, max_seconds, workers).table())
 
 
 def register(app: typer.Typer) -> None:

@@ -9,8 +9,8 @@ Scene (world frame: the robot's pelvis at (0, 0, 0.995), facing +x, its left at 
   2-5 cm inside the near edge. A 1 cm disc flat on a table offers nothing to pinch: it has to be slid
   until its rim overhangs the edge (5-9 cm works), and then the curled index and middle fingers go
   under the rim and the thumb comes down on top (tests/test_sim_tasks.py does this with real physics).
-- A dishwasher to the robot's right and lower: a cabinet (0.6 x 0.44 m, top at z = 0.78, centred at
-  x = 0.28, y = -0.62) carrying a rack whose floor is at z = 0.80, with five dividers 8 cm tall, 4 cm
+- A dishwasher to the robot's right and lower: a cabinet (0.6 x 0.40 m, top at z = 0.78, centred at
+  x = 0.28, y = -0.60) carrying a rack whose floor is at z = 0.80, with five dividers 8 cm tall, 4 cm
   apart, that make four slots in which a plate stands upright (its face towards +-y). At the default
   head pose the rack is far outside the head camera's view; turning the head right (head_yaw -1.0 to
   -1.2 rad) brings its centre into the image.
@@ -63,9 +63,9 @@ OOD_COLOURS = {"green": (0.25, 0.70, 0.30, 1.0)}
 # The rack is where the right arm, without the waist (which the teleoperated upper body does not
 # command), lowers a plate hanging from its pinch into every slot, and a head turned right (yaw -1.0 to
 # -1.2) still sees it.
-CABINET_CENTER = np.array([0.28, -0.62, 0.39])
-CABINET_HALF = np.array([0.30, 0.22, 0.39])  # top at z = 0.78
-RACK_CENTER_XY = np.array([0.28, -0.62])
+CABINET_CENTER = np.array([0.28, -0.60, 0.39])
+CABINET_HALF = np.array([0.30, 0.20, 0.39])  # top at z = 0.78
+RACK_CENTER_XY = np.array([0.28, -0.60])
 RACK_FLOOR_TOP = 0.80
 RACK_HALF_LENGTH = 0.18  # along x
 DIVIDER_Y = (-0.08, -0.04, 0.0, 0.04, 0.08)  # relative to the rack centre: 4 slots, 3.6 cm clear

@@ -1,18 +1,21 @@
 """The dishwasher plan, as a person would do it with two controllers, watching the plate:
 
-1. slide: curled fingertips press on the plate and drag it, stroke after stroke, until its near rim
-   overhangs the table edge and it lies in front of the left hand (a flat 1 cm disc cannot be pinched on
-   the table). Each stroke uses a hand that reaches the press point, and ends before the press point
-   would leave the table (pressing on the overhang would tip the plate);
-2. pickup: the left hand's index and middle go under the overhanging rim, the thumb over it, squeeze,
-   lift, and turn the plate up so it hangs from the pinch (face towards the side);
-3. handover: the right hand pinches the hanging plate's rear rim, the left lets go and withdraws; the
-   plate swings to hang below the right pinch;
-4. insertion: the right hand carries it over the chosen rack slot, lowers it in, lets go, withdraws.
+1. slide: curled fingertips press on the plate and pull it toward the body, stroke after stroke, until
+   its near rim overhangs the table edge (a flat 1 cm disc cannot be pinched on the table). Each stroke
+   uses a hand that reaches the press point and ends before the press point would leave the table
+   (pressing on the overhang would tip the plate); the hand presses harder while the plate lags;
+2. pickup: the left hand, turned toward the plate's centre as far as its reach needs, comes in below
+   the overhanging rim, slides its fingers under it, rises to touch, squeezes the thumb down, lifts;
+3. handover: the left holds the plate flat, low over the table edge, levels it (a rim-pinched plate
+   droops), the right pinches its rear-right rim the same way, the left lets go and draws back;
+4. insertion: the right carries it beside the rack, stands it on edge and tips it so it half hangs
+   from the pinch, turns it until its face is square to the slots, carries it over the drawn slot,
+   lowers it in, lets go and withdraws.
 
-The head tracks the hand that is working (the rack is outside the initial view). Drawn per episode (see
-draw_strategy): which hand starts the slide, how far it is slid, the press and pinch details, where the
-handover happens, the rack slot, speeds.
+A plate that slips back onto the table is slid and taken again. The head tracks the hand that is
+working (the rack is outside the initial view). Drawn per episode (see draw_strategy): which hand
+starts the slide, how far it is slid, how the fingers press and pinch, where and how the hands meet at
+the handover, the rack slot, speeds.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ PRESS_CONTACT = 0.017  # the pinch point above the plate's top when the curled f
 SLIP = 0.01  # the fingers this far ahead of the plate along a stroke: they slip, press harder
 PRESS_HARDER = 0.012  # at most this much deeper than the drawn press
 OTHER = {"left": "right", "right": "left"}
+ATTEMPTS = 2
 _PINCH: dict[str, Pinch] = {}
 
 
@@ -98,6 +102,17 @@ def make_dishwasher_operator(spec: RobotSpec, seed: int, strategy: dict | None =
     return ScriptedOperator(lambda op: DishwasherPlan(op, drawn, _PINCH).run(), rng, drawn)
 
 
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector ``a`` to unit vector ``b``."""
+    axis = np.cross(a, b)
+    sin, cos = float(np.linalg.norm(axis)), float(np.clip(a @ b, -1.0, 1.0))
+    if sin < 1e-9:
+        return np.eye(3)
+    k = axis / sin
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + sin * K + (1 - cos) * K @ K
+
+
 def reaches(side: str, xy: np.ndarray) -> bool:
     return float(np.linalg.norm(np.asarray(xy)[:2] - SHOULDER_XY[side])) <= PRESS_REACH
 
@@ -139,15 +154,34 @@ class DishwasherPlan:
         op = self.op
         yield  # the first observation
         self.rest = {side: op.obs.hands[side].copy() for side in ("left", "right")}
-        op.phase = "slide"
-        yield from self.slide()
-        op.phase = "pickup"
-        yield from self.pick_up()
-        op.phase = "handover"
-        yield from self.hand_over()
-        op.phase = "insertion"
-        yield from self.insert()
+        for _ in range(ATTEMPTS):  # a plate that slips back onto the table is slid and taken again
+            op.phase = "slide"
+            yield from self.slide()
+            op.phase = "pickup"
+            yield from self.pick_up()
+            if not self.held_by("left"):
+                yield from self.let_go("left")
+                continue
+            op.phase = "handover"
+            yield from self.hand_over()
+            if not self.held_by("right"):
+                yield from self.let_go("right")
+                continue
+            op.phase = "insertion"
+            yield from self.insert()
+            break
         op.phase = "done"
+
+    def held_by(self, side: str) -> bool:
+        """What the operator sees: the plate off the table and at that hand's pinch."""
+        p = self.plate()
+        near = np.linalg.norm(p - self.pinch[side].pinch_point(self.op.obs.hands[side])) < dw.PLATE_RADIUS + 0.03
+        return bool(near and p[2] > TABLE_Z + 0.04)
+
+    def let_go(self, side: str) -> Iterator[None]:
+        yield from self.op.shape_hand(side, 0.0, 0.0, 0.0, seconds=0.4)
+        yield from self.park(side)
+        yield from self.op.pause()
 
     # -- 1. slide ---------------------------------------------------------------------------------------
 
@@ -260,16 +294,16 @@ class DishwasherPlan:
         turned ``yaw``, points at the plate's centre: come in below the plate's underside, slide under
         the rim, rise to touch it, squeeze. Fingertips that meet the rim's edge would push the plate."""
         op, st = self.op, self.st
-        p = self.plate()
+        p, n = self.plate(), self.plate_normal()
+        n = n if n[2] > 0 else -n
         out = np.array([np.cos(yaw), np.sin(yaw)])
-        frame = self.level_pinch(side, yaw)
+        frame = rotation_between(np.array([0.0, 0.0, 1.0]), n) @ self.level_pinch(side, yaw)  # square to the plate
         rim = p[:2] - dw.PLATE_RADIUS * out
 
         def at_rim(along: float, z: float) -> np.ndarray:
             return self.at(side, [*(rim + along * out), z], frame)
 
         # The height of the plate's mid-plane at the rim point (a held plate droops a little).
-        n = self.plate_normal()
         zc = p[2] - dw.PLATE_RADIUS * (n[0] * -out[0] + n[1] * -out[1]) / n[2]
         below = zc - dw.PLATE_HALF_HEIGHT - st["finger_clearance"]
         yield from op.move({side: at_rim(-0.10, zc + 0.06)}, st["speed"], hands={side: (PINCH_GRIP, THUMB_OPPOSED_X, 0.0)})
@@ -285,17 +319,11 @@ class DishwasherPlan:
         wanted = np.asarray(wanted_normal, float)
         for _ in range(3):
             n = self.plate_normal()
-            n = n if n @ wanted > 0 else -n
-            axis = np.cross(n, wanted)
-            angle = float(np.arcsin(min(1.0, np.linalg.norm(axis))))
-            if angle < np.deg2rad(4.0):
+            turn = rotation_between(n if n @ wanted > 0 else -n, wanted)
+            if np.arccos(np.clip((np.trace(turn) - 1) / 2, -1.0, 1.0)) < np.deg2rad(4.0):
                 return
-            axis /= np.linalg.norm(axis)
-            K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-            turn = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
-            goal = self.op.arms[side].goal
-            held = goal[:3, :3] @ self.pinch[side].hand_R_pinch
-            yield from self.op.move({side: self.at(side, self.pinch_now(side), turn @ held)}, 0.1, precision=0.5)
+            yield from self.op.move({side: self.at(side, self.pinch_now(side), turn @ self.held_frame(side))}, 0.1,
+                                    precision=0.5)
             yield from self.op.wait(0.4)
 
     def held_frame(self, side: str) -> np.ndarray:

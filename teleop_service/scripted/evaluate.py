@@ -3,9 +3,12 @@ which strategies were drawn."""
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from functools import partial
 
 from sim_service.tasks import TASKS
 from teleop_service.scripted.harness import EpisodeResult, run_episode
@@ -46,8 +49,15 @@ class Evaluation:
         return "\n".join(lines)
 
 
-def evaluate(task: str, episodes: int, seed: int = 0, max_seconds: float = 60.0) -> Evaluation:
-    """Episodes with seeds ``seed`` .. ``seed + episodes - 1``."""
+def evaluate(task: str, episodes: int, seed: int = 0, max_seconds: float = 90.0, workers: int = 1) -> Evaluation:
+    """Episodes with seeds ``seed`` .. ``seed + episodes - 1``, in ``workers`` processes (each builds
+    its own simulator; episodes are independent and seeded, so the split changes no result)."""
     started = time.perf_counter()
-    results = [run_episode(task, s, max_seconds=max_seconds) for s in range(seed, seed + episodes)]
+    seeds = range(seed, seed + episodes)
+    play = partial(run_episode, task, max_seconds=max_seconds)
+    if workers <= 1:
+        results = [play(s) for s in seeds]
+    else:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            results = list(pool.map(play, seeds))
     return Evaluation(task=task, results=results, wall_s=time.perf_counter() - started)
