@@ -33,6 +33,8 @@ class Policy:
             raise ValueError(f"unknown selection {selection!r}; choose from {SELECTIONS}")
         if selection != "score" and meta.config.policy != "choice":
             raise ValueError(f"selection {selection!r} is an ablation of the Choice Policy; this is {meta.config.policy}")
+        if selection == "head" and not 0 <= head < meta.config.choice.num_proposals:
+            raise ValueError(f"head {head} out of range: the policy has {meta.config.choice.num_proposals} proposals")
         self.network = network.eval()
         self.meta = meta
         self.config = meta.config
