@@ -25,6 +25,8 @@ bench: $(STAMP)
 	$(BIN)/chorus bench wbc
 	$(BIN)/chorus bench recorder
 	$(BIN)/chorus bench dataset
+	$(BIN)/chorus bench policy
+	$(BIN)/chorus bench choice-heads
 
 clean:
 	rm -rf $(VENV) build *.egg-info
