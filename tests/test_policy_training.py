@@ -73,13 +73,18 @@ def weights(run) -> dict[str, torch.Tensor]:
 
 @pytest.mark.parametrize("policy", ["choice", "diffusion"])
 def test_a_seed_makes_training_deterministic_and_resume_continues_exactly(small, tmp_path, policy):
-    config = tiny_config(policy, cameras=CAMERAS)
+    config = tiny_config(policy, cameras=CAMERAS, train={"warmup_steps": 0})  # the cosine decay spans both epochs
     full = train(small, tmp_path / "full", config, log=quiet, progress=False)
     again = train(small, tmp_path / "again", config, log=quiet, progress=False)
     assert full.metrics == [{**row, "train_seconds": full.metrics[i]["train_seconds"]} for i, row in enumerate(again.metrics)]
-    one = config.model_copy(update={"train": config.train.model_copy(update={"epochs": 1})})
-    train(small, tmp_path / "split", one, log=quiet, progress=False)
-    resumed = train(small, tmp_path / "split", resume=True, epochs=2, log=quiet, progress=False)
+
+    def interrupt_after_first_epoch(line: str) -> None:  # as Ctrl-C would, once epoch 1 is checkpointed
+        if line.startswith("epoch 1:"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train(small, tmp_path / "split", config, log=interrupt_after_first_epoch, progress=False)
+    resumed = train(small, tmp_path / "split", resume=True, log=quiet, progress=False)
     assert resumed.epochs == 2 and len(resumed.metrics) == 1
     reference = weights(tmp_path / "full")
     for run in ("again", "split"):
