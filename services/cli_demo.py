@@ -21,7 +21,8 @@ def demo_command(
     episodes: Annotated[int, typer.Option(help="episodes to play")] = 1,
     seed: Annotated[int, typer.Option(help="seed of the first episode")] = 0,
     realtime: Annotated[bool, typer.Option("--realtime/--lockstep",
-                                           help="wall-clock services as on a robot, or the simulator as the clock")] = True,
+                                           help="wall-clock services as on a robot (needs a simulator that keeps "
+                                                "up with the wall clock), or the simulator as the clock")] = False,
     hand_eye: Annotated[bool, typer.Option("--hand-eye/--no-hand-eye", help="head tracks the working hand")] = True,
     max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
     resolution: Annotated[int, typer.Option(help="robot camera images are RESOLUTION x RESOLUTION (a policy sees "

@@ -1,9 +1,10 @@
 """``chorus demo`` (and ``make demo``): the whole stack on this machine doing a task, watched live.
 
 Simulator, whole-body controller, the driver (the scripted operator, or a trained policy) and the
-episode recorder run as supervised processes over Zenoh, in real time by default, as on a robot. A
-live table shows every service; at the end ``OUT/demo.mp4`` has the head camera beside a third-person
-view, and ``OUT/dataset`` the recorded episodes.
+episode recorder run as supervised processes over Zenoh; by default in lockstep (the simulator is the
+clock, so the episode plays out the same on a loaded laptop as on a fast workstation), or in real time
+as on a robot. A live table shows every service; at the end ``OUT/demo.mp4`` has the head camera beside
+a third-person view, and ``OUT/dataset`` the recorded episodes.
 """
 
 from __future__ import annotations
