@@ -74,15 +74,17 @@ def report(
         print(json.dumps(rows))
         return
     table = Table(title="held-out episodes, last epoch (MSE in normalised action units, [-1, 1] per dimension)")
-    for column in ("run", "policy", "epoch", "val MSE", "best of K", "mean of K", "score MAE", "score corr",
-                   "picks best", "wins per head", "s/epoch"):
+    for column in ("run", "policy", "epoch", "val MSE", "best of K", "random", "mean of K", "heads best/worst",
+                   "score MAE", "score corr", "picks best", "wins per head", "s/epoch"):
         table.add_column(column)
     fmt = lambda row, key: f"{row[key]:.4f}" if key in row else "-"  # noqa: E731
     for r in rows:
         wins = " ".join(f"{w:.2f}" for w in r["val_win_rate"]) if "val_win_rate" in r else "-"
+        heads = r.get("val_per_proposal_mse")
+        single = f"{min(heads):.4f}/{max(heads):.4f}" if heads else "-"
         table.add_row(r["run"], r["policy"], str(r["epoch"]), fmt(r, "val_mse"), fmt(r, "val_best_of_k_mse"),
-                      fmt(r, "val_mean_choice_mse"), fmt(r, "val_score_mae"), fmt(r, "val_score_corr"),
-                      fmt(r, "val_score_picks_best"), wins, f"{r['train_seconds']:.1f}")
+                      fmt(r, "val_random_choice_mse"), fmt(r, "val_mean_choice_mse"), single, fmt(r, "val_score_mae"),
+                      fmt(r, "val_score_corr"), fmt(r, "val_score_picks_best"), wins, f"{r['train_seconds']:.1f}")
     console.print(table)
 
 

@@ -84,6 +84,7 @@ def validate(network: PolicyNetwork, data: PolicyData, batch_size: int = 64) -> 
             "val_win_rate": wins.tolist(),
             "val_best_of_k_mse": float(error.min(dim=1).values.mean()),
             "val_mean_choice_mse": float(torch.cat(means).mean()),
+            "val_random_choice_mse": float(error.mean()),  # the expectation over a uniform pick
             "val_score_mae": float((score - error).abs().mean()),
             "val_score_corr": float(torch.corrcoef(torch.stack([score.flatten(), error.flatten()]))[0, 1]),
             "val_score_picks_best": float((score.argmin(dim=1) == error.argmin(dim=1)).float().mean()),

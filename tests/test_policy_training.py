@@ -101,6 +101,7 @@ def test_validation_reports_each_proposal_its_wins_and_the_score_quality(small, 
     row = result.metrics[-1]
     assert len(row["val_per_proposal_mse"]) == 3 and sum(row["val_win_rate"]) == pytest.approx(1.0)
     assert row["val_best_of_k_mse"] <= min(row["val_per_proposal_mse"]) + 1e-6
+    assert row["val_random_choice_mse"] == pytest.approx(np.mean(row["val_per_proposal_mse"]), rel=1e-5)
     for key in ("val_mse", "val_mean_choice_mse", "val_score_mae", "val_score_corr", "val_score_picks_best"):
         assert np.isfinite(row[key]), key
 
