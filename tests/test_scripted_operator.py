@@ -1,11 +1,11 @@
 """The scripted operator drives the robot only through device states (clutch, grip, stick, head
-buttons), draws a strategy per episode, is reproducible per seed, and (measured, in-process) slides
-and picks up the plate."""
+buttons), draws a strategy per episode, is reproducible per seed, and (in process, real physics)
+loads the plate into the rack. The success rate over many seeds is measured by
+``chorus teleop scripted-eval``, not asserted here."""
 
 import numpy as np
-import pytest
 
-from robots import DEFAULT_SPEC_PATH, default_spec
+from robots import default_spec
 from teleop_service.devices.base import ControllerState, DeviceState
 from teleop_service.scripted.dishwasher import make_dishwasher_operator
 from teleop_service.scripted.harness import _stack, observe, run_episode

@@ -61,8 +61,8 @@ PALETTE = {
 OOD_COLOURS = {"green": (0.25, 0.70, 0.30, 1.0)}
 
 # The rack is where the right arm, without the waist (which the teleoperated upper body does not
-# command), lowers a plate hanging from its pinch into every slot, and a head turned right (yaw -1.0 to
-# -1.2) still sees it.
+# command), lowers a plate held at its rim into every slot; no part of it is in the head's default view,
+# and a head turned right (yaw -1.0 to -1.2) sees it.
 CABINET_CENTER = np.array([0.28, -0.60, 0.39])
 CABINET_HALF = np.array([0.30, 0.20, 0.39])  # top at z = 0.78
 RACK_CENTER_XY = np.array([0.28, -0.60])
