@@ -27,6 +27,7 @@ bench: $(STAMP)
 	$(BIN)/chorus bench dataset
 	$(BIN)/chorus bench policy
 	$(BIN)/chorus bench choice-heads
+	$(BIN)/chorus bench locomotion
 
 clean:
 	rm -rf $(VENV) build *.egg-info

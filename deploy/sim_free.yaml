@@ -1,6 +1,8 @@
 # Loco-manipulation on one machine, in simulation: the free-standing robot in the whiteboard-wiping
-# scene, its legs driven by the locomotion service (the stand controller until a trained policy is
-# given in params.policy), its upper body by the whole-body controller.
+# scene, its legs driven by the locomotion service running the shipped walking policy
+# (locomotion_service/policies/walk; without params.policy it runs the stand controller), its upper
+# body by the whole-body controller. The joystick walks it (press a stick to toggle walking). The
+# simulator's kinematic base (sim params: kinematic_base: true) remains for data collection.
 robot: sim0
 timing: {mode: realtime, control_hz: 100}
 hosts:
@@ -17,6 +19,7 @@ services:
     kind: locomotion
     host: local
     rates: {loop: 100}
+    params: {policy: walk}
   - name: wbc
     kind: wbc
     host: local

@@ -1,6 +1,6 @@
 """``chorus bench locomotion``: the service's per-tick cost (observation + policy, batch 1, numpy) and the
-training loop's throughput with the default configuration (samples/s for the whole PPO loop, and for
-its rollout and update phases alone)."""
+training loop's throughput with the default configuration (samples/s for the whole PPO loop, for its
+rollout and update phases alone, and policy steps/s of the batched physics call alone)."""
 
 from __future__ import annotations
 
@@ -53,11 +53,19 @@ def training_throughput(iterations: int = 5) -> dict[str, float]:
     trainer = Trainer(cfg)
     trainer.run_iteration()
     rows = [trainer.run_iteration() for _ in range(iterations)]
-    trainer.env.close()
+    env = trainer.env
+    steps = cfg.ppo.horizon * iterations
+    targets = np.tile(env.default, (env.num, 1))
+    start = time.perf_counter()
+    for _ in range(steps):  # the batched physics call alone, holding the default pose
+        env._physics(targets)
+    physics = env.num * steps / (time.perf_counter() - start)
+    env.close()
     samples = sum(cfg.env.num_envs * cfg.ppo.horizon for _ in rows)
     seconds = sum(cfg.env.num_envs * cfg.ppo.horizon / r["samples_per_s"] for r in rows)
     rollout = sum(cfg.env.num_envs * cfg.ppo.horizon / r["rollout_samples_per_s"] for r in rows)
     update = sum(cfg.env.num_envs * cfg.ppo.horizon / r["update_samples_per_s"] for r in rows)
     return {"samples_per_s": samples / seconds, "rollout_samples_per_s": samples / rollout,
+            "physics_steps_per_s": physics,
             "update_samples_per_s": samples / update, "iterations": iterations, "envs": cfg.env.num_envs,
             "horizon": cfg.ppo.horizon, "epochs": cfg.ppo.epochs, "minibatches": cfg.ppo.minibatches}

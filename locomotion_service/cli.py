@@ -16,6 +16,7 @@ def train(
     config: Annotated[Optional[Path], typer.Option(help="JSON or YAML with TrainConfig fields to override (with "
                                                         "--resume: a new stage of the run from its last checkpoint)")] = None,
     minutes: Annotated[Optional[float], typer.Option(help="stop after this much wall time")] = None,
+    iterations: Annotated[Optional[int], typer.Option(help="stop at this iteration (counted from the run's start)")] = None,
     seed: Annotated[Optional[int], typer.Option(help="the run's seed (a new run only)")] = None,
     resume: Annotated[bool, typer.Option(help="continue the run in --out from its last checkpoint")] = False,
 ) -> None:
@@ -33,7 +34,8 @@ def train(
         cfg.seed = seed
     overrides = read_overrides(config) if config and resume else None
     try:
-        run_training(out, None if resume else cfg, minutes=minutes, resume=resume, overrides=overrides, log=typer.echo)
+        run_training(out, None if resume else cfg, minutes=minutes, iterations=iterations, resume=resume,
+                     overrides=overrides, log=typer.echo)
     except (FileExistsError, FileNotFoundError) as error:
         typer.echo(f"error: {error}", err=True)
         raise typer.Exit(1)
@@ -69,9 +71,16 @@ def plot(
     out: Annotated[Path, typer.Option(help="the PNG to write")] = Path("docs/images/locomotion_learning_curve.png"),
 ) -> None:
     """The learning curve of a run (episode length and return against samples and wall time) as a PNG."""
+    import numpy as np
+
     from locomotion_service.training.report import plot_learning_curve
 
-    plot_learning_curve(run / "progress.jsonl", out)
+    rows = plot_learning_curve(run / "progress.jsonl", out)
+    rate = np.array([r["samples_per_s"] for r in rows])
+    last = rows[-1]
+    typer.echo(f"{last['iteration']} iterations, {last['samples'] / 1e6:.2f} M samples in {last['time_s'] / 60:.1f} min "
+               f"of training; whole-loop samples/s per iteration: median {np.median(rate):.0f}, "
+               f"best {rate.max():.0f} (the machine's load varies)")
     typer.echo(f"written to {out}")
 
 
@@ -101,7 +110,7 @@ def bench_locomotion(
     typer.echo(f"training, {training['envs']} envs x {training['horizon']} steps, {training['epochs']} epochs x "
                f"{training['minibatches']} minibatches, {iterations} iterations: {training['samples_per_s']:.0f} "
                f"samples/s for the whole loop (rollout alone {training['rollout_samples_per_s']:.0f}, update alone "
-               f"{training['update_samples_per_s']:.0f})")
+               f"{training['update_samples_per_s']:.0f}); physics alone {training['physics_steps_per_s']:.0f} policy steps/s")
 
 
 def register(app: typer.Typer, bench_app: typer.Typer) -> None:

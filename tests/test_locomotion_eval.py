@@ -12,7 +12,8 @@ from PIL import Image
 import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
 from locomotion_service.policy import build_mlp, export_policy, load_policy
 from locomotion_service.training import evaluate as ev
-from locomotion_service.training.report import format_evaluation, plot_learning_curve
+from locomotion_service.training.config import TrainConfig
+from locomotion_service.training.report import format_evaluation, plot_learning_curve, reward_weights
 from locomotion_service.training.sim_to_sim import SimToSimEnv, explicit_pd_model
 from locomotion_service.training.train import train
 from robots import default_spec
@@ -106,7 +107,11 @@ def test_report_table_and_learning_curve(tmp_path):
     rows = [{"iteration": i, "samples": 1000 * i, "time_s": 2.0 * i, "episode_length_s": None if i < 2 else 0.1 * i,
              "r.lin_vel": 0.5, "r.ang_vel": 0.3} for i in range(1, 30)]
     progress.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    out = plot_learning_curve(progress, tmp_path / "curve.png")
-    with Image.open(out) as image:
+    (tmp_path / "config.json").write_text(json.dumps(TrainConfig().with_overrides({"reward": {"lin_vel": 2.0}}).to_dict()))
+    (tmp_path / "stages.jsonl").write_text(json.dumps({"from_iteration": 10, "overrides": {"reward": {"lin_vel": 2.0}},
+                                                       "replaced": {"reward": {"lin_vel": 1.5}}}) + "\n")
+    assert reward_weights(tmp_path, 10)["lin_vel"] == 1.5 and reward_weights(tmp_path, 11)["lin_vel"] == 2.0
+    assert len(plot_learning_curve(progress, tmp_path / "curve.png")) == len(rows)
+    with Image.open(tmp_path / "curve.png") as image:
         assert image.size == (960, 640)
         assert len(image.getcolors(maxcolors=1 << 16)) > 2  # something was drawn

@@ -157,7 +157,8 @@ def test_a_resume_can_start_a_new_stage_with_overrides(tmp_path):
     import json
     assert json.loads((tmp_path / "run" / "config.json").read_text())["reward"]["gait"] == 2.0
     stage = json.loads((tmp_path / "run" / "stages.jsonl").read_text())
-    assert stage == {"from_iteration": 2, "overrides": {"reward": {"gait": 2.0}}}
+    assert stage == {"from_iteration": 2, "overrides": {"reward": {"gait": 2.0}},
+                     "replaced": {"reward": {"gait": RewardConfig().gait}}}
 
 
 def test_exported_actor_loads_and_matches_torch(tmp_path):

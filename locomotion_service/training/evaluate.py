@@ -32,7 +32,7 @@ COMMAND_GRID: list[tuple[float, float, float, float]] = [
     (-0.3, 0.0, 0.0, 1.0), (0.0, 0.2, 0.0, 1.0), (0.0, -0.2, 0.0, 1.0), (0.0, 0.0, 0.4, 1.0),
     (0.0, 0.0, -0.4, 1.0), (0.5, 0.0, 0.3, 1.0)]
 PUSH_DURATION_S = 0.1
-PUSH_MAGNITUDES_N = np.arange(50.0, 501.0, 25.0)
+PUSH_MAGNITUDES_N = np.arange(50.0, 501.0, 50.0)
 PUSH_DIRECTIONS = {"forward": 0.0, "left": np.pi / 2, "backward": np.pi, "right": -np.pi / 2}
 SIM_TO_SIM_SCALES = [(0.9, 0.9), (0.9, 1.1), (1.1, 0.9), (1.1, 1.1)]  # (mass, friction)
 

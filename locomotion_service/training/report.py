@@ -48,12 +48,26 @@ PANELS = (("episode_length_s", "episode length (s, before a fall or the 20 s tim
           ("tracking", "velocity tracking reward (0..1, exp kernel of the error)"))
 
 
-def _series(rows: list[dict], key: str) -> np.ndarray:
-    if key == "tracking":  # the two tracking terms, each divided by its weight
-        from locomotion_service.training.config import RewardConfig
+def reward_weights(run: Path, iteration: int) -> dict:
+    """The reward weights in force at ``iteration``: the run's config (its last stage's) with the
+    stages that began after ``iteration`` undone (stages.jsonl records what each one replaced)."""
+    weights = dict(json.loads((run / "config.json").read_text())["reward"])
+    stages_path = run / "stages.jsonl"
+    stages = [json.loads(line) for line in stages_path.read_text().splitlines() if line.strip()] \
+        if stages_path.is_file() else []
+    for stage in reversed(stages):
+        if stage["from_iteration"] >= iteration:
+            weights.update(stage.get("replaced", {}).get("reward", {}))
+    return weights
 
-        cfg = RewardConfig()
-        return np.array([(r["r.lin_vel"] / cfg.lin_vel + r["r.ang_vel"] / cfg.ang_vel) / 2 for r in rows])
+
+def _series(rows: list[dict], key: str, run: Path) -> np.ndarray:
+    if key == "tracking":  # the two tracking terms, each divided by the weight it had then
+        out = []
+        for r in rows:
+            w = reward_weights(run, r["iteration"])
+            out.append((r["r.lin_vel"] / w["lin_vel"] + r["r.ang_vel"] / w["ang_vel"]) / 2)
+        return np.array(out)
     return np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=float)
 
 
@@ -66,9 +80,10 @@ def _smooth(y: np.ndarray, window: int) -> np.ndarray:
     return out
 
 
-def plot_learning_curve(progress: str | Path, out: str | Path) -> Path:
+def plot_learning_curve(progress: str | Path, out: str | Path) -> list[dict]:
     """Two panels against training wall time, with the sample count on the top axis of each and a
-    vertical line where a new stage (stages.jsonl beside the progress file) began."""
+    vertical line where a new stage (stages.jsonl beside the progress file) began. Returns the rows
+    plotted (one per iteration)."""
     by_iteration = {}  # after a resume the iterations since the last checkpoint run again: keep the latest
     for line in Path(progress).read_text().splitlines():
         if line.strip():
@@ -90,7 +105,7 @@ def plot_learning_curve(progress: str | Path, out: str | Path) -> Path:
     for k, (key, title) in enumerate(PANELS):
         top = MARGIN // 2 + k * (panel_h + MARGIN)
         box = (MARGIN, top + 20, WIDTH - 30, top + 20 + panel_h - 30)
-        y = _smooth(_series(rows, key), window)
+        y = _smooth(_series(rows, key, Path(progress).parent), window)
         finite = y[np.isfinite(y)]
         lo, hi = (0.0, 1.0) if not len(finite) else (min(0.0, finite.min()), max(finite.max(), 1e-6) * 1.05)
         draw.rectangle(box, outline="black")
@@ -119,4 +134,4 @@ def plot_learning_curve(progress: str | Path, out: str | Path) -> Path:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     image.save(out)
-    return out
+    return rows

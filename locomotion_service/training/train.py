@@ -143,6 +143,11 @@ class Trainer:
         return export_policy(self.ppo.model.export_actor(), directory, self.cfg.ppo.activation, metadata)
 
 
+def _replaced(config: dict, overrides: dict) -> dict:
+    """The values ``overrides`` replace in ``config`` (same nesting), so a stage can be undone on paper."""
+    return {k: _replaced(config[k], v) if isinstance(v, dict) else config[k] for k, v in overrides.items()}
+
+
 def _stop_on_sigterm() -> list:
     """SIGTERM (``kill PID``) ends the run after the current iteration, with its checkpoint saved. The
     returned list becomes non-empty then."""
@@ -168,6 +173,7 @@ def train(out: str | Path, cfg: TrainConfig | None = None, minutes: float | None
             raise FileNotFoundError(f"{out} has no checkpoint to resume from")
         cfg = TrainConfig.from_dict(json.loads((out / "config.json").read_text()))
         if overrides:
+            replaced = _replaced(cfg.to_dict(), overrides)
             cfg = cfg.with_overrides(overrides)
             (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
     else:
@@ -182,7 +188,8 @@ def train(out: str | Path, cfg: TrainConfig | None = None, minutes: float | None
         log(f"resumed {out} at iteration {trainer.iteration} ({trainer.samples} samples)")
         if overrides:
             with (out / "stages.jsonl").open("a") as stages:
-                stages.write(json.dumps({"from_iteration": trainer.iteration, "overrides": overrides}) + "\n")
+                stages.write(json.dumps({"from_iteration": trainer.iteration, "overrides": overrides,
+                                         "replaced": replaced}) + "\n")
             log(f"new stage from iteration {trainer.iteration}: {overrides}")
     stop = _stop_on_sigterm()
     target = iterations if iterations is not None else cfg.iterations
