@@ -136,7 +136,9 @@ class WbcService(Service):
             if self.controller is None:
                 self.initial_source = request.source
             log_event(self.log, logging.INFO, "source.switch", previous=previous, active=request.source)
-            self.bus.reply_to(query, SourceState(header=self.upper_pub.header(), active=request.source,
+            # The reply's header is the service's own: a cmd/upper sequence number spent here would look
+            # like a lost message on that topic.
+            self.bus.reply_to(query, SourceState(header=self._header(), active=request.source,
                                                  previous=previous, switched=switched))
 
     def step(self, tick: Tick) -> None:
