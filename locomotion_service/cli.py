@@ -70,7 +70,8 @@ def plot(
     run: Annotated[Path, typer.Argument(help="a run directory (its progress.jsonl)")],
     out: Annotated[Path, typer.Option(help="the PNG to write")] = Path("docs/images/locomotion_learning_curve.png"),
 ) -> None:
-    """The learning curve of a run (episode length and return against samples and wall time) as a PNG."""
+    """The learning curve of a run (episode length and velocity tracking against training time and
+    samples) as a PNG, and the run's throughput."""
     import numpy as np
 
     from locomotion_service.training.report import plot_learning_curve
