@@ -25,6 +25,8 @@ def collect_command(
     hand_eye: Annotated[bool, typer.Option("--hand-eye/--no-hand-eye",
                                            help="--no-hand-eye: the head stays fixed (the paper's ablation)")] = True,
     keep_failures: Annotated[bool, typer.Option(help="also keep episodes that did not succeed")] = False,
+    kinematic_base: Annotated[bool, typer.Option(help="wiping: the base follows the walking command exactly "
+                                                      "instead of walking on the locomotion policy")] = False,
     max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
     cameras: Annotated[Optional[str], typer.Option(help="comma-separated cameras to record (default: all)")] = None,
     resolution: Annotated[int, typer.Option(help="camera images are RESOLUTION x RESOLUTION")] = 128,
@@ -38,7 +40,7 @@ def collect_command(
     setup_logging()
     try:
         config = CollectConfig(task=task, episodes=episodes, out=out, seed=seed, hand_eye=hand_eye,
-                               keep_failures=keep_failures, max_episode_s=max_episode_s,
+                               keep_failures=keep_failures, kinematic_base=kinematic_base, max_episode_s=max_episode_s,
                                cameras=cameras.split(",") if cameras else None,
                                camera_resolution=(resolution, resolution), port=port)
     except ValueError as error:

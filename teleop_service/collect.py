@@ -50,6 +50,9 @@ class CollectConfig:
     port: int = 7460
     lockstep_timeout_s: float = 20.0
     timing: str = "lockstep"  # or "realtime": every service on its own wall clock, as on a robot
+    # A free-standing task walks on the shipped locomotion policy; True: the base follows the walking
+    # command exactly instead (the legs then do nothing), for comparison.
+    kinematic_base: bool = False
     views: list[str] = field(default_factory=list)  # scene cameras published for people to watch
     # None: the scripted operator drives; else a policy run directory (the policy service drives).
     policy_checkpoint: Path | None = None
@@ -128,8 +131,12 @@ def stack_manifest(config: CollectConfig) -> dict:
                         "camera_resolution": list(config.camera_resolution)}
     if config.cameras is not None:
         sim_params["cameras"] = config.cameras
-    if task.variant == "free":
-        sim_params["kinematic_base"] = True  # until a trained locomotion policy drives the legs
+    legs = []
+    if task.variant == "free" and config.kinematic_base:
+        sim_params["kinematic_base"] = True
+    elif task.variant == "free":
+        legs = [{"name": "locomotion", "kind": "locomotion", "host": HOST, "restart": "never",
+                 "rates": {"loop": 100}, "params": {"policy": "walk"}}]
     recorder = {"output": str(config.out.resolve()), "keep": "all" if config.keep_failures else "successful",
                 "reorder_s": 0.5}
     if config.cameras is not None:
@@ -158,6 +165,7 @@ def stack_manifest(config: CollectConfig) -> dict:
             {"name": "wbc", "kind": "wbc", "host": HOST, "restart": "never", "rates": {"loop": 100},
              "params": {"source": source, "variant": task.variant, "device_frame": "robot"}},
             {**driver, "host": HOST, "restart": "never"},
+            *legs,
             {"name": RECORDER, "kind": "episode_recorder", "host": HOST, "restart": "never", "rates": {"loop": 50},
              "params": recorder},
         ],
