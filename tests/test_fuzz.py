@@ -4,6 +4,7 @@ one with a counted reason, and valid messages sent afterwards still arrive."""
 import random
 import subprocess
 import sys
+import time
 from collections import Counter
 
 import msgpack
@@ -121,12 +122,15 @@ def test_fuzzed_input_is_rejected_counted_and_survived(tmp_path, router):
             assert service.poll() is None
 
             before = settled_stats(bus, "monitor").received.get(key, 0)
-            publisher = bus.publisher(key, RobotState)
+            # Lossless, and declared a moment before use: a just-declared publisher's first samples can
+            # leave before the route to the subscriber exists.
+            publisher = bus.publisher(key, RobotState, block_when_congested=True)
+            time.sleep(0.5)
             template = robot_state()
             fields = {name: getattr(template, name) for name in RobotState.model_fields if name != "header"}
             for _ in range(20):
                 publisher.publish(**fields)
-            wait_for(lambda: settled_stats(bus, "monitor").received.get(key, 0) == before + 20, 10,
+            wait_for(lambda: settled_stats(bus, "monitor").received.get(key, 0) == before + 20, 30,
                      what="the valid messages after the fuzz")
             stats = stats_of(bus, "monitor")
             assert stats.custom["last_seq"] == 19
