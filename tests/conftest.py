@@ -67,6 +67,19 @@ def chorus(*args: str, timeout: float = 60.0, **kwargs) -> subprocess.CompletedP
                           timeout=timeout, cwd=ROOT, env=env, **kwargs)
 
 
+def start_service(manifest: Path, name: str, stdin=None) -> subprocess.Popen:
+    """One service of a manifest as its own process, the way the supervisor starts it."""
+    return subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), name], cwd=ROOT, stdin=stdin,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def stop_service(process: subprocess.Popen) -> str:
+    """SIGTERM, wait, and the service's output."""
+    process.terminate()
+    out, _ = process.communicate(timeout=20)
+    return out
+
+
 def wait_for(predicate: Callable[[], object], timeout: float, interval: float = 0.1, what: str = "condition") -> object:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

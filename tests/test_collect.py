@@ -4,7 +4,6 @@ Zenoh, in lockstep), the hand-eye ablation, and what happens when the operator's
 import json
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -14,7 +13,7 @@ from robots import default_spec
 from schemas.messages import SCHEMA_VERSION, Header, ResetRequest, UpperBodyTargets
 from schemas.topics import Topics
 from services.recording.episodes import DatasetReader
-from tests.conftest import ROOT, chorus, client, free_port, wait_for, write_manifest
+from tests.conftest import chorus, client, free_port, start_service, wait_for, write_manifest
 
 pytestmark = pytest.mark.integration
 SPEC = default_spec()
@@ -82,9 +81,7 @@ def test_an_operator_that_vanishes_mid_motion_leaves_the_robot_holding(tmp_path,
         {"name": "wbc", "kind": "wbc", "params": {"device_frame": "robot"}},
         {"name": "operator", "kind": "scripted_teleop", "params": {"task": "dishwasher"}},
     ])
-    processes = {name: subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), name], cwd=ROOT,
-                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-                 for name in ("sim", "wbc", "operator")}
+    processes = {name: start_service(manifest, name) for name in ("sim", "wbc", "operator")}
     try:
         with client(router, "conductor") as bus:
             targets = bus.subscriber(TOPICS.cmd_upper, UpperBodyTargets, spec=SPEC)

@@ -2,8 +2,6 @@
 one with a counted reason, and valid messages sent afterwards still arrive."""
 
 import random
-import subprocess
-import sys
 import time
 from collections import Counter
 
@@ -17,7 +15,7 @@ from schemas.codec import DecodeError, decode, encode
 from schemas.messages import RobotState
 from schemas.service_info import ServiceStats
 from schemas.topics import Topics
-from tests.conftest import ROOT, client, wait_for, write_manifest
+from tests.conftest import client, start_service, wait_for, write_manifest
 from tests.test_codec import robot_state
 
 pytestmark = pytest.mark.integration
@@ -107,8 +105,7 @@ def test_fuzzed_input_is_rejected_counted_and_survived(tmp_path, router):
 
     manifest = write_manifest(tmp_path / "fuzz.yaml", router,
                               [{"name": "monitor", "kind": "stream_monitor", "params": {"topic": "state"}}])
-    service = subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), "monitor"], cwd=ROOT,
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    service = start_service(manifest, "monitor")
     key = Topics("sim0").state
     try:
         with client(router, "fuzzer") as bus:

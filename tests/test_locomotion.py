@@ -17,8 +17,7 @@ from schemas.messages import BaseCommand, LegTargets, RobotState
 from schemas.service_info import ServiceStats
 from schemas.topics import Topics
 from sim_service.simulation import Simulation
-from tests.conftest import client, wait_for, write_manifest
-from tests.test_sim_service import start_service, stop
+from tests.conftest import client, start_service, stop_service, wait_for, write_manifest
 
 SPEC = default_spec()
 DEFAULT = SPEC.default_positions()[SPEC.leg_indices]
@@ -229,5 +228,5 @@ def test_service_keeps_the_free_robot_standing_over_zenoh(tmp_path, router):
             assert stats.custom["controller"] == "stand" and stats.custom["reason"] == "no_policy"
             assert stats.custom["switches"] >= 1
         finally:
-            outputs = [stop(p) for p in processes]
+            outputs = [stop_service(p) for p in processes]
     assert "locomotion.switch" in outputs[0]

@@ -12,8 +12,7 @@ from locomotion_service.service import SHIPPED_POLICIES
 from robots import default_spec
 from schemas.messages import BaseVelocity, RobotState, TeleopCommand
 from schemas.topics import Topics
-from tests.conftest import client, wait_for, write_manifest
-from tests.test_sim_service import start_service, stop
+from tests.conftest import client, start_service, stop_service, wait_for, write_manifest
 from tests.test_wbc_logic import controller_input
 
 pytestmark = pytest.mark.integration
@@ -83,7 +82,7 @@ def test_the_joystick_walks_the_free_robot_toward_a_target(tmp_path, router):
             send()  # sticks released: the policy's stand command
             [(_, stats)] = bus.query("chorus/services/local/locomotion/stats")
         finally:
-            outputs = [stop(p) for p in processes]
+            outputs = [stop_service(p) for p in processes]
     assert TARGET_AHEAD_M - closest >= PROGRESS_M, f"got within {closest:.2f} m of a target {TARGET_AHEAD_M} m ahead"
     assert stats.custom["policy_loaded"] is True and stats.custom["controller"] == "policy"
     assert any(key.endswith("->policy:ok") for key in stats.custom if key.startswith("switch."))

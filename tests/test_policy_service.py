@@ -3,8 +3,6 @@ versions of a policy run side by side, `chorus swap` switches between them durin
 runs in shadow mode, publishing nothing and measuring how far its actions are from the active one's."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -14,17 +12,12 @@ from policy_service.train import train
 from robots import default_spec
 from schemas.messages import PolicyCommand, UpperBodyTargets
 from schemas.topics import Topics
-from tests.conftest import ROOT, chorus, client, wait_for, write_manifest
+from tests.conftest import chorus, client, start_service, wait_for, write_manifest
 from tests.policy_helpers import tiny_config
 
 pytestmark = pytest.mark.integration
 SPEC = default_spec()
 TOPICS = Topics("sim0")
-
-
-def start(manifest, name):
-    return subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), name], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 @pytest.fixture
@@ -45,7 +38,7 @@ def stack(tmp_path, router):
         policy("policy_shadow", "v3", "run_b", shadow=True, compare_with="choice@v1"),
     ])
     manifest.write_text(manifest.read_text() + "timing: {mode: lockstep, control_hz: 100, lockstep_timeout_s: 30}\n")
-    processes = {name: start(manifest, name) for name in ("wbc", "policy_v1", "policy_v2", "policy_shadow", "sim")}
+    processes = {name: start_service(manifest, name) for name in ("wbc", "policy_v1", "policy_v2", "policy_shadow", "sim")}
     try:
         yield router
     finally:

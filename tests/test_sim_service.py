@@ -1,8 +1,6 @@
 """The simulator: physics core without the bus, and the service as a process over Zenoh, in real time
 and in lockstep."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -14,7 +12,7 @@ from schemas.messages import CameraFrame, ResetRequest, RobotState, TaskEvent, U
 from schemas.service_info import ServiceStats
 from schemas.topics import Topics
 from sim_service.simulation import Simulation
-from tests.conftest import ROOT, client, wait_for, write_manifest
+from tests.conftest import client, start_service, stop_service, wait_for, write_manifest
 from tests.test_codec import header
 
 SPEC = default_spec()
@@ -88,17 +86,6 @@ def test_a_fixed_robot_cannot_have_a_kinematic_base():
 
 # -- the service over Zenoh --------------------------------------------------------------------------------
 
-def start_service(manifest, name: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), name], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
-def stop(process: subprocess.Popen) -> str:
-    process.terminate()
-    out, _ = process.communicate(timeout=20)
-    return out
-
-
 @pytest.mark.integration
 def test_sim_publishes_state_cameras_and_rejects_bad_targets(tmp_path, router):
     manifest = write_manifest(tmp_path / "sim.yaml", router, [{
@@ -145,7 +132,7 @@ def test_sim_publishes_state_cameras_and_rejects_bad_targets(tmp_path, router):
             [(_, started)] = bus.request(topics.sim_reset, ResetRequest(header=header(), seed=3))
             assert started.kind == "episode_start" and started.episode == 1 and started.detail["seed"] == 3
         finally:
-            out = stop(sim)
+            out = stop_service(sim)
     assert "service.stopped" in out
 
 
@@ -163,7 +150,7 @@ def lockstep_run(tmp_path, router, amplitude: float, ticks: int) -> np.ndarray:
             wait_for(lambda: bus.stats.received.get(topics.state, 0) >= ticks, 120, what=f"{ticks} lockstep states")
         finally:
             for process in processes:
-                stop(process)
+                stop_service(process)
         received = states.drain()[:ticks]
     assert [r.message.header.seq for r in received] == list(range(ticks))
     assert [r.message.header.stamp_ns for r in received] == [k * 10_000_000 for k in range(ticks)]

@@ -3,8 +3,6 @@ with the keyboard (through a pseudo-terminal) and with the headset page in a rea
 
 import os
 import pty
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -15,7 +13,7 @@ from schemas.topics import Topics
 from teleop_service.devices.base import ControllerState, DeviceState
 from teleop_service.devices.keyboard import KeyboardMapper
 from teleop_service.service import command_fields
-from tests.conftest import ROOT, client, free_port, wait_for, write_manifest
+from tests.conftest import client, free_port, start_service, wait_for, write_manifest
 from tests.test_webxr import CHROMIUM, CHROMIUM_ARGS, FRAME_LOOP, LEFT, RIGHT
 
 TOPICS = Topics("sim0")
@@ -63,11 +61,6 @@ def _header():
     return header()
 
 
-def start_teleop(manifest, stdin=None) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), "teleop"], cwd=ROOT,
-                            stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
 @pytest.mark.integration
 def test_keyboard_teleop_service_publishes_commands(tmp_path, router):
     manifest = write_manifest(tmp_path / "teleop.yaml", router,
@@ -75,7 +68,7 @@ def test_keyboard_teleop_service_publishes_commands(tmp_path, router):
     master, slave = pty.openpty()
     with client(router, "robot") as bus:
         commands = bus.subscriber(TOPICS.teleop_command, TeleopCommand)
-        teleop = start_teleop(manifest, stdin=slave)
+        teleop = start_service(manifest, "teleop", stdin=slave)
         os.close(slave)
         try:
             wait_for(lambda: commands.latest(), 30, what="the first command")
@@ -102,7 +95,7 @@ def test_headset_page_to_bus(tmp_path, router):
         "device": "webxr", "webxr_host": "127.0.0.1", "webxr_port": port, "certificate_dir": str(tmp_path / "certs")}}])
     with client(router, "robot") as bus:
         commands = bus.subscriber(TOPICS.teleop_command, TeleopCommand)
-        teleop = start_teleop(manifest)
+        teleop = start_service(manifest, "teleop")
         try:
             with sync_playwright() as pw:
                 browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)

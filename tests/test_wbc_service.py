@@ -1,8 +1,6 @@
 """The whole-body controller as a process over Zenoh, driving the simulator."""
 
 import json
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -12,7 +10,7 @@ from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from schemas.messages import (PolicyCommand, RobotState, SourceState, SwitchSource, TeleopButtons, TeleopCommand,
                               UpperBodyTargets)
 from schemas.topics import Topics
-from tests.conftest import ROOT, chorus, client, wait_for, write_manifest
+from tests.conftest import chorus, client, start_service, wait_for, write_manifest
 from tests.test_codec import header
 from tests.test_wbc_logic import controller_input
 from wbc_service.head import look_at
@@ -23,18 +21,13 @@ SPEC = default_spec()
 TOPICS = Topics("sim0")
 
 
-def start(manifest, name):
-    return subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), name], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-
-
 @pytest.fixture
 def stack(tmp_path, router):
     manifest = write_manifest(tmp_path / "wbc.yaml", router, [
         {"name": "sim", "kind": "sim", "params": {"task": "none", "cameras": []}},
         {"name": "wbc", "kind": "wbc", "params": {"device_frame": "robot"}},
     ])
-    processes = [start(manifest, "sim"), start(manifest, "wbc")]
+    processes = [start_service(manifest, "sim"), start_service(manifest, "wbc")]
     try:
         yield router
     finally:
