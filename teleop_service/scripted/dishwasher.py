@@ -29,7 +29,7 @@ from robots import DEFAULT_SPEC_PATH
 from schemas.robot_spec import RobotSpec
 from sim_service.tasks import dishwasher as dw
 from teleop_service.scripted.hand_model import (PINCH_GRIP, SQUEEZE_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y,
-                                                Pinch, pinch_geometry)
+                                                Pinch, pinch_frame, pinch_geometry)
 from teleop_service.scripted.operator import ScriptedOperator
 from wbc_service.transforms import quat_to_matrix, rotation_about
 
@@ -50,15 +50,6 @@ PRESS_HARDER = 0.012  # at most this much deeper than the drawn press
 OTHER = {"left": "right", "right": "left"}
 ATTEMPTS = 2
 _PINCH: dict[str, Pinch] = {}
-
-
-def pinch_frame(out, normal) -> np.ndarray:
-    """Pinch frame (columns: out of the hand, normal x out, index-to-thumb normal)."""
-    out = np.asarray(out, float) / np.linalg.norm(out)
-    normal = np.asarray(normal, float)
-    normal = normal - out * (normal @ out)
-    normal /= np.linalg.norm(normal)
-    return np.stack([out, np.cross(normal, out), normal], axis=1)
 
 
 # The right hand stands the plate on edge beside the rack, thumb on its +y face (the way that arm

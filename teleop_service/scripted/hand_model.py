@@ -22,13 +22,21 @@ THUMB_OPPOSED_X = 1.818 / 2.09
 THUMB_SQUEEZE_Y = 0.6
 
 
+def pinch_frame(out, normal) -> np.ndarray:
+    """Pinch frame (columns: out of the hand, normal x out, index-to-thumb normal)."""
+    out = np.asarray(out, float) / np.linalg.norm(out)
+    normal = np.asarray(normal, float)
+    normal = normal - out * (normal @ out)
+    normal /= np.linalg.norm(normal)
+    return np.stack([out, np.cross(normal, out), normal], axis=1)
+
+
 @dataclass(frozen=True)
-class Pinch:
+class GraspPoint:
+    """Where a held object's grasp point sits in the hand, for one finger shape."""
+
     offset: np.ndarray  # the pinch point in the hand (end-effector site) frame
     hand_R_pinch: np.ndarray  # pinch frame (out of the hand, normal x out, index->thumb normal) in the hand frame
-    # The curled fingers' tips rise from the index to the pinky: turning the pinch frame this much about
-    # its out axis puts them level (what slides them all under a thin rim).
-    level_roll: float
 
     def hand_pose_for(self, pinch_position: np.ndarray, pinch_R: np.ndarray) -> np.ndarray:
         """base_T_hand that puts the pinch point at ``pinch_position`` with the pinch frame ``pinch_R``."""
@@ -40,6 +48,15 @@ class Pinch:
 
     def pinch_point(self, base_T_hand: np.ndarray) -> np.ndarray:
         return base_T_hand[:3, 3] + base_T_hand[:3, :3] @ self.offset
+
+
+@dataclass(frozen=True)
+class Pinch(GraspPoint):
+    """The rim pinch (index and middle curled, thumb opposed)."""
+
+    # The curled fingers' tips rise from the index to the pinky: turning the pinch frame this much about
+    # its out axis puts them level (what slides them all under a thin rim).
+    level_roll: float
 
 
 def pinch_geometry(spec: RobotSpec, spec_path: Path, variant: str = "shelf") -> dict[str, Pinch]:

@@ -22,7 +22,6 @@ seed) of harness.py). Step 4 is written and untried for that reason.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -33,7 +32,7 @@ from robots import DEFAULT_SPEC_PATH, variant_path
 from schemas.robot_spec import RobotSpec
 from sim_service.tasks import wiping as wp
 from sim_service.tasks.scene_utils import apply_default_pose, pinch_in_hand_frame
-from teleop_service.scripted.hand_model import THUMB_OPPOSED_X
+from teleop_service.scripted.hand_model import THUMB_OPPOSED_X, GraspPoint, pinch_frame
 from teleop_service.scripted.operator import ScriptedOperator
 
 HAND = "right"  # the stand is on the robot's right
@@ -43,42 +42,14 @@ OPEN_GRIP, CLOSED_GRIP = 0.9 / 1.65, 1.4 / 1.65
 THUMB_OPEN_Y, THUMB_SQUEEZE_Y = 0.0, 0.8
 
 
-@dataclass(frozen=True)
-class Grasp:
-    """Where an object's grasp point sits in the hand (end-effector site) frame, and the grasp frame
-    there (out of the hand, normal x out, index-to-thumb normal)."""
-
-    offset: np.ndarray
-    hand_R_grasp: np.ndarray
-
-    def hand_pose_for(self, position: np.ndarray, grasp_R: np.ndarray) -> np.ndarray:
-        """base_T_hand that puts the grasp point at ``position`` with the grasp frame ``grasp_R``."""
-        pose = np.eye(4)
-        pose[:3, :3] = grasp_R @ self.hand_R_grasp.T
-        pose[:3, 3] = position - pose[:3, :3] @ self.offset
-        return pose
-
-    def point(self, base_T_hand: np.ndarray) -> np.ndarray:
-        return base_T_hand[:3, 3] + base_T_hand[:3, :3] @ self.offset
+_GRASP: dict[str, GraspPoint] = {}
 
 
-_GRASP: dict[str, Grasp] = {}
+# Wiping: out of the hand (the felt) forward, thumb up.
+WIPE = pinch_frame([1, 0, 0], [0, 0, 1])
 
 
-def frame(out, normal) -> np.ndarray:
-    """Pinch frame (columns: out of the hand, normal x out, index-to-thumb normal)."""
-    out = np.asarray(out, float) / np.linalg.norm(out)
-    normal = np.asarray(normal, float) - out * (np.asarray(normal, float) @ out)
-    normal /= np.linalg.norm(normal)
-    return np.stack([out, np.cross(normal, out), normal], axis=1)
-
-
-# Picking: fingers down, thumb towards the robot's left. Wiping: out of the hand (the felt) forward, thumb up.
-PICK = frame([0, 0, -1], [0, 1, 0])
-WIPE = frame([1, 0, 0], [0, 0, 1])
-
-
-def eraser_grasp(spec: RobotSpec, spec_path: Path) -> Grasp:
+def eraser_grasp(spec: RobotSpec, spec_path: Path) -> GraspPoint:
     """The point between the pre-curled index tip and the opposed thumb, in the hand frame: where the
     eraser's centre goes before the hand closes."""
     model = mujoco.MjModel.from_xml_path(str(variant_path(spec_path, spec, "free")))
@@ -88,7 +59,7 @@ def eraser_grasp(spec: RobotSpec, spec_path: Path) -> Grasp:
                          ("thumb_yaw", -2.09 * THUMB_OPPOSED_X), ("thumb_pitch", THUMB_OPEN_Y)):
         data.qpos[model.jnt_qposadr[model.joint(f"{HAND}_{joint}").id]] = value
     offset, hand_R_pinch = pinch_in_hand_frame(model, data, HAND)
-    return Grasp(offset=offset, hand_R_grasp=hand_R_pinch)
+    return GraspPoint(offset=offset, hand_R_pinch=hand_R_pinch)
 
 
 def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | bool]:
@@ -144,7 +115,7 @@ def press_stick(op: ScriptedOperator, side: str) -> Iterator[None]:
     yield
 
 
-def plan(op: ScriptedOperator, st: dict, pinch: Grasp) -> Iterator[None]:
+def plan(op: ScriptedOperator, st: dict, pinch: GraspPoint) -> Iterator[None]:
     speed = st["speed"]
     yield  # first observation
 
@@ -166,7 +137,7 @@ def plan(op: ScriptedOperator, st: dict, pinch: Grasp) -> Iterator[None]:
     # Thumb across the handle's width, on the side towards the robot's left.
     along = _eraser_axis(quat, 1)
     across = along if along[1] >= 0 else -along
-    pick = frame([0, 0, -1], across)
+    pick = pinch_frame([0, 0, -1], across)  # fingers down
     grasp = centre + np.array([0.0, 0.0, st["grasp_height"]])
     yield from op.move({HAND: hand_at(grasp + [0, 0, 0.12], pick)}, speed,
                        hands={HAND: (OPEN_GRIP, THUMB_OPPOSED_X, THUMB_OPEN_Y)})
@@ -183,7 +154,7 @@ def plan(op: ScriptedOperator, st: dict, pinch: Grasp) -> Iterator[None]:
     aim = above.copy()
     for _ in range(2):
         yield from op.wait(0.3)
-        miss = above - pinch.point(op.obs.hands[HAND])
+        miss = above - pinch.pinch_point(op.obs.hands[HAND])
         aim += miss
         yield from op.move({HAND: hand_at(aim, pick)}, 0.05, precision=0.2)
     yield from op.move({HAND: hand_at(aim - [0, 0, 0.04], pick)}, 0.05, precision=0.2)
@@ -283,7 +254,7 @@ def _side_step(op: ScriptedOperator, standing_x: float) -> Iterator[None]:
     yield from _walk(op, _to_spot(op, standing_x))
 
 
-def _sweep(op: ScriptedOperator, st: dict, pinch: Grasp, half: str) -> Iterator[None]:
+def _sweep(op: ScriptedOperator, st: dict, pinch: GraspPoint, half: str) -> Iterator[None]:
     """Press the felt on the board and sweep this half of the ink (the robot faces the board)."""
     world_T_base = op.obs.world_T_base
     base_T_world = np.linalg.inv(world_T_base)
