@@ -34,7 +34,7 @@ def demo_command(
     from schemas.topics import Topics
     from services.demo import SideBySideVideo
     from services.status import poll_stats, status_table
-    from teleop_service.collect import ROBOT, CollectConfig, collect
+    from teleop_service.collect import HOST, ROBOT, CollectConfig, collect
 
     setup_logging()
     try:
@@ -49,23 +49,23 @@ def demo_command(
     title = f"chorus demo: {task}, driven by {driver}, {'real time' if realtime else 'lockstep'}"
     console.print(f"{title}\nlogs in {out / 'logs'}; Ctrl-C stops everything", highlight=False)
     live = Live(console=console, auto_refresh=False)
-    video: list[SideBySideVideo] = []
+    video: SideBySideVideo | None = None
 
     def on_start(client, supervisor):
-        video.append(SideBySideVideo(client, Topics(ROBOT), out / "demo.mp4", fps=20.0, height=240))
-        last = [0.0]
+        nonlocal video
+        video = SideBySideVideo(client, Topics(ROBOT), out / "demo.mp4", fps=20.0, height=240)
+        shown_at = 0.0
 
         def refresh() -> None:
-            if time.monotonic() - last[0] > 1.0:
-                last[0] = time.monotonic()
-                live.update(status_table(supervisor, poll_stats(client, "local"), title), refresh=True)
+            nonlocal shown_at
+            if time.monotonic() - shown_at > 1.0:
+                shown_at = time.monotonic()
+                live.update(status_table(supervisor, poll_stats(client, HOST), title), refresh=True)
 
         return refresh
 
     def on_episode(outcome, report) -> None:
-        live.console.print(f"episode {outcome.episode} (seed {outcome.seed}): {outcome.end}; stages "
-                           f"{', '.join(outcome.stages) or 'none'}; {outcome.sim_s:.1f} s simulated in "
-                           f"{outcome.wall_s:.1f} s", highlight=False)
+        live.console.print(outcome.line(), highlight=False)
 
     out.mkdir(parents=True, exist_ok=True)
     try:
@@ -76,7 +76,7 @@ def demo_command(
     except KeyboardInterrupt:
         fail("interrupted", code=130)
     finally:
-        frames = video[0].close() if video else 0
+        frames = video.close() if video else 0
     summary = {"task": task, "driver": driver, "timing": config.timing, "episodes": len(report.outcomes),
                "successes": report.successes, "video_frames": frames,
                "outcomes": [{"seed": o.seed, "end": o.end, "stages": o.stages, "sim_s": round(o.sim_s, 2)}

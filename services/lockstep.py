@@ -50,7 +50,7 @@ class ClockFollower:
         self._clock = bus.subscriber(topics.clock, Clock, depth=10_000)
         self._done = bus.publisher(topics.clock_done(name), TickDone)
         self._outputs: dict[str, int] = {}
-        self._announced: dict[tuple[str, str], int] = {}  # everything the clock has announced so far
+        self._horizon: dict[tuple[str, str], int] = {}  # everything the clock has announced so far
 
     def run(self, step: Callable[[Tick], None], stop: threading.Event) -> None:
         while not stop.is_set():
@@ -63,8 +63,8 @@ class ClockFollower:
             if clock.tick > self.last_tick:
                 await_outputs(self._bus, clock.expect, self.timeout_s, clock.tick)
                 for producer, outputs in clock.expect.items():
-                    self._announced.update({(key, producer): seq for key, seq in outputs.items()})
-                self._bus.horizon = self._announced
+                    self._horizon.update({(key, producer): seq for key, seq in outputs.items()})
+                self._bus.horizon = self._horizon
                 self.sim_time_ns = clock.sim_time_ns
                 before = {p.key: p.last_seq for p in self._bus.publishers}
                 woke = time.monotonic_ns()

@@ -109,7 +109,7 @@ class SimService(Service):
         self._pending_events = []
         self._progress: deque[tuple[float, int]] = deque(maxlen=400)
         if self.leader is None and params.autostart:
-            self._start_episode(params.seed)  # in lockstep once the loop is up, so that every follower sees it
+            self._start_episode(params.seed)  # in lockstep ``drive`` starts it, once every follower listens
 
     def now_ns(self) -> int:
         # Sim time from the tick count: monotonic across episode resets, unlike MuJoCo's data.time.

@@ -54,9 +54,7 @@ def collect_command(
     def on_episode(outcome, report) -> None:
         rate = report.successes / len(report.outcomes)
         progress.update(bar, advance=1, description=f"success rate {rate:.0%} ({report.successes}/{len(report.outcomes)})")
-        progress.console.print(f"episode {outcome.episode} seed {outcome.seed}: {outcome.end}, stages "
-                               f"{', '.join(outcome.stages) or '–'}, {outcome.sim_s:.1f} s sim in {outcome.wall_s:.1f} s",
-                               highlight=False)
+        progress.console.print(outcome.line(), highlight=False)
 
     try:
         with progress:

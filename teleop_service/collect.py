@@ -21,6 +21,7 @@ import yaml
 
 from robots import DEFAULT_SPEC_PATH, default_spec
 from schemas.messages import SCHEMA_VERSION, Header, ResetRequest, RobotState, TaskEvent
+from schemas.robot_spec import RobotSpec
 from schemas.service_info import ServiceStats
 from schemas.topics import SERVICES, Topics, parse_service_token, service_query
 from services.bus import Bus, BusConfig
@@ -88,6 +89,10 @@ class EpisodeOutcome:
     strategy: dict
     end: str  # "success", "failure", "plan finished" or "time limit"
 
+    def line(self) -> str:
+        return (f"episode {self.episode} (seed {self.seed}): {self.end}; stages {', '.join(self.stages) or 'none'}; "
+                f"{self.sim_s:.1f} s simulated in {self.wall_s:.1f} s")
+
 
 @dataclass
 class CollectReport:
@@ -131,6 +136,8 @@ def stack_manifest(config: CollectConfig) -> dict:
                         "camera_resolution": list(config.camera_resolution)}
     if config.cameras is not None:
         sim_params["cameras"] = config.cameras
+    if config.views:
+        sim_params["views"] = config.views
     legs = []
     if task.variant == "free" and config.kinematic_base:
         sim_params["kinematic_base"] = True
@@ -141,8 +148,6 @@ def stack_manifest(config: CollectConfig) -> dict:
                 "reorder_s": 0.5}
     if config.cameras is not None:
         recorder["cameras"] = config.cameras
-    if config.views:
-        sim_params["views"] = config.views
     source = "teleop"
     if config.policy_checkpoint is None:
         driver = {"name": OPERATOR, "kind": "scripted_teleop", "rates": {"loop": 20},
@@ -172,12 +177,12 @@ def stack_manifest(config: CollectConfig) -> dict:
     }
 
 
-def episode_strategy(config: CollectConfig, seed: int) -> dict:
+def episode_strategy(config: CollectConfig, seed: int, spec: RobotSpec) -> dict:
     """What the scripted operator will do for ``seed`` (it draws its strategy from the seed); for a
     policy, which one drives."""
     if config.policy_checkpoint is not None:
         return {"driver": f"policy:{config.policy_name}@{config.policy_version}", "hand_eye": config.hand_eye}
-    operator = OPERATORS[config.task](default_spec(), seed, None, DEFAULT_SPEC_PATH)
+    operator = OPERATORS[config.task](spec, seed, None, DEFAULT_SPEC_PATH)
     strategy = dict(operator.strategy)
     strategy["hand_eye"] = config.hand_eye
     return strategy
@@ -194,7 +199,7 @@ class Conductor:
         self.topics = Topics(ROBOT)
         self.events = bus.subscriber(self.topics.task_events, TaskEvent, depth=10_000)
         self.state = bus.subscriber(self.topics.state, RobotState)
-        self.stages = TASKS[config.task].stages
+        self.spec = default_spec()
 
     def _request(self, request: ResetRequest) -> TaskEvent:
         replies = self.bus.request(self.topics.sim_reset, request, timeout=self.config.lockstep_timeout_s + 10)
@@ -206,7 +211,7 @@ class Conductor:
         return Header(seq=0, stamp_ns=time.time_ns(), producer="chorus-collect", schema_version=SCHEMA_VERSION)
 
     def run_episode(self, seed: int) -> EpisodeOutcome:
-        strategy = episode_strategy(self.config, seed)
+        strategy = episode_strategy(self.config, seed, self.spec)
         started_wall = time.monotonic()
         self.events.drain()
         start = self._request(ResetRequest(header=self._header(), seed=seed, strategy=strategy))

@@ -11,7 +11,6 @@ buttons never reach the robot: the head stays where it starts.
 
 from __future__ import annotations
 
-import threading
 from pathlib import Path
 from typing import Callable
 
@@ -22,7 +21,7 @@ from robots import variant_path
 from schemas.messages import RobotState, SceneState, TaskEvent
 from schemas.robot_spec import RobotSpec
 from schemas.topics import Topics
-from services.bus import Bus, Received
+from services.bus import Bus
 from teleop_service.devices.base import DeviceState
 from teleop_service.scripted.observation import observation_in_base_frame, pose_matrix
 from teleop_service.scripted.operator import DT, ScriptedOperator
@@ -57,17 +56,17 @@ class ScriptedDevice:
         self._last: DeviceState | None = None  # the last answer, and the simulated time it was made at
         self._last_time = 0.0
         self.episodes_played = 0
-        self._lock = threading.Lock()
-        self._started: TaskEvent | None = None
         self.state = bus.subscriber(topics.state, RobotState, spec=spec)
         self.scene = bus.subscriber(topics.sim_scene, SceneState)
-        bus.subscriber(topics.task_events, TaskEvent, callback=self._on_event)
+        self.events = bus.subscriber(topics.task_events, TaskEvent, depth=64)
 
-    def _on_event(self, received: Received) -> None:
-        event = received.message
-        if event.kind == "episode_start" and event.task == self.task:
-            with self._lock:
-                self._started = event
+    def _newest_start(self) -> TaskEvent | None:
+        """The newest episode_start of this task since the last poll, if any."""
+        started = None
+        while (received := self.events.get(timeout=0)) is not None:
+            if received.message.kind == "episode_start" and received.message.task == self.task:
+                started = received.message
+        return started
 
     @property
     def phase(self) -> str:
@@ -78,8 +77,7 @@ class ScriptedDevice:
         return self.operator is not None and self.operator.done
 
     def poll(self) -> DeviceState | None:
-        with self._lock:
-            started, self._started = self._started, None
+        started = self._newest_start()
         if started is not None:
             seed = int(started.detail.get("seed", 0))
             self.operator = self.make_operator(self.spec, seed, started.strategy, self.spec_path)
@@ -91,6 +89,12 @@ class ScriptedDevice:
         if self.operator is None or state is None or scene is None or scene.message.episode != self.episode:
             return None
         robot: RobotState = state.message
+        elapsed_s = (robot.header.stamp_ns - self.episode_start_ns) / 1e9
+        # The plan advances with simulated time, one operator tick per 50 ms of it: a simulator slower
+        # than the wall clock (a loaded machine) then slows the operator down instead of leaving the
+        # physics behind its hands. In lockstep every call is exactly one tick.
+        if self._last is not None and elapsed_s - self._last_time < 0.9 * DT:
+            return self._last
         if robot.ground_truth is not None:
             world_T_base = pose_matrix(robot.ground_truth.world_T_base.position, robot.ground_truth.world_T_base.orientation)
         elif self.fixed_base is not None:
@@ -98,16 +102,9 @@ class ScriptedDevice:
         else:
             return None  # a free base without ground truth: the operator cannot see where it stands
         world_scene = {name: (pose.position, pose.orientation) for name, pose in scene.message.objects.items()}
-        observation = observation_in_base_frame((robot.header.stamp_ns - self.episode_start_ns) / 1e9, robot.position,
-                                                world_T_base,
-                                                world_scene, self.fk)
-        # The plan advances with simulated time, one operator tick per 50 ms of it: a simulator slower
-        # than the wall clock (a loaded machine) then slows the operator down instead of leaving the
-        # physics behind its hands. In lockstep every call is exactly one tick.
-        if self._last is not None and observation.time - self._last_time < 0.9 * DT:
-            return self._last
+        observation = observation_in_base_frame(elapsed_s, robot.position, world_T_base, world_scene, self.fk)
         device = self.operator(observation)
-        self._last, self._last_time = device, observation.time
+        self._last, self._last_time = device, elapsed_s
         if not self.hand_eye:
             device.head_track_left = device.head_track_right = device.head_track_off = False
         return device
