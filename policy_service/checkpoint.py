@@ -97,6 +97,20 @@ def load_policy(path: str | Path) -> tuple[PolicyNetwork, PolicyMeta]:
     return network.eval(), meta
 
 
+def export_policy(run: str | Path, out: str | Path, half: bool = False, dataset: str | None = None) -> PolicyMeta:
+    """Copy a run's served policy to ``out`` for shipping: ``half`` stores the learned weights as float16
+    (half the bytes; they are widened back to float32 on load) and keeps buffers such as the normalisation
+    statistics in float32; ``dataset`` replaces the run's absolute dataset path with a portable name."""
+    network, meta = load_policy(run)
+    learned = {name for name, _ in network.named_parameters()}
+    tensors = {name: value.half() if half and name in learned else value
+               for name, value in network.state_dict().items()}
+    if dataset is not None:
+        meta = meta.model_copy(update={"dataset": dataset})
+    _write_atomically(tensors, meta.model_dump(mode="json"), Path(out), POLICY_FILE)
+    return meta
+
+
 def build_network(meta: PolicyMeta) -> PolicyNetwork:
     return PolicyNetwork(meta.config, meta.state_dim, sum(meta.action_dims.values()))
 

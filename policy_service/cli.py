@@ -88,6 +88,91 @@ def report(
     console.print(table)
 
 
+@policy_app.command("export")
+def export(
+    run: Annotated[Path, typer.Argument(help="a run directory (chorus train --out)")],
+    out: Annotated[Path, typer.Option(help="directory for the shipped policy.safetensors + policy.json")],
+    half: Annotated[bool, typer.Option(help="store the learned weights as float16 (half the size)")] = False,
+    dataset: Annotated[Optional[str], typer.Option(help="portable name of the training data, recorded in "
+                                                        "policy.json instead of the run's absolute path")] = None,
+    check_data: Annotated[Optional[Path], typer.Option(help="dataset whose first episode the export is compared "
+                                                            "on (largest action difference, robot units)")] = None,
+) -> None:
+    """Copy a run's policy for shipping, optionally in float16, and say how far the copy's actions move."""
+    from policy_service.checkpoint import CheckpointError, export_policy
+    from policy_service.policy import Policy
+
+    try:
+        export_policy(run, out, half=half, dataset=dataset)
+    except CheckpointError as error:
+        typer.echo(f"error: {error}", err=True)
+        raise typer.Exit(1)
+    size = (out / "policy.safetensors").stat().st_size
+    typer.echo(f"{out}: policy.safetensors {size / 1e6:.1f} MB{' (float16 weights)' if half else ''} + policy.json")
+    if check_data is not None:
+        difference = _largest_action_difference(Policy.load(run), Policy.load(out), check_data)
+        typer.echo(f"largest difference of an executed action over {check_data}'s first episode: {difference:.2e}")
+
+
+def _largest_action_difference(reference: Any, candidate: Any, data: Path, frames: int = 40) -> float:
+    """Both policies (score selection) on evenly spaced frames of the dataset's first episode."""
+    import numpy as np
+
+    from policy_service.encoders import image_key
+    from services.recording.episodes import DatasetReader
+
+    reader = DatasetReader(data)
+    episode = reader.load(reader.episode_indices()[0])
+    keys = [*reference.meta.state_dims, *(image_key(c) for c in reference.cameras)]
+    largest = 0.0
+    for step in np.linspace(0, len(episode) - 1, frames).astype(int):
+        observation = {key: np.asarray(episode.arrays[key][step]) for key in keys}
+        a, b = reference.predict(observation).chunk, candidate.predict(observation).chunk
+        largest = max(largest, float(np.abs(a - b).max()))
+    return largest
+
+
+@policy_app.command("eval")
+def evaluate(
+    run: Annotated[Path, typer.Argument(help="a run directory or an exported policy")],
+    task: Annotated[str, typer.Option(help="the simulated task")] = "dishwasher",
+    episodes: Annotated[int, typer.Option(help="episodes to play")] = 5,
+    seed: Annotated[int, typer.Option(help="seed of the first episode (pick seeds the training data did not use)")] = 5000,
+    max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
+    port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7462,
+    report: Annotated[Optional[Path], typer.Option(help="also write the summary here as JSON")] = None,
+) -> None:
+    """Closed loop: the policy drives the simulated robot through the whole stack in lockstep; success
+    and the stages reached per episode."""
+    import tempfile
+
+    from services.cli_common import fail
+    from sim_service.tasks import TASKS
+    from teleop_service.cli_collect import summary_table
+    from teleop_service.collect import CollectConfig, collect
+
+    try:
+        meta = json.loads((run / "policy.json").read_text())
+        size = meta["config"]["encoder"]["image_size"]
+        cameras = list(meta["config"]["encoder"]["cameras"])
+    except (OSError, KeyError, json.JSONDecodeError) as error:
+        fail(f"{run}: not a policy directory (policy.json): {error}")
+    with tempfile.TemporaryDirectory(prefix="chorus-eval-") as scratch:
+        try:
+            config = CollectConfig(task=task, episodes=episodes, out=Path(scratch) / "successes", seed=seed,
+                                   max_episode_s=max_episode_s, port=port, camera_resolution=(size, size),
+                                   cameras=cameras, policy_checkpoint=run)
+        except ValueError as error:
+            fail(str(error))
+        console.print(f"chorus policy eval: {run} on {episodes} {task} episodes from seed {seed}", highlight=False)
+        result = collect(config, Path(scratch) / "logs", lambda outcome, _: console.print(outcome.line(), highlight=False))
+    summary = result.summary(TASKS[task].stages)
+    summary.update(task=task, seed=seed, hand_eye=True, policy=str(run), epoch=meta.get("epoch"))
+    console.print(summary_table(summary))
+    if report is not None:
+        report.write_text(json.dumps(summary, indent=2) + "\n")
+
+
 def bench_policy(
     iterations: Annotated[int, typer.Option(help="rounds: one prediction of each case a round (DDPM-100 every tenth)")] = 50,
     training: Annotated[bool, typer.Option(help="also time a training epoch of each policy")] = True,

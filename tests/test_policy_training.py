@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from policy_service.checkpoint import CheckpointError, load_policy
+from safetensors.torch import load_file
+
+from policy_service.checkpoint import CheckpointError, export_policy, load_policy
 from policy_service.policy import Policy
 from policy_service.synthetic import expected_action, write_two_mode_dataset
 from policy_service.train import train
@@ -153,3 +155,24 @@ def test_chorus_train_from_the_command_line(small, tmp_path):
     assert report.returncode == 0 and json.loads(report.stdout)[0]["policy"] == "bc"
     missing = chorus("train", "--policy", "bc", "--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "other"))
     assert missing.returncode == 1 and "nowhere: not a directory" in missing.stderr
+
+
+def test_a_half_precision_export_is_half_the_size_keeps_the_statistics_and_acts_the_same(small, tmp_path):
+    run, shipped = tmp_path / "run", tmp_path / "shipped"
+    train(small, run, tiny_config("choice", cameras=CAMERAS), log=quiet, progress=False)
+    export_policy(run, shipped, half=True, dataset="two modes")
+    exported = load_file(shipped / "policy.safetensors")
+    network, _ = load_policy(run)
+    learned = dict(network.named_parameters())
+    assert all(exported[k].dtype == (torch.float16 if k in learned else v.dtype) for k, v in network.state_dict().items())
+    assert (shipped / "policy.safetensors").stat().st_size < 0.6 * (run / "policy.safetensors").stat().st_size
+    assert json.loads((shipped / "policy.json").read_text())["dataset"] == "two modes"
+    episode = DatasetReader(small).load(0)
+    observation = {k: episode.arrays[k][0] for k in ("observation.state", "observation.images.head_rgb",
+                                                      "observation.images.head_depth")}
+    original, copy = Policy.load(run).predict(observation), Policy.load(shipped).predict(observation)
+    assert copy.index == original.index and np.allclose(copy.chunk, original.chunk, atol=1e-2)
+    result = chorus("policy", "export", str(run), "--out", str(tmp_path / "cli"), "--half", "--check-data", str(small),
+                    timeout=240)
+    assert result.returncode == 0, result.stderr
+    assert "float16 weights" in result.stdout and "largest difference of an executed action" in result.stdout
