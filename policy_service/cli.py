@@ -139,6 +139,8 @@ def evaluate(
     episodes: Annotated[int, typer.Option(help="episodes to play")] = 5,
     seed: Annotated[int, typer.Option(help="seed of the first episode (pick seeds the training data did not use)")] = 5000,
     max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
+    selection: Annotated[str, typer.Option(help="Choice: score, or an ablation (random, mean, head)")] = "score",
+    head: Annotated[int, typer.Option(help="the proposal --selection head executes")] = 0,
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7462,
     report: Annotated[Optional[Path], typer.Option(help="also write the summary here as JSON")] = None,
 ) -> None:
@@ -146,6 +148,7 @@ def evaluate(
     and the stages reached per episode."""
     import tempfile
 
+    from policy_service.choice import SELECTIONS
     from services.cli_common import fail
     from sim_service.tasks import TASKS
     from teleop_service.cli_collect import summary_table
@@ -157,17 +160,22 @@ def evaluate(
         cameras = list(meta["config"]["encoder"]["cameras"])
     except (OSError, KeyError, json.JSONDecodeError) as error:
         fail(f"{run}: not a policy directory (policy.json): {error}")
+    if selection not in SELECTIONS:
+        fail(f"--selection {selection!r}: choose from {', '.join(SELECTIONS)}")
+    if selection != "score" and meta["config"]["policy"] != "choice":
+        fail(f"--selection {selection} is an ablation of the Choice Policy; {run} is {meta['config']['policy']}")
     with tempfile.TemporaryDirectory(prefix="chorus-eval-") as scratch:
         try:
             config = CollectConfig(task=task, episodes=episodes, out=Path(scratch) / "successes", seed=seed,
                                    max_episode_s=max_episode_s, port=port, camera_resolution=(size, size),
-                                   cameras=cameras, policy_checkpoint=run)
+                                   cameras=cameras, policy_checkpoint=run,
+                                   policy_params={"selection": selection, "head": head})
         except ValueError as error:
             fail(str(error))
         console.print(f"chorus policy eval: {run} on {episodes} {task} episodes from seed {seed}", highlight=False)
         result = collect(config, Path(scratch) / "logs", lambda outcome, _: console.print(outcome.line(), highlight=False))
     summary = result.summary(TASKS[task].stages)
-    summary.update(task=task, seed=seed, hand_eye=True, policy=str(run), epoch=meta.get("epoch"))
+    summary.update(task=task, seed=seed, hand_eye=True, policy=str(run), epoch=meta.get("epoch"), selection=selection)
     console.print(summary_table(summary))
     if report is not None:
         report.write_text(json.dumps(summary, indent=2) + "\n")

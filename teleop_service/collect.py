@@ -59,6 +59,7 @@ class CollectConfig:
     policy_checkpoint: Path | None = None
     policy_name: str = "policy"
     policy_version: str = "v1"
+    policy_params: dict = field(default_factory=dict)  # more PolicyParams: an ablation's selection, say
 
     def __post_init__(self) -> None:
         if self.task not in OPERATORS:
@@ -155,7 +156,8 @@ def stack_manifest(config: CollectConfig) -> dict:
     else:
         source = f"policy:{config.policy_name}@{config.policy_version}"
         driver = {"name": POLICY, "kind": "policy", "version": config.policy_version, "rates": {"loop": 20},
-                  "params": {"checkpoint": str(Path(config.policy_checkpoint).resolve()), "name": config.policy_name}}
+                  "params": {"checkpoint": str(Path(config.policy_checkpoint).resolve()), "name": config.policy_name,
+                             **config.policy_params}}
     return {
         "robot": ROBOT,
         "timing": {"mode": config.timing, "control_hz": 100, "lockstep_timeout_s": config.lockstep_timeout_s},
