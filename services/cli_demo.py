@@ -13,11 +13,16 @@ from rich.live import Live
 from services.cli_common import console, fail
 from services.logs import setup_logging
 
+# Trained with the project's own commands; policy_service/policies/<name>/README.md says how.
+SHIPPED_POLICIES = {"dishwasher": Path(__file__).resolve().parent.parent / "policy_service" / "policies" / "dishwasher_choice"}
+
 
 def demo_command(
     task: Annotated[str, typer.Option(help="dishwasher (wiping needs its scripted operator)")] = "dishwasher",
-    policy: Annotated[Optional[Path], typer.Option(help="a trained policy's run directory: it drives the robot "
-                                                        "instead of the scripted operator")] = None,
+    policy: Annotated[Optional[Path], typer.Option(help="a trained policy (run or exported directory) that drives "
+                                                        "the robot; default: the shipped Choice Policy of the "
+                                                        "task, or the scripted operator where there is none")] = None,
+    scripted: Annotated[bool, typer.Option(help="the scripted operator drives instead of a policy")] = False,
     episodes: Annotated[int, typer.Option(help="episodes to play")] = 1,
     seed: Annotated[int, typer.Option(help="seed of the first episode")] = 0,
     realtime: Annotated[bool, typer.Option("--realtime/--lockstep",
@@ -37,6 +42,10 @@ def demo_command(
     from teleop_service.collect import HOST, ROBOT, CollectConfig, collect
 
     setup_logging()
+    if scripted and policy is not None:
+        fail("--scripted and --policy both choose who drives: give one")
+    if not scripted and policy is None and task in SHIPPED_POLICIES and SHIPPED_POLICIES[task].is_dir():
+        policy = SHIPPED_POLICIES[task]  # else (no shipped policy for the task) the scripted operator drives
     try:
         config = CollectConfig(task=task, episodes=episodes, out=out / "dataset", seed=seed, hand_eye=hand_eye,
                                keep_failures=True, max_episode_s=max_episode_s, port=port,
@@ -45,7 +54,8 @@ def demo_command(
                                policy_checkpoint=policy)
     except ValueError as error:
         fail(str(error))
-    driver = f"policy {policy}" if policy else "the scripted operator"
+    driver = ("the scripted operator" if policy is None else
+              f"the shipped policy {policy.name}" if policy == SHIPPED_POLICIES.get(task) else f"policy {policy}")
     title = f"chorus demo: {task}, driven by {driver}, {'real time' if realtime else 'lockstep'}"
     console.print(f"{title}\nlogs in {out / 'logs'}; Ctrl-C stops everything", highlight=False)
     live = Live(console=console, auto_refresh=False)
