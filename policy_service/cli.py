@@ -164,16 +164,19 @@ def evaluate(
         fail(f"--selection {selection!r}: choose from {', '.join(SELECTIONS)}")
     if selection != "score" and meta["config"]["policy"] != "choice":
         fail(f"--selection {selection} is an ablation of the Choice Policy; {run} is {meta['config']['policy']}")
-    with tempfile.TemporaryDirectory(prefix="chorus-eval-") as scratch:
-        try:
-            config = CollectConfig(task=task, episodes=episodes, out=Path(scratch) / "successes", seed=seed,
-                                   max_episode_s=max_episode_s, port=port, camera_resolution=(size, size),
-                                   cameras=cameras, policy_checkpoint=run,
-                                   policy_params={"selection": selection, "head": head})
-        except ValueError as error:
-            fail(str(error))
-        console.print(f"chorus policy eval: {run} on {episodes} {task} episodes from seed {seed}", highlight=False)
-        result = collect(config, Path(scratch) / "logs", lambda outcome, _: console.print(outcome.line(), highlight=False))
+    scratch = Path(tempfile.mkdtemp(prefix="chorus-eval-"))  # each service's log, and the successful episodes
+    try:
+        config = CollectConfig(task=task, episodes=episodes, out=scratch / "successes", seed=seed,
+                               max_episode_s=max_episode_s, port=port, camera_resolution=(size, size),
+                               cameras=cameras, policy_checkpoint=run, policy_params={"selection": selection, "head": head})
+    except ValueError as error:
+        fail(str(error))
+    console.print(f"chorus policy eval: {run} on {episodes} {task} episodes from seed {seed} (logs in {scratch})",
+                  highlight=False)
+    try:
+        result = collect(config, scratch / "logs", lambda outcome, _: console.print(outcome.line(), highlight=False))
+    except RuntimeError as error:
+        fail(str(error))
     summary = result.summary(TASKS[task].stages)
     summary.update(task=task, seed=seed, hand_eye=True, policy=str(run), epoch=meta.get("epoch"), selection=selection)
     console.print(summary_table(summary))
