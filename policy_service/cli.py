@@ -88,6 +88,37 @@ def report(
     console.print(table)
 
 
+@policy_app.command("modes")
+def modes(
+    run: Annotated[Path, typer.Argument(help="a Choice Policy run or exported policy")],
+    data: Annotated[Path, typer.Option(help="an episode dataset whose episodes record their strategy")],
+    key: Annotated[str, typer.Option(help="the strategy field to split the episodes by ('strategy' where "
+                                          "episodes record a plain name)")] = "slide_hand",
+    windows: Annotated[int, typer.Option(help="windows evaluated for each value, evenly spaced")] = 256,
+    json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
+) -> None:
+    """Per value of a strategy field: how often each proposal is the best one and how often it is executed."""
+    from policy_service.checkpoint import CheckpointError
+    from policy_service.modes import proposals_by_strategy
+    from services.recording.episodes import DatasetError
+
+    try:
+        rows = proposals_by_strategy(run, data, key, windows)
+    except (CheckpointError, DatasetError, ValueError) as error:
+        typer.echo(f"error: {error}", err=True)
+        raise typer.Exit(1)
+    if json_output:
+        print(json.dumps(rows))
+        return
+    table = Table(title=f"{run}: proposals by strategy {key!r} over {data} (share of windows per proposal)")
+    for column in (key, "episodes", "windows", "best proposal", "executed proposal"):
+        table.add_column(column)
+    for value, row in rows.items():
+        table.add_row(value, str(row["episodes"]), str(row["windows"]), " ".join(f"{w:.2f}" for w in row["wins"]),
+                      " ".join(f"{w:.2f}" for w in row["executed"]))
+    console.print(table)
+
+
 @policy_app.command("export")
 def export(
     run: Annotated[Path, typer.Argument(help="a run directory (chorus train --out)")],

@@ -10,6 +10,7 @@ import torch
 from safetensors.torch import load_file
 
 from policy_service.checkpoint import CheckpointError, export_policy, load_policy
+from policy_service.modes import proposals_by_strategy
 from policy_service.policy import Policy
 from policy_service.synthetic import expected_action, write_two_mode_dataset
 from policy_service.train import train
@@ -176,3 +177,17 @@ def test_a_half_precision_export_is_half_the_size_keeps_the_statistics_and_acts_
                     timeout=240)
     assert result.returncode == 0, result.stderr
     assert "float16 weights" in result.stdout and "largest difference of an executed action" in result.stdout
+
+
+def test_proposals_by_strategy_count_each_modes_winners_and_executed_proposals(small, tmp_path):
+    train(small, tmp_path / "run", tiny_config("choice", cameras=CAMERAS), log=quiet, progress=False)
+    rows = proposals_by_strategy(tmp_path / "run", small, "strategy", windows=8)
+    assert set(rows) == {"mode_plus", "mode_minus"}
+    for row in rows.values():
+        assert row["episodes"] == 3 and row["windows"] == 8
+        assert sum(row["wins"]) == pytest.approx(1.0) and sum(row["executed"]) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="has no strategy field 'slot'; it has \\['strategy'\\]"):
+        proposals_by_strategy(tmp_path / "run", small, "slot")
+    train(small, tmp_path / "bc", tiny_config("bc"), log=quiet, progress=False)
+    result = chorus("policy", "modes", str(tmp_path / "bc"), "--data", str(small), "--key", "strategy", timeout=120)
+    assert result.returncode == 1 and "only the Choice Policy has proposals" in result.stderr
