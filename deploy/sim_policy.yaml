@@ -1,8 +1,10 @@
-# The dishwasher scene driven by a trained policy instead of the teleoperator. Train one first, from the
-# repository root (the checkpoint path below is relative to where `chorus up` runs):
-#   chorus train --policy choice --data data/dishwasher --out runs/choice
+# The dishwasher scene driven by a trained policy instead of the teleoperator: v1 is the shipped Choice
+# Policy (policy_service/policies/dishwasher_choice; paths are relative to where `chorus up` runs, the
+# repository root). Its cameras render at 96x96, the size of its training data.
 #   chorus up deploy/sim_policy.yaml
-# A second version runs beside the first once it has a checkpoint (set enabled: true); switch with
+# A second version runs beside the first once you have trained one (set enabled: true), e.g.
+#   chorus train --policy choice --data data/dishwasher --out runs/choice_v2
+# and switch with
 #   chorus swap --to choice@v2      (and back: chorus swap --to choice@v1)
 robot: sim0
 timing: {mode: realtime, control_hz: 100}
@@ -16,7 +18,7 @@ services:
     kind: sim
     host: local
     rates: {loop: 100, physics: 500, state: 100, camera: 20}
-    params: {task: dishwasher, seed: 0, cameras: [head_rgb, head_depth]}
+    params: {task: dishwasher, seed: 0, cameras: [head_rgb, head_depth], camera_resolution: [96, 96]}
   - name: wbc
     kind: wbc
     host: local
@@ -27,7 +29,7 @@ services:
     host: local
     version: v1
     rates: {loop: 20}
-    params: {checkpoint: runs/choice, name: choice}
+    params: {checkpoint: policy_service/policies/dishwasher_choice, name: choice}
   - name: policy_v2
     kind: policy
     host: local
