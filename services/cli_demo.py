@@ -10,11 +10,13 @@ from typing import Annotated, Optional
 import typer
 from rich.live import Live
 
+import policy_service
+
 from services.cli_common import console, fail
 from services.logs import setup_logging
 
 # Trained with the project's own commands; policy_service/policies/<name>/README.md says how.
-SHIPPED_POLICIES = {"dishwasher": Path(__file__).resolve().parent.parent / "policy_service" / "policies" / "dishwasher_choice"}
+SHIPPED_POLICIES = {"dishwasher": Path(policy_service.__file__).resolve().parent / "policies" / "dishwasher_choice"}
 
 
 def demo_command(
