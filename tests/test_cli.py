@@ -5,6 +5,7 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import psutil
 import pytest
@@ -20,8 +21,11 @@ SERVICES = [
 
 
 def start_up(manifest, *args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "services.cli", "up", str(manifest), "--no-table", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    """`chorus up` with its output in ``up.out`` beside the manifest: a pipe nobody reads until the end
+    fills up, and a supervisor blocked writing to it never gets to stop its services."""
+    with open(Path(manifest).with_name("up.out"), "w") as out:
+        return subprocess.Popen([sys.executable, "-m", "services.cli", "up", str(manifest), "--no-table", *args],
+                                stdout=out, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
 
 
 def listed(endpoint: str) -> list[dict]:
@@ -87,13 +91,13 @@ def test_up_list_info_echo_hz_and_clean_shutdown(stack):
     up.send_signal(signal.SIGINT)
     up.wait(timeout=60)  # usually a second or two; the bound only keeps a hung shutdown from hanging the suite
     assert not any(psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE for pid in pids)
-    assert "stopping services" in up.stdout.read()
+    assert "stopping services" in (tmp_path / "up.out").read_text()
     log = (tmp_path / "logs" / "signal.log").read_text()
     assert "service.started" in log and "service.stopped" in log
 
 
 def test_a_killed_service_is_restarted_and_the_table_says_so(stack):
-    up, endpoint, _ = stack
+    up, endpoint, tmp_path = stack
     rows = running_services(endpoint, 2)
     victim = next(r for r in rows if r["name"] == "monitor")
     os.kill(victim["pid"], signal.SIGKILL)
@@ -101,7 +105,8 @@ def test_a_killed_service_is_restarted_and_the_table_says_so(stack):
                      30, interval=0.5, what="the restarted monitor")
     assert psutil.Process(again["pid"]).ppid() == up.pid
     up.send_signal(signal.SIGTERM)
-    out, _ = up.communicate(timeout=10)
+    up.wait(timeout=60)
+    out = (tmp_path / "up.out").read_text()
     assert "monitor exited with code -9" in out and "monitor restarted (restart 1)" in out
 
 
