@@ -20,12 +20,18 @@ SERVICES = [
 ]
 
 
+def _default_sigint() -> None:
+    # A suite started in the background (`make test &`) runs with SIGINT ignored, and a child inherits
+    # that: Python then never raises KeyboardInterrupt, and the SIGINT these tests send would be lost.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_up(manifest, *args: str) -> subprocess.Popen:
-    """`chorus up` with its output in ``up.out`` beside the manifest: a pipe nobody reads until the end
-    fills up, and a supervisor blocked writing to it never gets to stop its services."""
+    """`chorus up`, as from a terminal, with its output in ``up.out`` beside the manifest (a pipe read
+    only at the end could fill and block it)."""
     with open(Path(manifest).with_name("up.out"), "w") as out:
         return subprocess.Popen([sys.executable, "-m", "services.cli", "up", str(manifest), "--no-table", *args],
-                                stdout=out, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+                                stdout=out, stderr=subprocess.STDOUT, text=True, cwd=ROOT, preexec_fn=_default_sigint)
 
 
 def listed(endpoint: str) -> list[dict]:
