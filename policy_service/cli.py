@@ -149,12 +149,12 @@ def _largest_action_difference(reference: Any, candidate: Any, data: Path, frame
     """Both policies (score selection) on evenly spaced frames of the dataset's first episode."""
     import numpy as np
 
-    from policy_service.encoders import image_key
+    from policy_service.dataset import observation_keys
     from services.recording.episodes import DatasetReader
 
     reader = DatasetReader(data)
     episode = reader.load(reader.episode_indices()[0])
-    keys = [*reference.meta.state_dims, *(image_key(c) for c in reference.cameras)]
+    keys = observation_keys(reference.config)
     largest = 0.0
     for step in np.linspace(0, len(episode) - 1, frames).astype(int):
         observation = {key: np.asarray(episode.arrays[key][step]) for key in keys}
@@ -179,6 +179,9 @@ def evaluate(
     and the stages reached per episode."""
     import tempfile
 
+    from pydantic import ValidationError
+
+    from policy_service.checkpoint import PolicyMeta
     from policy_service.choice import SELECTIONS
     from services.cli_common import fail
     from sim_service.tasks import TASKS
@@ -186,15 +189,14 @@ def evaluate(
     from teleop_service.collect import CollectConfig, collect
 
     try:
-        meta = json.loads((run / "policy.json").read_text())
-        size = meta["config"]["encoder"]["image_size"]
-        cameras = list(meta["config"]["encoder"]["cameras"])
-    except (OSError, KeyError, json.JSONDecodeError) as error:
+        meta = PolicyMeta.model_validate_json((run / "policy.json").read_text())
+    except (OSError, ValidationError) as error:
         fail(f"{run}: not a policy directory (policy.json): {error}")
+    size, cameras = meta.config.encoder.image_size, list(meta.config.encoder.cameras)
     if selection not in SELECTIONS:
         fail(f"--selection {selection!r}: choose from {', '.join(SELECTIONS)}")
-    if selection != "score" and meta["config"]["policy"] != "choice":
-        fail(f"--selection {selection} is an ablation of the Choice Policy; {run} is {meta['config']['policy']}")
+    if selection != "score" and meta.config.policy != "choice":
+        fail(f"--selection {selection} is an ablation of the Choice Policy; {run} is {meta.config.policy}")
     scratch = Path(tempfile.mkdtemp(prefix="chorus-eval-"))  # each service's log, and the successful episodes
     try:
         config = CollectConfig(task=task, episodes=episodes, out=scratch / "successes", seed=seed,
@@ -209,7 +211,7 @@ def evaluate(
     except RuntimeError as error:
         fail(str(error))
     summary = result.summary(TASKS[task].stages)
-    summary.update(task=task, seed=seed, hand_eye=True, policy=str(run), epoch=meta.get("epoch"), selection=selection)
+    summary.update(task=task, seed=seed, hand_eye=True, policy=str(run), epoch=meta.epoch, selection=selection)
     console.print(summary_table(summary))
     if report is not None:
         report.write_text(json.dumps(summary, indent=2) + "\n")

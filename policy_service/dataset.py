@@ -41,6 +41,11 @@ def _shape_text(row_ndim: int, channels: int | None) -> str:
     return f"[{', '.join(dims[: row_ndim + 1])}]"
 
 
+def observation_keys(config: PolicyConfig) -> list[str]:
+    """The dataset arrays a policy observes: its proprioception, then its cameras."""
+    return [*config.encoder.state_keys, *(image_key(c) for c in config.encoder.cameras)]
+
+
 class PolicyData:
     def __init__(self, root: str | Path, config: PolicyConfig) -> None:
         self.root = Path(root)
@@ -54,8 +59,7 @@ class PolicyData:
         held_out = max(1, round(config.train.val_fraction * len(episodes))) if config.train.val_fraction > 0 else 0
         held_out = min(held_out, len(episodes) - 1)
         self.val_episodes, self.train_episodes = sorted(episodes[:held_out]), sorted(episodes[held_out:])
-        keys = [*config.encoder.state_keys, *(image_key(c) for c in config.encoder.cameras)]
-        actions = config.action_keys
+        keys, actions = observation_keys(config), config.action_keys
         self.train = WindowSampler(self.reader, config.horizon, keys, actions, self.train_episodes)
         self.val = WindowSampler(self.reader, config.horizon, keys, actions, self.val_episodes) if held_out else None
 

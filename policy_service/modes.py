@@ -13,8 +13,7 @@ import torch
 
 from policy_service.checkpoint import load_policy
 from policy_service.choice import masked_mse
-from policy_service.dataset import to_tensors
-from policy_service.encoders import image_key
+from policy_service.dataset import observation_keys, to_tensors
 from services.recording.episodes import DatasetReader
 from services.recording.sampler import WindowSampler
 
@@ -36,7 +35,7 @@ def proposals_by_strategy(run: str | Path, data: str | Path, key: str, windows: 
             fields = sorted(strategy) if isinstance(strategy, dict) else ["strategy"] if strategy else []
             raise ValueError(f"{data}: episode {index} has no strategy field {key!r}; it has {fields or 'none'}")
         groups[str(value)].append(index)
-    keys = [*config.encoder.state_keys, *(image_key(c) for c in config.encoder.cameras)]
+    keys = observation_keys(config)
     heads = config.choice.num_proposals
     out = {}
     for value, episodes in sorted(groups.items()):
