@@ -24,6 +24,9 @@ BaseMode = Literal["fixed", "floating", "kinematic"]
 # MuJoCo cameras look along -z with y up; the bus uses the optical convention (+z forward, y down).
 MJ_CAMERA_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
 KINEMATIC_LIFT_M = 0.02
+# How fast the kinematic base gets up to the commanded speed, as a legged base does over a step or two
+# (vx, vy in m/s², yaw rate in rad/s²): a step change of command would shake a held object loose.
+KINEMATIC_ACCELERATION = np.array([1.0, 1.0, 2.0])
 
 
 @dataclass(frozen=True)
@@ -156,12 +159,17 @@ class Simulation:
         yaw = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
         # Lifted so the feet clear the floor: the legs are carried, not walked.
         self._kinematic_pose = np.array([qpos[0], qpos[1], qpos[2] + KINEMATIC_LIFT_M, yaw])
+        self._kinematic_velocity = np.zeros(3)
 
     def _move_base_kinematically(self, dt: float) -> None:
-        """The base follows the commanded velocity exactly (no locomotion policy yet), overriding what
-        physics did to it. Labelled 'kinematic' in every state message and episode."""
+        """The base follows the commanded velocity (no locomotion policy yet), reaching it within the
+        acceleration limits, overriding what physics did to it. Labelled 'kinematic' in every state
+        message and episode."""
         x, y, height, yaw = self._kinematic_pose
-        vx, vy, yaw_rate = self.base_command
+        change = np.clip(self.base_command - self._kinematic_velocity, -KINEMATIC_ACCELERATION * dt,
+                         KINEMATIC_ACCELERATION * dt)
+        self._kinematic_velocity = self._kinematic_velocity + change
+        vx, vy, yaw_rate = self._kinematic_velocity
         world_velocity = np.array([vx * np.cos(yaw) - vy * np.sin(yaw), vx * np.sin(yaw) + vy * np.cos(yaw), 0.0])
         x, y, yaw = x + world_velocity[0] * dt, y + world_velocity[1] * dt, yaw + yaw_rate * dt
         self._kinematic_pose = np.array([x, y, height, yaw])

@@ -2,8 +2,8 @@
 
 Scene (world frame: the robot starts near the origin, pelvis at z = 0.985, facing +x, its left at +y):
 - A small stand to the robot's right (top 0.30 x 0.24 m at z = 0.85, centred at x = 0.08, y = -0.50)
-  with an eraser on it: a felt block 15 x 6 x 2.5 cm, felt face down, with a handle 10 x 1.5 x 2.5 cm on
-  top, 0.1 kg. At the start it is outside the
+  with an eraser on it: a felt block 15 x 6 x 2.5 cm, felt face down, with a bridge handle on top (a bar
+  13 x 1.5 x 1.2 cm on two posts, 3 cm of clear gap under it, room for the fingers), 0.1 kg. At the start it is outside the
   head camera's view; the head has to turn right and look down (e.g. yaw -1.0, pitch 0.6) to see it.
 - A whiteboard to the robot's left, 1.3 m away: a vertical board 1.2 m wide and 0.8 m tall (z 0.8 to
   1.6), its writing face in the plane y = 1.30 looking towards -y. On it a region of "ink", 12 x 6 cells
@@ -48,10 +48,13 @@ STAND_TOP_Z = 0.85
 STAND_HALF = (0.15, 0.12, 0.02)  # the top slab
 
 ERASER_HALF = np.array([0.075, 0.03, 0.0125])  # the felt block: 15 x 6 x 2.5 cm
-# A whiteboard eraser's handle, a ridge on top of the block: 10 x 1.5 x 2.5 cm, what a hand pinches.
-HANDLE_HALF = np.array([0.05, 0.0075, 0.0125])
-HANDLE_Z = ERASER_HALF[2] + HANDLE_HALF[2]  # its centre above the block's
-ERASER_MASS, HANDLE_MASS = 0.08, 0.02
+# A bridge handle, what a hand hooks its fingers under: a bar on a post at each end, the gap under it
+# wide enough for the curled fingers (1.7 cm thick) to slide in with room to spare.
+HANDLE_GAP = 0.03
+HANDLE_HALF = np.array([0.065, 0.0075, 0.006])  # the bar
+POST_HALF = np.array([0.005, 0.0075, HANDLE_GAP / 2])
+HANDLE_Z = ERASER_HALF[2] + HANDLE_GAP + HANDLE_HALF[2]  # the bar's centre above the block's
+ERASER_MASS, HANDLE_MASS, POST_MASS = 0.08, 0.01, 0.005
 ERASER_FRICTION = 0.8  # felt and plastic: the hand's 1.0 wins against fingers, the board's applies there
 
 BOARD_FACE_Y = 1.30  # the writing face; the board extends to +y behind it
@@ -111,10 +114,15 @@ class WipingTask(Task):
                                rgba=[0.15, 0.3, 0.75, 1])
         geom.friction = [ERASER_FRICTION, 0.01, 0.0005]
         geom.condim = 4
-        handle = eraser.add_geom(name="eraser_handle", type=su.BOX, pos=[0, 0, HANDLE_Z], size=list(HANDLE_HALF),
-                                 mass=HANDLE_MASS, rgba=[0.1, 0.1, 0.12, 1])
-        handle.friction = [ERASER_FRICTION, 0.01, 0.0005]
-        handle.condim = 4
+        handle = [eraser.add_geom(name="eraser_handle", type=su.BOX, pos=[0, 0, HANDLE_Z], size=list(HANDLE_HALF),
+                                  mass=HANDLE_MASS, rgba=[0.1, 0.1, 0.12, 1])]
+        for k, sx in enumerate((-1, 1)):
+            handle.append(eraser.add_geom(name=f"eraser_post_{k}", type=su.BOX, size=list(POST_HALF), mass=POST_MASS,
+                                          pos=[sx * (HANDLE_HALF[0] - POST_HALF[0]), 0, ERASER_HALF[2] + POST_HALF[2]],
+                                          rgba=[0.1, 0.1, 0.12, 1]))
+        for part in handle:
+            part.friction = [ERASER_FRICTION, 0.01, 0.0005]
+            part.condim = 4
         # The felt, drawn on the bottom face (visual only).
         felt = eraser.add_geom(type=su.BOX, pos=[0, 0, -ERASER_HALF[2] + 0.002], size=[ERASER_HALF[0], ERASER_HALF[1], 0.0025],
                                rgba=[0.3, 0.3, 0.3, 1], mass=0)
@@ -139,7 +147,8 @@ class WipingTask(Task):
         self.eraser_joint = model.joint("eraser").id
         self.eraser_body = model.body("eraser").id
         self.eraser_geom = model.geom("eraser").id
-        self.eraser_geoms = frozenset([self.eraser_geom, model.geom("eraser_handle").id])
+        self.eraser_geoms = frozenset([self.eraser_geom, model.geom("eraser_handle").id,
+                                        model.geom("eraser_post_0").id, model.geom("eraser_post_1").id])
         self.board_geom = model.geom("whiteboard").id
         self.ink_geoms = np.array([model.geom(f"ink_{k}").id for k in range(len(self.cells))])
         self.ink_rgba = model.geom_rgba[self.ink_geoms].copy()

@@ -22,6 +22,7 @@ seed) of harness.py). Step 4 is written and untried for that reason.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -31,35 +32,76 @@ import numpy as np
 from robots import DEFAULT_SPEC_PATH, variant_path
 from schemas.robot_spec import RobotSpec
 from sim_service.tasks import wiping as wp
-from sim_service.tasks.scene_utils import apply_default_pose, pinch_in_hand_frame
-from teleop_service.scripted.hand_model import THUMB_OPPOSED_X, GraspPoint, pinch_frame
+from sim_service.tasks.scene_utils import apply_default_pose
+from teleop_service.scripted.hand_model import GraspPoint
 from teleop_service.scripted.operator import ScriptedOperator
 
 HAND = "right"  # the stand is on the robot's right
-# Fingers curled 0.9 rad (their tips stay above the block) with the thumb opposed: 4 cm apart, around the
-# 1.5 cm handle; then fingers 1.4 and thumb 0.8: a squeeze.
-OPEN_GRIP, CLOSED_GRIP = 0.9 / 1.65, 1.4 / 1.65
-THUMB_OPEN_Y, THUMB_SQUEEZE_Y = 0.0, 0.8
+# The four fingers curled into a flat fork, nearly at right angles to the palm: what slides under the
+# handle's bar.
+FORK_CURL = 1.35
+FORK_GRIP = FORK_CURL / 1.65
+# The thumb: out of the way (in the palm's plane) while the fork slides in, then half opposed, past the
+# index's end of the row, and pitched down in front of the bar's far side: it clamps the bar against
+# the palm.
+THUMB_CLAMP_X, THUMB_CLAMP_Y = 0.0, 0.0
 
 
-_GRASP: dict[str, GraspPoint] = {}
+@dataclass(frozen=True)
+class ForkGrasp(GraspPoint):
+    """The bar of the handle resting on the fork, its near face a few millimetres off the palm.
+    ``hand_R_pinch`` is the eraser's frame in the hand: bar along the finger row, the eraser's top
+    towards the wrist, the palm on its +y side."""
+
+    finger_radius: float  # the fork's half thickness
+    reach: float  # how far the fork's tips stand out past the bar's centre (along the eraser's -y)
 
 
-# Wiping: out of the hand (the felt) forward, thumb up.
-WIPE = pinch_frame([1, 0, 0], [0, 0, 1])
+_GRASP: dict[str, ForkGrasp] = {}
 
 
-def eraser_grasp(spec: RobotSpec, spec_path: Path) -> GraspPoint:
-    """The point between the pre-curled index tip and the opposed thumb, in the hand frame: where the
-    eraser's centre goes before the hand closes."""
+def fork_grasp(spec: RobotSpec, spec_path: Path, clearance: float = 0.005) -> ForkGrasp:
+    """Measured on the robot's MJCF at the fork's finger shape."""
     model = mujoco.MjModel.from_xml_path(str(variant_path(spec_path, spec, "free")))
     data = mujoco.MjData(model)
     apply_default_pose(model, data, spec)
-    for joint, value in (("index", OPEN_GRIP * 1.65), ("middle", OPEN_GRIP * 1.65),
-                         ("thumb_yaw", -2.09 * THUMB_OPPOSED_X), ("thumb_pitch", THUMB_OPEN_Y)):
-        data.qpos[model.jnt_qposadr[model.joint(f"{HAND}_{joint}").id]] = value
-    offset, hand_R_pinch = pinch_in_hand_frame(model, data, HAND)
-    return GraspPoint(offset=offset, hand_R_pinch=hand_R_pinch)
+    for finger in ("index", "middle", "ring", "pinky"):
+        data.qpos[model.jnt_qposadr[model.joint(f"{HAND}_{finger}").id]] = FORK_CURL
+    mujoco.mj_kinematics(model, data)
+    site = model.site(f"{HAND}_hand_ee").id
+    world_R_site, world_p_site = data.site_xmat[site].reshape(3, 3), data.site_xpos[site]
+
+    def in_hand(point: np.ndarray) -> np.ndarray:
+        return world_R_site.T @ (point - world_p_site)
+
+    roots, knuckles, tips = [], [], []
+    for finger in ("index", "pinky"):  # the ends of the row
+        root = in_hand(data.xpos[model.body(f"{HAND}_{finger}_link").id])
+        geom = model.geom(f"{HAND}_{finger}_tip").id
+        axis = data.geom_xmat[geom].reshape(3, 3)[:, 2] * model.geom_size[geom][1]
+        ends = sorted((in_hand(data.geom_xpos[geom] + sign * axis) for sign in (-1, 1)),
+                      key=lambda end: np.linalg.norm(end - root))
+        roots.append(root)
+        knuckles.append(ends[0])
+        tips.append(ends[1])
+    root, knuckle, tip = np.mean(roots, 0), np.mean(knuckles, 0), np.mean(tips, 0)
+    radius = float(model.geom_size[model.body_geomadr[model.body(f"{HAND}_index_link").id]][0])
+    palm = model.geom(f"{HAND}_palm").id
+    palm_face = in_hand(data.geom_xpos[palm] + data.geom_xmat[palm].reshape(3, 3)[:, 1] * model.geom_size[palm][1])
+    # Hand frame: x along the straight fingers (down the fork's thickness), z out of the palm (along the fork).
+    bar_z = palm_face[2] + wp.HANDLE_HALF[1] + clearance
+    fork_x = root[0] + (bar_z - root[2]) / (knuckle[2] - root[2]) * (knuckle[0] - root[0])
+    offset = np.array([fork_x - radius - wp.HANDLE_HALF[2], root[1], bar_z])
+    hand_R_eraser = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    return ForkGrasp(offset=offset, hand_R_pinch=hand_R_eraser, finger_radius=radius,
+                     reach=float(tip[2] + radius - bar_z))
+
+
+# Wiping: the felt on the board ahead, the hand as in a handshake (fingers forward, palm to the left,
+# thumb up), so the bar stands upright with its lower post resting on the little finger.
+WIPE = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
+# Carried with the fork's tips raised this much, so the bar stays against the palm while walking.
+CARRY_TILT = 0.35
 
 
 def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | bool]:
@@ -68,8 +110,8 @@ def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | boo
         "face_stand": float(rng.uniform(0.4, 0.7)),  # how far the robot turns right to face the stand
         "pattern": str(rng.choice(["rows", "columns"])),
         "first_half": str(rng.choice(["near", "far"])),  # the board's half nearer the robot's right hand first
-        # The grasp point above the handle's centre: the curling fingertips pass over the felt block.
-        "grasp_height": float(rng.uniform(0.006, 0.011)),
+        # Which side of the handle the hand comes from: the robot's ("near", palm facing away) or beyond it.
+        "approach": str(rng.choice(["near", "far"])),
         "press_depth": float(rng.uniform(0.008, 0.015)),  # commanded into the board
         "sweep_speed": float(rng.uniform(0.12, 0.2)),
         "speed": float(rng.uniform(0.15, 0.25)),
@@ -83,7 +125,7 @@ def make_wiping_operator(spec: RobotSpec, seed: int, strategy: dict | None = Non
     if strategy:
         drawn.update({k: v for k, v in strategy.items() if k in drawn})
     if HAND not in _GRASP:
-        _GRASP[HAND] = eraser_grasp(spec, spec_path)
+        _GRASP[HAND] = fork_grasp(spec, spec_path)
     return ScriptedOperator(lambda op: plan(op, drawn, _GRASP[HAND]), rng, drawn)
 
 
@@ -115,58 +157,65 @@ def press_stick(op: ScriptedOperator, side: str) -> Iterator[None]:
     yield
 
 
-def plan(op: ScriptedOperator, st: dict, pinch: GraspPoint) -> Iterator[None]:
+def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     speed = st["speed"]
     yield  # first observation
 
-    def eraser() -> tuple[np.ndarray, np.ndarray]:
-        """The handle's centre and the eraser's orientation (base frame)."""
+    def bar() -> tuple[np.ndarray, np.ndarray]:
+        """The bar's centre and the eraser's frame as the hand takes it (base frame): turned about its
+        vertical so that its +y, the palm's side, points to the robot or, for the far approach, away."""
         centre, quat = op.obs.scene["eraser"]
-        return centre + _eraser_axis(quat, 2, flat=False) * wp.HANDLE_Z, quat
+        R = _rotation(quat)
+        toward_robot = -centre[:2] / np.linalg.norm(centre[:2])
+        if (R[:2, 1] @ toward_robot < 0) == (st["approach"] == "near"):
+            R = R @ np.diag([-1.0, -1.0, 1.0])
+        return centre + R[:, 2] * wp.HANDLE_Z, R
 
     def hand_at(point, R) -> np.ndarray:
-        return pinch.hand_pose_for(np.asarray(point, float), R)
+        return fork.hand_pose_for(np.asarray(point, float), R)
 
-    # -- 1. turn towards the stand, look at the eraser, hand over it -----------------------------------
+    # -- 1. turn towards the stand, look at the eraser, hand beside it ---------------------------------
     op.phase = "look"
     op.press(f"head_track_{HAND}")
     yield from op.pause()
     start_yaw = yaw_of(op.obs.world_T_base)
     yield from _walk(op, lambda: (wrap(start_yaw - st["face_stand"] - yaw_of(op.obs.world_T_base)), 0.0, 0.0))
-    centre, quat = eraser()
-    # Thumb across the handle's width, on the side towards the robot's left.
-    along = _eraser_axis(quat, 1)
-    across = along if along[1] >= 0 else -along
-    pick = pinch_frame([0, 0, -1], across)  # fingers down
-    grasp = centre + np.array([0.0, 0.0, st["grasp_height"]])
-    yield from op.move({HAND: hand_at(grasp + [0, 0, 0.12], pick)}, speed,
-                       hands={HAND: (OPEN_GRIP, THUMB_OPPOSED_X, THUMB_OPEN_Y)})
+    centre, R = bar()
+    # The fork slides in at mid-gap, from beside the bar with its tips clear of it.
+    drop = wp.HANDLE_GAP / 2 - fork.finger_radius
+    standoff = fork.reach + wp.HANDLE_HALF[1] + 0.02
+
+    def beside(centre, R, out: float, up: float) -> np.ndarray:
+        return centre + R[:, 1] * out + R[:, 2] * (up - drop)
+
+    yield from op.move({HAND: hand_at(beside(centre, R, standoff, 0.10), R)}, speed,
+                       hands={HAND: (FORK_GRIP, 0.0, 0.0)})
     yield from op.pause()
 
-    # -- 2. down over it, close, lift -------------------------------------------------------------------
+    # -- 2. down beside it, fork in under the bar, thumb over it, lift ---------------------------------
     op.phase = "pickup"
-    centre, _ = eraser()
-    grasp = centre + np.array([0.0, 0.0, st["grasp_height"]])
-    above = grasp + [0, 0, 0.04]
-    yield from op.move({HAND: hand_at(above, pick)}, 0.12, precision=0.3)
-    # A person sees where the hand really is and nudges it over the eraser before going down (the arm
-    # sags and the IK gives up a centimetre or two out there).
-    aim = above.copy()
-    for _ in range(2):
+    centre, R = bar()
+    goal = beside(centre, R, standoff, 0.0)
+    # A person sees where the hand really is and nudges it before going in (the arm sags and the IK
+    # gives up a centimetre or two out there): above the slide's start, then at it.
+    aim = goal.copy()
+    for lift in (0.03, 0.03, 0.0):
+        wanted = goal + R[:, 2] * lift
+        yield from op.move({HAND: hand_at(aim + R[:, 2] * lift, R)}, 0.05, precision=0.2)
         yield from op.wait(0.3)
-        miss = above - pinch.pinch_point(op.obs.hands[HAND])
-        aim += miss
-        yield from op.move({HAND: hand_at(aim, pick)}, 0.05, precision=0.2)
-    yield from op.move({HAND: hand_at(aim - [0, 0, 0.04], pick)}, 0.05, precision=0.2)
+        aim = aim + (wanted - fork.pinch_point(op.obs.hands[HAND]))
+        yield from op.move({HAND: hand_at(aim + R[:, 2] * lift, R)}, 0.05, precision=0.2)
+    correction = aim - goal
+    yield from op.move({HAND: hand_at(beside(centre, R, 0.0, 0.0) + correction, R)}, 0.05, precision=0.2)
     yield from op.pause(0.1, 0.25)
-    # Fingers to the eraser's side first, then the thumb closes the grasp against them.
-    yield from op.shape_hand(HAND, CLOSED_GRIP, THUMB_OPPOSED_X, THUMB_OPEN_Y, seconds=0.5)
-    yield from op.shape_hand(HAND, CLOSED_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y, seconds=0.6)
-    yield from op.wait(0.3)
-    yield from op.move({HAND: hand_at(aim + [0, 0, 0.08], pick)}, 0.1, precision=0.5)
-    # Carried in front of the body while walking.
+    yield from op.move({HAND: hand_at(beside(centre, R, 0.0, drop + 0.003) + correction, R)}, 0.03, precision=0.2)
+    yield from op.shape_hand(HAND, FORK_GRIP, THUMB_CLAMP_X, 0.0, seconds=0.5)
+    yield from op.shape_hand(HAND, FORK_GRIP, THUMB_CLAMP_X, THUMB_CLAMP_Y, seconds=0.4)
+    yield from op.wait(0.2)
+    yield from op.move({HAND: hand_at(beside(centre, R, 0.0, drop + 0.10) + correction, R)}, 0.1, precision=0.5)
+    # Carried in front of the body while walking, felt down.
     carry = np.array([0.30, -0.20, 0.05])
-    yield from op.move({HAND: hand_at(carry, pick)}, speed)
+    yield from op.move({HAND: hand_at(carry, _yaw_only(R) @ _about_x(-CARRY_TILT))}, speed)
     yield from op.pause()
 
     # -- 3. walk to the board ----------------------------------------------------------------------------
@@ -175,24 +224,32 @@ def plan(op: ScriptedOperator, st: dict, pinch: GraspPoint) -> Iterator[None]:
 
     # -- 4. wipe -------------------------------------------------------------------------------------------
     op.phase = "wiping"
-    yield from op.move({HAND: hand_at([0.35, -0.12, 0.17], WIPE)}, speed)
+    ready = np.array([0.30, -0.12, 0.17])
+    yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
     for half in _halves(st):
         if half != _halves(st)[0]:
             yield from _side_step(op, _standing_x(st, first=False))
-        yield from _sweep(op, st, pinch, half)
-    yield from op.move({HAND: hand_at([0.35, -0.12, 0.17], WIPE)}, speed)
+        yield from _sweep(op, st, fork, half)
+    yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
     yield from op.wait(0.5)
 
 
-def _eraser_axis(quat: np.ndarray, axis: int, flat: bool = True) -> np.ndarray:
-    """One of the eraser's axes in the base frame; ``flat``: projected on the horizontal, unit length."""
+def _rotation(quat: np.ndarray) -> np.ndarray:
     R = np.zeros(9)
     mujoco.mju_quat2Mat(R, np.asarray(quat, float))
-    v = R.reshape(3, 3)[:, axis].copy()
-    if flat:
-        v[2] = 0.0
-        v /= np.linalg.norm(v)
-    return v
+    return R.reshape(3, 3)
+
+
+def _about_x(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _yaw_only(R: np.ndarray) -> np.ndarray:
+    """``R`` turned upright: the same heading, its z axis vertical."""
+    x = np.array([R[0, 0], R[1, 0], 0.0])
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross([0.0, 0.0, 1.0], x), [0.0, 0.0, 1.0]], axis=1)
 
 
 def _halves(st: dict) -> list[str]:
@@ -254,32 +311,34 @@ def _side_step(op: ScriptedOperator, standing_x: float) -> Iterator[None]:
     yield from _walk(op, _to_spot(op, standing_x))
 
 
-def _sweep(op: ScriptedOperator, st: dict, pinch: GraspPoint, half: str) -> Iterator[None]:
+def _sweep(op: ScriptedOperator, st: dict, fork: ForkGrasp, half: str) -> Iterator[None]:
     """Press the felt on the board and sweep this half of the ink (the robot faces the board)."""
     world_T_base = op.obs.world_T_base
     base_T_world = np.linalg.inv(world_T_base)
-    face_y = wp.BOARD_FACE_Y + st["press_depth"] - wp.ERASER_HALF[2]  # the eraser's centre when pressed
+    # World y of the bar's centre when the felt is pressed into the board (the eraser's top to the robot).
+    face_y = wp.BOARD_FACE_Y + st["press_depth"] - wp.ERASER_HALF[2] - wp.HANDLE_Z
     standing = world_T_base[0, 3]
-    # World x range this half covers, trimmed by the eraser's half length at the ink's ends.
+    # The felt's footprint on the board (WIPE stands the eraser upright): half width across, half height up.
+    across, up = wp.ERASER_HALF[1], wp.ERASER_HALF[0]
+    # World x range this half covers, trimmed by the footprint at the ink's ends.
     ink_left, ink_right = wp.INK_CENTER_XZ[0] - wp.INK_COLS * wp.INK_CELL / 2, wp.INK_CENTER_XZ[0] + wp.INK_COLS * wp.INK_CELL / 2
-    length = wp.ERASER_HALF[0]
     if half == "near":
-        xs = (max(ink_left + length, standing - 0.02), ink_right - length + 0.02)
+        xs = (max(ink_left + across, standing - 0.02), ink_right - across + 0.01)
     else:
-        xs = (ink_left + length - 0.02, min(ink_right - length, standing + 0.02))
-    bottom = wp.INK_CENTER_XZ[1] - wp.INK_ROWS * wp.INK_CELL / 2 + wp.ERASER_HALF[1] - 0.01
-    top = wp.INK_CENTER_XZ[1] + wp.INK_ROWS * wp.INK_CELL / 2 - wp.ERASER_HALF[1] + 0.01
-    rows = np.linspace(bottom, top, 3)
+        xs = (ink_left + across - 0.01, min(ink_right - across, standing + 0.02))
+    bottom = wp.INK_CENTER_XZ[1] - wp.INK_ROWS * wp.INK_CELL / 2 + up - 0.01
+    top = wp.INK_CENTER_XZ[1] + wp.INK_ROWS * wp.INK_CELL / 2 - up + 0.01
+    rows = np.linspace(bottom, top, 2)
 
     def at(x: float, z: float, y: float) -> np.ndarray:
         point = base_T_world[:3, :3] @ np.array([x, y, z]) + base_T_world[:3, 3]
-        return pinch.hand_pose_for(point, WIPE)
+        return fork.hand_pose_for(point, WIPE)
 
     off = face_y - 0.06
     if st["pattern"] == "rows":
         path = [(x, z) for i, z in enumerate(rows) for x in (xs if i % 2 == 0 else xs[::-1])]
     else:
-        columns = np.linspace(xs[0], xs[1], max(2, int(np.ceil((xs[1] - xs[0]) / (2 * length - 0.02))) + 1))
+        columns = np.linspace(xs[0], xs[1], max(2, int(np.ceil((xs[1] - xs[0]) / (2 * across - 0.01))) + 1))
         path = [(x, z) for i, x in enumerate(columns) for z in ((bottom, top) if i % 2 == 0 else (top, bottom))]
     x0, z0 = path[0]
     yield from op.move({HAND: at(x0, z0, off)}, st["speed"])
