@@ -34,6 +34,7 @@ from schemas.robot_spec import RobotSpec
 from sim_service.tasks import wiping as wp
 from sim_service.tasks.scene_utils import apply_default_pose
 from teleop_service.scripted.hand_model import GraspPoint
+from teleop_service.scripted.observation import pose_matrix
 from teleop_service.scripted.operator import ScriptedOperator
 
 HAND = "right"  # the stand is on the robot's right
@@ -41,10 +42,7 @@ HAND = "right"  # the stand is on the robot's right
 # handle's bar.
 FORK_CURL = 1.35
 FORK_GRIP = FORK_CURL / 1.65
-# The thumb: out of the way (in the palm's plane) while the fork slides in, then half opposed, past the
-# index's end of the row, and pitched down in front of the bar's far side: it clamps the bar against
-# the palm.
-THUMB_CLAMP_X, THUMB_CLAMP_Y = 0.0, 0.0
+
 
 
 @dataclass(frozen=True)
@@ -98,7 +96,7 @@ def fork_grasp(spec: RobotSpec, spec_path: Path, clearance: float = 0.005) -> Fo
 
 
 # Wiping: the felt on the board ahead, the hand as in a handshake (fingers forward, palm to the left,
-# thumb up), so the bar stands upright with its lower post resting on the little finger.
+# thumb up): the bar stands upright, its upper post hanging on the index finger.
 WIPE = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
 # Carried with the fork's tips raised this much, so the bar stays against the palm while walking.
 CARRY_TILT = 0.35
@@ -109,7 +107,7 @@ def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | boo
         "route": str(rng.choice(["turn_then_walk", "walk_while_turning"])),
         "face_stand": float(rng.uniform(0.4, 0.7)),  # how far the robot turns right to face the stand
         "pattern": str(rng.choice(["rows", "columns"])),
-        "first_half": str(rng.choice(["near", "far"])),  # the board's half nearer the robot's right hand first
+        "first_side": str(rng.choice(["right", "left"])),  # which end of the ink (as the robot faces it) first
         # Which side of the handle the hand comes from: the robot's ("near", palm facing away) or beyond it.
         "approach": str(rng.choice(["near", "far"])),
         "press_depth": float(rng.uniform(0.008, 0.015)),  # commanded into the board
@@ -189,7 +187,7 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
         return centre + R[:, 1] * out + R[:, 2] * (up - drop)
 
     yield from op.move({HAND: hand_at(beside(centre, R, standoff, 0.10), R)}, speed,
-                       hands={HAND: (FORK_GRIP, 0.0, 0.0)})
+                       hands={HAND: (FORK_GRIP, 0.0, 0.0)})  # the thumb in the palm's plane, out of the way
     yield from op.pause()
 
     # -- 2. down beside it, fork in under the bar, thumb over it, lift ---------------------------------
@@ -209,8 +207,6 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     yield from op.move({HAND: hand_at(beside(centre, R, 0.0, 0.0) + correction, R)}, 0.05, precision=0.2)
     yield from op.pause(0.1, 0.25)
     yield from op.move({HAND: hand_at(beside(centre, R, 0.0, drop + 0.003) + correction, R)}, 0.03, precision=0.2)
-    yield from op.shape_hand(HAND, FORK_GRIP, THUMB_CLAMP_X, 0.0, seconds=0.5)
-    yield from op.shape_hand(HAND, FORK_GRIP, THUMB_CLAMP_X, THUMB_CLAMP_Y, seconds=0.4)
     yield from op.wait(0.2)
     yield from op.move({HAND: hand_at(beside(centre, R, 0.0, drop + 0.10) + correction, R)}, 0.1, precision=0.5)
     # Carried in front of the body while walking, felt down.
@@ -220,16 +216,18 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
 
     # -- 3. walk to the board ----------------------------------------------------------------------------
     op.phase = "walk"
-    yield from _walk_to_board(op, st, standing_x=_standing_x(st, first=True))
+    segments = _segments(st)
+    yield from _walk_to_board(op, st, standing_x=segments[0][0])
 
     # -- 4. wipe -------------------------------------------------------------------------------------------
     op.phase = "wiping"
     ready = np.array([0.30, -0.12, 0.17])
     yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
-    for half in _halves(st):
-        if half != _halves(st)[0]:
-            yield from _side_step(op, _standing_x(st, first=False))
-        yield from _sweep(op, st, fork, half)
+    for k, (standing_x, xs) in enumerate(segments):
+        if k:  # the eraser brought in to the body for the step
+            yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
+            yield from _side_step(op, standing_x)
+        yield from _sweep(op, st, xs)
     yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
     yield from op.wait(0.5)
 
@@ -252,16 +250,20 @@ def _yaw_only(R: np.ndarray) -> np.ndarray:
     return np.stack([x, np.cross([0.0, 0.0, 1.0], x), [0.0, 0.0, 1.0]], axis=1)
 
 
-def _halves(st: dict) -> list[str]:
-    return ["near", "far"] if st["first_half"] == "near" else ["far", "near"]
+# The right hand presses the felt well from 2 cm left of the base to 12 cm right of it (facing the
+# board; measured with this operator), so the ink is wiped in thirds, each from its own standing spot.
+PRESS_REACH = (-0.02, 0.12)
+SEGMENTS = 3
 
 
-# Where the robot stands (world x) for each half of the ink: facing +y, its right hand is at world +x.
-STANDING_X = {"near": 0.12, "far": -0.12}
-
-
-def _standing_x(st: dict, first: bool) -> float:
-    return STANDING_X[_halves(st)[0 if first else 1]]
+def _segments(st: dict) -> list[tuple[float, tuple[float, float]]]:
+    """(world x to stand at, world x range of the felt's centre) for each stretch of the ink, in the
+    order the strategy wipes them. Facing the board (+y), the robot's right is world +x."""
+    across = wp.ERASER_HALF[1]
+    ink_half = wp.INK_COLS * wp.INK_CELL / 2
+    edges = np.linspace(wp.INK_CENTER_XZ[0] - ink_half + across, wp.INK_CENTER_XZ[0] + ink_half - across, SEGMENTS + 1)
+    segments = [(float(lo - PRESS_REACH[0]), (float(lo), float(hi))) for lo, hi in zip(edges[:-1], edges[1:])]
+    return segments[::-1] if st["first_side"] == "right" else segments
 
 
 def _walk(op: ScriptedOperator, errors, walk_while_turning: bool = True) -> Iterator[None]:
@@ -311,39 +313,60 @@ def _side_step(op: ScriptedOperator, standing_x: float) -> Iterator[None]:
     yield from _walk(op, _to_spot(op, standing_x))
 
 
-def _sweep(op: ScriptedOperator, st: dict, fork: ForkGrasp, half: str) -> Iterator[None]:
-    """Press the felt on the board and sweep this half of the ink (the robot faces the board)."""
+def _sweep(op: ScriptedOperator, st: dict, xs: tuple[float, float]) -> Iterator[None]:
+    """Press the felt on the board and sweep the ink between world x ``xs`` (of the felt's centre; the
+    robot faces the board)."""
     world_T_base = op.obs.world_T_base
     base_T_world = np.linalg.inv(world_T_base)
-    # World y of the bar's centre when the felt is pressed into the board (the eraser's top to the robot).
-    face_y = wp.BOARD_FACE_Y + st["press_depth"] - wp.ERASER_HALF[2] - wp.HANDLE_Z
-    standing = world_T_base[0, 3]
-    # The felt's footprint on the board (WIPE stands the eraser upright): half width across, half height up.
-    across, up = wp.ERASER_HALF[1], wp.ERASER_HALF[0]
-    # World x range this half covers, trimmed by the footprint at the ink's ends.
-    ink_left, ink_right = wp.INK_CENTER_XZ[0] - wp.INK_COLS * wp.INK_CELL / 2, wp.INK_CENTER_XZ[0] + wp.INK_COLS * wp.INK_CELL / 2
-    if half == "near":
-        xs = (max(ink_left + across, standing - 0.02), ink_right - across + 0.01)
-    else:
-        xs = (ink_left + across - 0.01, min(ink_right - across, standing + 0.02))
+    felt_y = wp.BOARD_FACE_Y + st["press_depth"]  # where the felt is commanded: into the board
+    up = wp.ERASER_HALF[0]  # the felt's half height on the board (WIPE stands the eraser upright)
+    across = wp.ERASER_HALF[1]
     bottom = wp.INK_CENTER_XZ[1] - wp.INK_ROWS * wp.INK_CELL / 2 + up - 0.01
     top = wp.INK_CENTER_XZ[1] + wp.INK_ROWS * wp.INK_CELL / 2 - up + 0.01
     rows = np.linspace(bottom, top, 2)
-
-    def at(x: float, z: float, y: float) -> np.ndarray:
-        point = base_T_world[:3, :3] @ np.array([x, y, z]) + base_T_world[:3, 3]
-        return fork.hand_pose_for(point, WIPE)
-
-    off = face_y - 0.06
     if st["pattern"] == "rows":
         path = [(x, z) for i, z in enumerate(rows) for x in (xs if i % 2 == 0 else xs[::-1])]
     else:
-        columns = np.linspace(xs[0], xs[1], max(2, int(np.ceil((xs[1] - xs[0]) / (2 * across - 0.01))) + 1))
+        columns = np.linspace(xs[0], xs[1], max(2, int(np.ceil((xs[1] - xs[0]) / (2 * across - 0.02))) + 1))
         path = [(x, z) for i, x in enumerate(columns) for z in ((bottom, top) if i % 2 == 0 else (top, bottom))]
+    hand_for = _felt_steering(op, base_T_world)
     x0, z0 = path[0]
-    yield from op.move({HAND: at(x0, z0, off)}, st["speed"])
-    yield from op.move({HAND: at(x0, z0, face_y)}, 0.08, precision=0.3)
+    yield from op.move({HAND: hand_for([x0, felt_y - 0.06, z0])}, st["speed"])
+    hand_for = _felt_steering(op, base_T_world)  # looked again, close to the board
+    yield from op.move({HAND: hand_for([x0, felt_y, z0])}, 0.08, precision=0.3)
     for x, z in path[1:]:
-        yield from op.move({HAND: at(x, z, face_y)}, st["sweep_speed"], precision=0.3)
+        yield from op.move({HAND: hand_for([x, felt_y, z])}, st["sweep_speed"], precision=0.3)
     x1, z1 = path[-1]
-    yield from op.move({HAND: at(x1, z1, off)}, 0.1)
+    yield from op.move({HAND: hand_for([x1, felt_y - 0.06, z1])}, 0.1)
+
+
+def _felt_steering(op: ScriptedOperator, base_T_world: np.ndarray):
+    """What a person does with a tool that has shifted in the hand: look at how the eraser sits in it
+    now, and steer the felt rather than the hand. Returns world felt centre -> base_T_hand, with the
+    felt turned flat to the board."""
+    base_T_hand = op.obs.hands[HAND]
+    centre, quat = op.obs.scene["eraser"]
+    base_T_eraser = pose_matrix(centre, quat)
+    hand_T_eraser = np.linalg.inv(base_T_hand) @ base_T_eraser
+    R = base_T_eraser[:3, :3]
+    facing = base_T_world[:3, :3] @ np.array([0.0, -1.0, 0.0])  # the eraser's z (its top) away from the board
+    R_flat = _rotation_between(R[:, 2], facing) @ R
+
+    def hand_for(felt_world) -> np.ndarray:
+        eraser = np.eye(4)
+        eraser[:3, :3] = R_flat
+        eraser[:3, 3] = base_T_world[:3, :3] @ np.asarray(felt_world, float) + base_T_world[:3, 3] + R_flat[:, 2] * wp.ERASER_HALF[2]
+        return eraser @ np.linalg.inv(hand_T_eraser)
+
+    return hand_for
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector ``a`` to unit vector ``b``."""
+    axis = np.cross(a, b)
+    sin, cos = float(np.linalg.norm(axis)), float(a @ b)
+    if sin < 1e-9:
+        return np.eye(3)  # parallel (the antiparallel case does not arise here: the felt faces the board)
+    k = axis / sin
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + sin * K + (1 - cos) * K @ K
