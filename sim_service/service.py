@@ -34,7 +34,7 @@ class SimParams(BaseModel):
     variant: Literal["shelf", "free"] | None = Field(default=None, description="default: the task's")
     seed: int = Field(default=0, ge=0, lt=2**32)
     out_of_distribution: bool = False
-    kinematic_base: bool = Field(default=False, description="the base follows cmd/base_velocity exactly")
+    kinematic_base: bool = Field(default=False, description="the base follows cmd/base_velocity (within acceleration limits)")
     cameras: list[str] | None = Field(default=None, description="spec camera names; default all")
     camera_resolution: tuple[int, int] | None = Field(default=None, description="(width, height) for every camera")
     views: list[str] = Field(default=[], description="scene cameras beyond the robot's (e.g. third_person), "

@@ -25,7 +25,7 @@ def collect_command(
     hand_eye: Annotated[bool, typer.Option("--hand-eye/--no-hand-eye",
                                            help="--no-hand-eye: the head stays fixed (the paper's ablation)")] = True,
     keep_failures: Annotated[bool, typer.Option(help="also keep episodes that did not succeed")] = False,
-    kinematic_base: Annotated[bool, typer.Option(help="wiping: the base follows the walking command exactly "
+    kinematic_base: Annotated[bool, typer.Option(help="wiping: the base follows the walking command "
                                                       "instead of walking on the locomotion policy")] = False,
     max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
     cameras: Annotated[Optional[str], typer.Option(help="comma-separated cameras to record (default: all)")] = None,

@@ -52,7 +52,7 @@ class CollectConfig:
     lockstep_timeout_s: float = 20.0
     timing: str = "lockstep"  # or "realtime": every service on its own wall clock, as on a robot
     # A free-standing task walks on the shipped locomotion policy; True: the base follows the walking
-    # command exactly instead (the legs then do nothing), for comparison.
+    # command instead (the legs then do nothing), for comparison.
     kinematic_base: bool = False
     views: list[str] = field(default_factory=list)  # scene cameras published for people to watch
     # None: the scripted operator drives; else a policy run directory (the policy service drives).

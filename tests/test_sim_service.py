@@ -11,7 +11,7 @@ from schemas.codec import encode
 from schemas.messages import CameraFrame, ResetRequest, RobotState, TaskEvent, UpperBodyTargets
 from schemas.service_info import ServiceStats
 from schemas.topics import Topics
-from sim_service.simulation import Simulation
+from sim_service.simulation import KINEMATIC_ACCELERATION, Simulation
 from tests.conftest import client, start_service, stop_service, wait_for, write_manifest
 from tests.test_codec import header
 
@@ -67,15 +67,17 @@ def test_cameras_render_rgb_and_depth_with_intrinsics(shelf):
     assert np.isclose(np.linalg.norm(rgb.world_orientation), 1.0)
 
 
-def test_a_kinematic_base_follows_the_velocity_command():
+def test_a_kinematic_base_follows_the_velocity_command_within_its_acceleration():
     sim = Simulation(SPEC, DEFAULT_SPEC_PATH, "free", kinematic_base=True)
     start = sim.base_ground_truth()[0]
-    sim.base_command = np.array([0.5, 0.0, 0.0])
-    for _ in range(100):
+    speed, accel = 0.5, KINEMATIC_ACCELERATION[0]
+    sim.base_command = np.array([speed, 0.0, 0.0])
+    for _ in range(100):  # 1 s
         sim.step()
     moved = sim.base_ground_truth()[0] - start
     assert sim.base_mode == "kinematic"
-    assert abs(moved[0] - 0.5) < 0.01 and abs(moved[1]) < 0.01
+    # Up to speed in speed / accel seconds, then at speed: no jump to the commanded velocity.
+    assert abs(moved[0] - (speed * 1.0 - speed**2 / (2 * accel))) < 0.01 and abs(moved[1]) < 0.01
     sim.close()
 
 

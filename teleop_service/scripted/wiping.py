@@ -1,23 +1,20 @@
 """The whiteboard-wiping plan, as a person would do it with two controllers and the walking stick:
 
-1. look: the head tracks the right hand, which goes over the eraser on the stand to the robot's right
+1. look: the head tracks the right hand, which goes beside the eraser on the stand to the robot's right
    (the eraser comes into the head camera's view);
-2. pickup: the open hand comes down over the eraser, fingers on one long side and the thumb on the
-   other, closes across its width and lifts it;
+2. pickup: the fingers curl into a flat fork at the height of the gap under the handle's bar, the hand
+   comes down beside the bar, slides the fork in under it (a person nudges the hand where they see it
+   miss), lifts so the bar rests on the fork and carries the eraser with the fork's tips raised;
 3. walk: a press of the left stick switches the sticks to walking; the right stick turns the robot to
    face the whiteboard and the left stick walks it to the board (closed loop on where the robot is,
    as a person watches), a release stands it, and another press gives the thumb back;
-4. wiping: the hand turns the eraser's felt to the board, presses it there and sweeps the ink in rows;
-   the ink the right arm cannot reach from one spot is wiped after a side step.
+4. wiping: the hand turns to a handshake (the felt to the board), and for each third of the ink, from
+   its own standing spot (side steps between, the eraser brought in), presses the felt on the board
+   and sweeps; it steers the felt from where it sees the eraser sit in the hand, which shifts.
 
-Drawn per episode (see draw_strategy): how far it turns to the stand, the walking route (turn first, or
-walk while turning), the sweep pattern (rows or columns), which half of the ink comes first, press depth
-and speeds.
-
-Status: steps 1 and 3 work (the head sees the eraser; the walk reaches the standing spot, closed loop
-on the kinematic base), but the grasp of step 2 does not hold yet: the squeeze tilts the eraser up by
-about a centimetre and it slips out as the hand lifts, so no episode gets past pickup (run_episode("wiping",
-seed) of harness.py). Step 4 is written and untried for that reason.
+Drawn per episode (see draw_strategy): how far it turns to the stand, where along the handle the fork
+goes in and from how far out, the walking route (turn first, or walk while turning), the sweep pattern (rows or
+columns), which end of the ink comes first, press depth and speeds.
 """
 
 from __future__ import annotations
@@ -96,8 +93,26 @@ def fork_grasp(spec: RobotSpec, spec_path: Path, clearance: float = 0.005) -> Fo
 
 
 # Wiping: the felt on the board ahead, the hand as in a handshake (fingers forward, palm to the left,
-# thumb up): the bar stands upright, its upper post hanging on the index finger.
-WIPE = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
+# thumb up) turned palm-up by WIPE_SUPINATION about the forward axis, so the fork's tips stay raised
+# and the bar leans on the palm instead of sliding off the fingers.
+WIPE_SUPINATION = 0.0
+HANDSHAKE = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
+
+
+def _about_x(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+WIPE = _about_x(WIPE_SUPINATION) @ HANDSHAKE
+
+
+def felt_footprint() -> tuple[float, float]:
+    """The felt's reach on the board as WIPE holds it (its length turned WIPE_SUPINATION from upright):
+    half width across at its centre's height, and half height of the band a sideways sweep covers."""
+    length, width = wp.ERASER_HALF[0], wp.ERASER_HALF[1]
+    c, s = np.cos(WIPE_SUPINATION), np.sin(WIPE_SUPINATION)
+    return width / c, length * c + width * s
 # Carried with the fork's tips raised this much, so the bar stays against the palm while walking.
 CARRY_TILT = 0.35
 
@@ -108,8 +123,10 @@ def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | boo
         "face_stand": float(rng.uniform(0.4, 0.7)),  # how far the robot turns right to face the stand
         "pattern": str(rng.choice(["rows", "columns"])),
         "first_side": str(rng.choice(["right", "left"])),  # which end of the ink (as the robot faces it) first
-        # Which side of the handle the hand comes from: the robot's ("near", palm facing away) or beyond it.
-        "approach": str(rng.choice(["near", "far"])),
+        # How the hand takes the handle: where along the bar the fork goes in (m from its centre) and
+        # how far out beside the bar the slide starts.
+        "grip_offset": float(rng.uniform(-0.012, 0.012)),
+        "slide_start": float(rng.uniform(0.02, 0.05)),
         "press_depth": float(rng.uniform(0.008, 0.015)),  # commanded into the board
         "sweep_speed": float(rng.uniform(0.12, 0.2)),
         "speed": float(rng.uniform(0.15, 0.25)),
@@ -160,14 +177,15 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     yield  # first observation
 
     def bar() -> tuple[np.ndarray, np.ndarray]:
-        """The bar's centre and the eraser's frame as the hand takes it (base frame): turned about its
-        vertical so that its +y, the palm's side, points to the robot or, for the far approach, away."""
+        """Where the fork goes in under the bar and the eraser's frame as the hand takes it (base
+        frame): turned about its vertical so that its +y, the palm's side, points to the robot (the far
+        side is out of the right arm's reach)."""
         centre, quat = op.obs.scene["eraser"]
         R = _rotation(quat)
         toward_robot = -centre[:2] / np.linalg.norm(centre[:2])
-        if (R[:2, 1] @ toward_robot < 0) == (st["approach"] == "near"):
+        if R[:2, 1] @ toward_robot < 0:
             R = R @ np.diag([-1.0, -1.0, 1.0])
-        return centre + R[:, 2] * wp.HANDLE_Z, R
+        return centre + R[:, 2] * wp.HANDLE_Z + R[:, 0] * st["grip_offset"], R
 
     def hand_at(point, R) -> np.ndarray:
         return fork.hand_pose_for(np.asarray(point, float), R)
@@ -181,7 +199,7 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     centre, R = bar()
     # The fork slides in at mid-gap, from beside the bar with its tips clear of it.
     drop = wp.HANDLE_GAP / 2 - fork.finger_radius
-    standoff = fork.reach + wp.HANDLE_HALF[1] + 0.02
+    standoff = fork.reach + wp.HANDLE_HALF[1] + st["slide_start"]
 
     def beside(centre, R, out: float, up: float) -> np.ndarray:
         return centre + R[:, 1] * out + R[:, 2] * (up - drop)
@@ -220,13 +238,15 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     yield from _walk_to_board(op, st, standing_x=segments[0][0])
 
     # -- 4. wipe -------------------------------------------------------------------------------------------
-    op.phase = "wiping"
+    op.phase = "turn_eraser"
     ready = np.array([0.30, -0.12, 0.17])
     yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
     for k, (standing_x, xs) in enumerate(segments):
         if k:  # the eraser brought in to the body for the step
+            op.phase = "side_step"
             yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
             yield from _side_step(op, standing_x)
+        op.phase = f"wipe_{k + 1}"
         yield from _sweep(op, st, xs)
     yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
     yield from op.wait(0.5)
@@ -236,11 +256,6 @@ def _rotation(quat: np.ndarray) -> np.ndarray:
     R = np.zeros(9)
     mujoco.mju_quat2Mat(R, np.asarray(quat, float))
     return R.reshape(3, 3)
-
-
-def _about_x(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def _yaw_only(R: np.ndarray) -> np.ndarray:
@@ -259,7 +274,7 @@ SEGMENTS = 3
 def _segments(st: dict) -> list[tuple[float, tuple[float, float]]]:
     """(world x to stand at, world x range of the felt's centre) for each stretch of the ink, in the
     order the strategy wipes them. Facing the board (+y), the robot's right is world +x."""
-    across = wp.ERASER_HALF[1]
+    across, _ = felt_footprint()
     ink_half = wp.INK_COLS * wp.INK_CELL / 2
     edges = np.linspace(wp.INK_CENTER_XZ[0] - ink_half + across, wp.INK_CENTER_XZ[0] + ink_half - across, SEGMENTS + 1)
     segments = [(float(lo - PRESS_REACH[0]), (float(lo), float(hi))) for lo, hi in zip(edges[:-1], edges[1:])]
@@ -319,8 +334,7 @@ def _sweep(op: ScriptedOperator, st: dict, xs: tuple[float, float]) -> Iterator[
     world_T_base = op.obs.world_T_base
     base_T_world = np.linalg.inv(world_T_base)
     felt_y = wp.BOARD_FACE_Y + st["press_depth"]  # where the felt is commanded: into the board
-    up = wp.ERASER_HALF[0]  # the felt's half height on the board (WIPE stands the eraser upright)
-    across = wp.ERASER_HALF[1]
+    across, up = felt_footprint()
     bottom = wp.INK_CENTER_XZ[1] - wp.INK_ROWS * wp.INK_CELL / 2 + up - 0.01
     top = wp.INK_CENTER_XZ[1] + wp.INK_ROWS * wp.INK_CELL / 2 - up + 0.01
     rows = np.linspace(bottom, top, 2)

@@ -1,0 +1,55 @@
+"""The wiping operator: its fork grasp measured on the robot's hand fits the eraser's handle, its
+standing spots cover the whole ink, and (in process, real physics, kinematic base) it slides its
+fingers under the handle's bar, lifts the eraser and carries it to the board. Its success rate over
+many seeds is measured by ``chorus teleop scripted-eval --task wiping``, not asserted here."""
+
+import numpy as np
+
+from robots import DEFAULT_SPEC_PATH, default_spec
+from sim_service.tasks import wiping as wp
+from teleop_service.scripted.harness import run_episode
+from teleop_service.scripted.wiping import PRESS_REACH, _segments, felt_footprint, fork_grasp, make_wiping_operator
+
+SPEC = default_spec()
+
+
+def test_the_fork_fits_under_the_bar():
+    fork = fork_grasp(SPEC, DEFAULT_SPEC_PATH)
+    # The fork is thinner than the gap under the bar, and long enough to reach past it.
+    assert 2 * fork.finger_radius < wp.HANDLE_GAP
+    assert fork.reach > wp.HANDLE_HALF[1]
+    # The eraser's frame in the hand is a rotation: bar along the finger row, top towards the wrist.
+    R = fork.hand_R_pinch
+    assert np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
+    assert np.allclose(R[:, 2], [-1.0, 0.0, 0.0])
+
+
+def test_the_standing_spots_cover_the_ink_within_reach():
+    for side in ("left", "right"):
+        segments = _segments({"first_side": side})
+        xs = sorted(r for _, r in segments)
+        across, _ = felt_footprint()
+        ink_half = wp.INK_COLS * wp.INK_CELL / 2
+        assert np.isclose(xs[0][0] - across, wp.INK_CENTER_XZ[0] - ink_half)
+        assert np.isclose(xs[-1][1] + across, wp.INK_CENTER_XZ[0] + ink_half)
+        assert all(np.isclose(a[1], b[0]) for a, b in zip(xs, xs[1:]))  # no gap between stretches
+        for standing, (lo, hi) in segments:
+            assert lo - standing >= PRESS_REACH[0] - 1e-9 and hi - standing <= PRESS_REACH[1] + 1e-9
+    assert _segments({"first_side": "right"})[0][0] > _segments({"first_side": "left"})[0][0]
+
+
+def test_strategies_include_the_approach_and_are_flat_scalars():
+    strategy = make_wiping_operator(SPEC, 0).strategy
+    assert {"grip_offset", "slide_start", "route", "pattern", "first_side", "face_stand"} <= set(strategy)
+    assert all(isinstance(v, (str, int, float, bool)) for v in strategy.values())
+
+
+def test_an_episode_lifts_the_eraser_by_its_handle_and_walks_to_the_board():
+    """Seed 2: the eraser rises off the stand on the fingers
+    alone (no weld: contacts and friction), and the robot walks to the board holding it."""
+    trace = []
+    result = run_episode("wiping", 2, max_seconds=19, trace=trace)
+    assert list(result.stages)[:3] == ["move_head", "pickup", "walk"], result.stages
+    eraser_z = [obs.scene["eraser"][0][2] for _, _, obs in trace]
+    assert max(eraser_z) - eraser_z[0] > 0.08
+    assert "failure" not in result.stages
