@@ -8,7 +8,7 @@ import numpy as np
 from robots import DEFAULT_SPEC_PATH, default_spec
 from sim_service.tasks import wiping as wp
 from teleop_service.scripted.harness import run_episode
-from teleop_service.scripted.wiping import PRESS_REACH, _segments, felt_footprint, fork_grasp, make_wiping_operator
+from teleop_service.scripted.wiping import PRESS_REACH, _segments, fork_grasp, make_wiping_operator
 
 SPEC = default_spec()
 
@@ -28,7 +28,7 @@ def test_the_standing_spots_cover_the_ink_within_reach():
     for side in ("left", "right"):
         segments = _segments({"first_side": side})
         xs = sorted(r for _, r in segments)
-        across, _ = felt_footprint()
+        across = wp.ERASER_HALF[1]
         ink_half = wp.INK_COLS * wp.INK_CELL / 2
         assert np.isclose(xs[0][0] - across, wp.INK_CENTER_XZ[0] - ink_half)
         assert np.isclose(xs[-1][1] + across, wp.INK_CENTER_XZ[0] + ink_half)

@@ -13,8 +13,8 @@
    and sweeps; it steers the felt from where it sees the eraser sit in the hand, which shifts.
 
 Drawn per episode (see draw_strategy): how far it turns to the stand, where along the handle the fork
-goes in and from how far out, the walking route (turn first, or walk while turning), the sweep pattern (rows or
-columns), which end of the ink comes first, press depth and speeds.
+goes in and from how far out, the walking route (turn first, or walk while turning), the sweep pattern (up and
+down, or downward only), which end of the ink comes first, press depth and speeds.
 """
 
 from __future__ import annotations
@@ -93,10 +93,11 @@ def fork_grasp(spec: RobotSpec, spec_path: Path, clearance: float = 0.005) -> Fo
 
 
 # Wiping: the felt on the board ahead, the hand as in a handshake (fingers forward, palm to the left,
-# thumb up) turned palm-up by WIPE_SUPINATION about the forward axis, so the fork's tips stay raised
-# and the bar leans on the palm instead of sliding off the fingers.
-WIPE_SUPINATION = 0.0
+# thumb up): the bar stands upright, its upper post hanging on the index finger.
 HANDSHAKE = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
+WIPE_SUPINATION = 0.0
+STROKE_LIFT = 0.025
+TURN_SECONDS = 2.5  # the turn from carrying to wiping, slow: the eraser hangs loose on the fork  # how far the felt comes off the board between strokes
 
 
 def _about_x(angle: float) -> np.ndarray:
@@ -105,14 +106,6 @@ def _about_x(angle: float) -> np.ndarray:
 
 
 WIPE = _about_x(WIPE_SUPINATION) @ HANDSHAKE
-
-
-def felt_footprint() -> tuple[float, float]:
-    """The felt's reach on the board as WIPE holds it (its length turned WIPE_SUPINATION from upright):
-    half width across at its centre's height, and half height of the band a sideways sweep covers."""
-    length, width = wp.ERASER_HALF[0], wp.ERASER_HALF[1]
-    c, s = np.cos(WIPE_SUPINATION), np.sin(WIPE_SUPINATION)
-    return width / c, length * c + width * s
 # Carried with the fork's tips raised this much, so the bar stays against the palm while walking.
 CARRY_TILT = 0.35
 
@@ -121,7 +114,7 @@ def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | boo
     return {
         "route": str(rng.choice(["turn_then_walk", "walk_while_turning"])),
         "face_stand": float(rng.uniform(0.4, 0.7)),  # how far the robot turns right to face the stand
-        "pattern": str(rng.choice(["rows", "columns"])),
+        "pattern": str(rng.choice(["up_and_down", "downward"])),  # the strokes' directions
         "first_side": str(rng.choice(["right", "left"])),  # which end of the ink (as the robot faces it) first
         # How the hand takes the handle: where along the bar the fork goes in (m from its centre) and
         # how far out beside the bar the slide starts.
@@ -240,7 +233,7 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     # -- 4. wipe -------------------------------------------------------------------------------------------
     op.phase = "turn_eraser"
     ready = np.array([0.30, -0.12, 0.17])
-    yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
+    yield from op.move({HAND: hand_at(ready, WIPE)}, speed, min_seconds=TURN_SECONDS)
     for k, (standing_x, xs) in enumerate(segments):
         if k:  # the eraser brought in to the body for the step
             op.phase = "side_step"
@@ -274,7 +267,7 @@ SEGMENTS = 3
 def _segments(st: dict) -> list[tuple[float, tuple[float, float]]]:
     """(world x to stand at, world x range of the felt's centre) for each stretch of the ink, in the
     order the strategy wipes them. Facing the board (+y), the robot's right is world +x."""
-    across, _ = felt_footprint()
+    across = wp.ERASER_HALF[1]  # the upright felt's half width
     ink_half = wp.INK_COLS * wp.INK_CELL / 2
     edges = np.linspace(wp.INK_CENTER_XZ[0] - ink_half + across, wp.INK_CENTER_XZ[0] + ink_half - across, SEGMENTS + 1)
     segments = [(float(lo - PRESS_REACH[0]), (float(lo), float(hi))) for lo, hi in zip(edges[:-1], edges[1:])]
@@ -329,29 +322,23 @@ def _side_step(op: ScriptedOperator, standing_x: float) -> Iterator[None]:
 
 
 def _sweep(op: ScriptedOperator, st: dict, xs: tuple[float, float]) -> Iterator[None]:
-    """Press the felt on the board and sweep the ink between world x ``xs`` (of the felt's centre; the
-    robot faces the board)."""
-    world_T_base = op.obs.world_T_base
-    base_T_world = np.linalg.inv(world_T_base)
+    """Wipe the ink between world x ``xs`` (of the felt's centre; the robot faces the board) in
+    vertical strokes, along the bar, which the posts hold against the fingers: a stroke across would
+    drag the eraser along the fork and off its tips. Between strokes the felt comes off the board."""
+    base_T_world = np.linalg.inv(op.obs.world_T_base)
     felt_y = wp.BOARD_FACE_Y + st["press_depth"]  # where the felt is commanded: into the board
-    across, up = felt_footprint()
+    across, up = wp.ERASER_HALF[1], wp.ERASER_HALF[0]  # the upright felt's half width and half height
     bottom = wp.INK_CENTER_XZ[1] - wp.INK_ROWS * wp.INK_CELL / 2 + up - 0.01
     top = wp.INK_CENTER_XZ[1] + wp.INK_ROWS * wp.INK_CELL / 2 - up + 0.01
-    rows = np.linspace(bottom, top, 2)
-    if st["pattern"] == "rows":
-        path = [(x, z) for i, z in enumerate(rows) for x in (xs if i % 2 == 0 else xs[::-1])]
-    else:
-        columns = np.linspace(xs[0], xs[1], max(2, int(np.ceil((xs[1] - xs[0]) / (2 * across - 0.02))) + 1))
-        path = [(x, z) for i, x in enumerate(columns) for z in ((bottom, top) if i % 2 == 0 else (top, bottom))]
-    hand_for = _felt_steering(op, base_T_world)
-    x0, z0 = path[0]
-    yield from op.move({HAND: hand_for([x0, felt_y - 0.06, z0])}, st["speed"])
-    hand_for = _felt_steering(op, base_T_world)  # looked again, close to the board
-    yield from op.move({HAND: hand_for([x0, felt_y, z0])}, 0.08, precision=0.3)
-    for x, z in path[1:]:
-        yield from op.move({HAND: hand_for([x, felt_y, z])}, st["sweep_speed"], precision=0.3)
-    x1, z1 = path[-1]
-    yield from op.move({HAND: hand_for([x1, felt_y - 0.06, z1])}, 0.1)
+    columns = np.linspace(xs[0], xs[1], max(2, int(np.ceil((xs[1] - xs[0]) / (2 * across - 0.02))) + 1))
+    for i, x in enumerate(columns):
+        start, end = (top, bottom) if st["pattern"] == "downward" or i % 2 == 0 else (bottom, top)
+        hand_for = _felt_steering(op, base_T_world)
+        yield from op.move({HAND: hand_for([x, felt_y - STROKE_LIFT, start])}, st["speed"])
+        hand_for = _felt_steering(op, base_T_world)  # looked again, close to the board
+        yield from op.move({HAND: hand_for([x, felt_y, start])}, 0.08, precision=0.3)
+        yield from op.move({HAND: hand_for([x, felt_y, end])}, st["sweep_speed"], precision=0.3)
+        yield from op.move({HAND: hand_for([x, felt_y - STROKE_LIFT, end])}, 0.08)
 
 
 def _felt_steering(op: ScriptedOperator, base_T_world: np.ndarray):
