@@ -94,18 +94,11 @@ def fork_grasp(spec: RobotSpec, spec_path: Path, clearance: float = 0.005) -> Fo
 
 # Wiping: the felt on the board ahead, the hand as in a handshake (fingers forward, palm to the left,
 # thumb up): the bar stands upright, its upper post hanging on the index finger.
-HANDSHAKE = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
-WIPE_SUPINATION = 0.0
-STROKE_LIFT = 0.025
-TURN_SECONDS = 2.5  # the turn from carrying to wiping, slow: the eraser hangs loose on the fork  # how far the felt comes off the board between strokes
+WIPE = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
+STROKE_LIFT = 0.025  # how far the felt comes off the board between strokes
+TURN_SECONDS = 2.5  # the turn from carrying to wiping, slow: the eraser hangs loose on the fork
 
 
-def _about_x(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-WIPE = _about_x(WIPE_SUPINATION) @ HANDSHAKE
 # Carried with the fork's tips raised this much, so the bar stays against the palm while walking.
 CARRY_TILT = 0.35
 
@@ -249,6 +242,11 @@ def _rotation(quat: np.ndarray) -> np.ndarray:
     R = np.zeros(9)
     mujoco.mju_quat2Mat(R, np.asarray(quat, float))
     return R.reshape(3, 3)
+
+
+def _about_x(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def _yaw_only(R: np.ndarray) -> np.ndarray:
