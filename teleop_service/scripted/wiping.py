@@ -41,7 +41,6 @@ FORK_CURL = 1.35
 FORK_GRIP = FORK_CURL / 1.65
 
 
-
 @dataclass(frozen=True)
 class ForkGrasp(GraspPoint):
     """The bar of the handle resting on the fork, its near face a few millimetres off the palm.
@@ -167,7 +166,7 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
         frame): turned about its vertical so that its +y, the palm's side, points to the robot (the far
         side is out of the right arm's reach)."""
         centre, quat = op.obs.scene["eraser"]
-        R = _rotation(quat)
+        R = pose_matrix(centre, quat)[:3, :3]
         toward_robot = -centre[:2] / np.linalg.norm(centre[:2])
         if R[:2, 1] @ toward_robot < 0:
             R = R @ np.diag([-1.0, -1.0, 1.0])
@@ -194,7 +193,7 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
                        hands={HAND: (FORK_GRIP, 0.0, 0.0)})  # the thumb in the palm's plane, out of the way
     yield from op.pause()
 
-    # -- 2. down beside it, fork in under the bar, thumb over it, lift ---------------------------------
+    # -- 2. down beside it, fork in under the bar, lift -----------------------------------------------
     op.phase = "pickup"
     centre, R = bar()
     goal = beside(centre, R, standoff, 0.0)
@@ -236,12 +235,6 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
         yield from _sweep(op, st, xs)
     yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
     yield from op.wait(0.5)
-
-
-def _rotation(quat: np.ndarray) -> np.ndarray:
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, np.asarray(quat, float))
-    return R.reshape(3, 3)
 
 
 def _about_x(angle: float) -> np.ndarray:
