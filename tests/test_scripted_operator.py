@@ -8,7 +8,8 @@ import numpy as np
 from robots import default_spec
 from teleop_service.devices.base import ControllerState, DeviceState
 from teleop_service.scripted.dishwasher import make_dishwasher_operator
-from teleop_service.scripted.harness import _stack, observe, run_episode
+from teleop_service.scripted.evaluate import Evaluation
+from teleop_service.scripted.harness import EpisodeResult, _stack, observe, run_episode
 
 SPEC = default_spec()
 
@@ -50,3 +51,15 @@ def test_an_episode_loads_the_plate_into_the_rack():
     plate_x = [obs.scene["plate"][0][0] for _, _, obs in trace]
     assert plate_x[0] - min(plate_x) >= 0.05
     assert list(result.stages) == ["pickup", "handover", "insertion", "success"]
+
+
+def test_the_evaluation_table_counts_stages_failures_and_strategies():
+    results = [
+        EpisodeResult(True, {"pickup": 1.0, "handover": 2.0, "insertion": 3.0, "success": 3.0}, {"slide_hand": "left"}, 300),
+        EpisodeResult(False, {"pickup": 1.0, "failure": 2.0}, {"slide_hand": "right"}, 200, last_phase="handover"),
+    ]
+    rows = {line.split()[0]: line.split()[1:3] for line in Evaluation("dishwasher", results, 60.0).table().splitlines()
+            if line.split() and line.split()[0] in ("pickup", "handover", "success", "failure")}
+    assert rows == {"pickup": ["2", "100%"], "handover": ["1", "50%"], "success": ["1", "50%"], "failure": ["1", "50%"]}
+    table = Evaluation("dishwasher", results, 60.0).table()
+    assert "2.0 episodes/min" in table and "handover 1" in table and "slide_hand         left: 1  right: 1" in table

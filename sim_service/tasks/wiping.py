@@ -3,8 +3,9 @@
 Scene (world frame: the robot starts near the origin, pelvis at z = 0.985, facing +x, its left at +y):
 - A small stand to the robot's right (top 0.30 x 0.24 m at z = 0.85, centred at x = 0.08, y = -0.50)
   with an eraser on it: a felt block 15 x 6 x 2.5 cm, felt face down, with a bridge handle on top (a bar
-  13 x 1.5 x 1.2 cm on two posts, 3 cm of clear gap under it, room for the fingers), 0.1 kg. At the start it is outside the
-  head camera's view; the head has to turn right and look down (e.g. yaw -1.0, pitch 0.6) to see it.
+  13 x 1.5 x 1.2 cm on two posts, 3 cm of clear gap under it, room for the fingers), 0.1 kg. At the
+  start it is outside the head camera's view; the head has to turn right and look down (e.g. yaw -1.0,
+  pitch 0.6) to see it.
 - A whiteboard to the robot's left, 1.3 m away: a vertical board 1.2 m wide and 0.8 m tall (z 0.8 to
   1.6), its writing face in the plane y = 1.30 looking towards -y. On it a region of "ink", 12 x 6 cells
   of 4 cm (0.48 x 0.24 m, centred at x = 0, z = 1.15): thin visual-only boxes on the face.

@@ -33,10 +33,12 @@ class Evaluation:
                  f"({self.wall_s:.0f} s wall)", "", f"{'stage':<12} {'reached':>8} {'rate':>6}"]
         for stage in self.stages:
             lines.append(f"{stage:<12} {self.reached(stage):>8} {self.reached(stage) / max(n, 1):>6.0%}")
-        failures = Counter(r.last_phase for r in self.results if not r.success)
-        if failures:
+        lines.append(f"{'failure':<12} {self.reached('failure'):>8} {self.reached('failure') / max(n, 1):>6.0%}"
+                     "   (the task's failure: its object on the floor)")
+        unfinished = Counter(r.last_phase for r in self.results if not r.success)
+        if unfinished:
             lines += ["", "unfinished episodes by the operator's last phase: "
-                      + ", ".join(f"{phase} {count}" for phase, count in failures.most_common())]
+                      + ", ".join(f"{phase} {count}" for phase, count in unfinished.most_common())]
         lines += ["", "strategies drawn:"]
         keys = sorted({k for r in self.results for k in r.strategy})
         for key in keys:
