@@ -41,6 +41,17 @@ def rotation_about(axis: str, angle: float) -> np.ndarray:
             "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
 
 
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector ``a`` to unit vector ``b``."""
+    axis = np.cross(a, b)
+    sin, cos = float(np.linalg.norm(axis)), float(np.clip(a @ b, -1.0, 1.0))
+    if sin < 1e-9:
+        return np.eye(3)
+    k = axis / sin
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + sin * K + (1 - cos) * K @ K
+
+
 def slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
     dot = float(np.dot(q0, q1))

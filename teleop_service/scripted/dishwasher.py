@@ -31,7 +31,7 @@ from sim_service.tasks import dishwasher as dw
 from teleop_service.scripted.hand_model import (PINCH_GRIP, SQUEEZE_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y,
                                                 Pinch, pinch_frame, pinch_geometry)
 from teleop_service.scripted.operator import ScriptedOperator
-from wbc_service.transforms import quat_to_matrix, rotation_about
+from wbc_service.transforms import quat_to_matrix, rotation_about, rotation_between
 
 BASE_Z = 0.995  # the pelvis above the world origin: the scene constants below are world heights
 TABLE_Z = dw.TABLE_TOP_Z - BASE_Z
@@ -91,17 +91,6 @@ def make_dishwasher_operator(spec: RobotSpec, seed: int, strategy: dict | None =
     if not _PINCH:
         _PINCH.update(pinch_geometry(spec, spec_path))
     return ScriptedOperator(lambda op: DishwasherPlan(op, drawn, _PINCH).run(), rng, drawn)
-
-
-def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector ``a`` to unit vector ``b``."""
-    axis = np.cross(a, b)
-    sin, cos = float(np.linalg.norm(axis)), float(np.clip(a @ b, -1.0, 1.0))
-    if sin < 1e-9:
-        return np.eye(3)
-    k = axis / sin
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + sin * K + (1 - cos) * K @ K
 
 
 def reaches(side: str, xy: np.ndarray) -> bool:

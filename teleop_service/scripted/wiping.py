@@ -33,6 +33,7 @@ from sim_service.tasks.scene_utils import apply_default_pose
 from teleop_service.scripted.hand_model import GraspPoint
 from teleop_service.scripted.observation import pose_matrix
 from teleop_service.scripted.operator import ScriptedOperator
+from wbc_service.transforms import rotation_about, rotation_between
 
 HAND = "right"  # the stand is on the robot's right
 # The four fingers curled into a flat fork, nearly at right angles to the palm: what slides under the
@@ -214,7 +215,7 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     yield from op.move({HAND: hand_at(beside(centre, R, 0.0, drop + 0.10) + correction, R)}, 0.1, precision=0.5)
     # Carried in front of the body while walking, felt down.
     carry = np.array([0.30, -0.20, 0.05])
-    yield from op.move({HAND: hand_at(carry, _yaw_only(R) @ _about_x(-CARRY_TILT))}, speed)
+    yield from op.move({HAND: hand_at(carry, _yaw_only(R) @ rotation_about("x", -CARRY_TILT))}, speed)
     yield from op.pause()
 
     # -- 3. walk to the board ----------------------------------------------------------------------------
@@ -235,11 +236,6 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
         yield from _sweep(op, st, xs)
     yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
     yield from op.wait(0.5)
-
-
-def _about_x(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def _yaw_only(R: np.ndarray) -> np.ndarray:
@@ -342,7 +338,7 @@ def _felt_steering(op: ScriptedOperator, base_T_world: np.ndarray):
     hand_T_eraser = np.linalg.inv(base_T_hand) @ base_T_eraser
     R = base_T_eraser[:3, :3]
     facing = base_T_world[:3, :3] @ np.array([0.0, -1.0, 0.0])  # the eraser's z (its top) away from the board
-    R_flat = _rotation_between(R[:, 2], facing) @ R
+    R_flat = rotation_between(R[:, 2], facing) @ R
 
     def hand_for(felt_world) -> np.ndarray:
         eraser = np.eye(4)
@@ -351,14 +347,3 @@ def _felt_steering(op: ScriptedOperator, base_T_world: np.ndarray):
         return eraser @ np.linalg.inv(hand_T_eraser)
 
     return hand_for
-
-
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector ``a`` to unit vector ``b``."""
-    axis = np.cross(a, b)
-    sin, cos = float(np.linalg.norm(axis)), float(a @ b)
-    if sin < 1e-9:
-        return np.eye(3)  # parallel (the antiparallel case does not arise here: the felt faces the board)
-    k = axis / sin
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + sin * K + (1 - cos) * K @ K
