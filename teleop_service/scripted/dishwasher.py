@@ -45,6 +45,9 @@ PRESS_ON_TABLE = 0.02  # a press point stays this far inside the edge
 SLIDE_DONE = 0.02  # the plate centre at most this far short of where it should be (short strokes slip)
 FINGERS_CLEAR = 0.02  # the pinch point this far past the table edge: the fingers pass under the rim
 PRESS_CONTACT = 0.017  # the pinch point above the plate's top when the curled fingertips touch it
+# Further right than this the left pinch, turned as far as it reaches, takes the rim too close to the
+# table edge for its outer fingers to pass under it: the slide also brings the plate this far left.
+PICK_MIN_Y = -0.13
 SLIP = 0.01  # the fingers this far ahead of the plate along a stroke: they slip, press harder
 PRESS_HARDER = 0.012  # at most this much deeper than the drawn press
 OTHER = {"left": "right", "right": "left"}
@@ -198,15 +201,17 @@ class DishwasherPlan:
         """Pull the plate straight toward the body until its near rim overhangs the edge: sideways the
         fingertips slip (the plate turns about them), so the pinch comes to the plate instead."""
         op = self.op
-        # Far enough out that the turned pinch's fingertips pass under the rim clear of the table edge.
         inset = dw.PLATE_RADIUS - self.st["pinch_depth"]
-        clear = EDGE_X - FINGERS_CLEAR + inset * np.cos(self.pinch_yaw(self.plate()[1]))
-        wanted_x = min(EDGE_X + dw.PLATE_RADIUS - self.st["overhang"], clear)
         side_before = None
         for _ in range(8):
             centre = self.plate()[:2]
-            wanted = np.array([wanted_x, centre[1]])
-            if centre[0] <= min(clear, wanted_x + SLIDE_DONE):
+            # Far enough out that the turned pinch's fingertips pass under the rim clear of the table
+            # edge, and not so far right that the left pinch cannot turn to it.
+            wanted_y = max(float(centre[1]), PICK_MIN_Y)
+            clear = EDGE_X - FINGERS_CLEAR + inset * np.cos(self.pinch_yaw(wanted_y))
+            wanted_x = min(EDGE_X + dw.PLATE_RADIUS - self.st["overhang"], clear)
+            wanted = np.array([wanted_x, wanted_y])
+            if centre[0] <= min(clear, wanted_x + SLIDE_DONE) and centre[1] >= PICK_MIN_Y - SLIDE_DONE:
                 break
             chosen = self.choose_stroke(centre, wanted)
             if chosen is None:
@@ -215,12 +220,12 @@ class DishwasherPlan:
             if side_before is not None and side_before != side:
                 yield from self.park(side_before)
             side_before = side
-            yield from self.drag(side, press, end, wanted_x)
+            yield from self.drag(side, press, end, wanted)
         if side_before == "right":
             yield from self.park("right")
         yield from op.pause()
 
-    def drag(self, side: str, press: np.ndarray, end: np.ndarray, wanted_x: float) -> Iterator[None]:
+    def drag(self, side: str, press: np.ndarray, end: np.ndarray, wanted: np.ndarray) -> Iterator[None]:
         op, st = self.op, self.st
         op.press(f"head_track_{side}")
         # Pressed lightly: the fingers are compliant, and a hard press bends them and shoves the plate.
@@ -249,7 +254,7 @@ class DishwasherPlan:
 
         def arrived() -> bool:
             centre = self.plate()[:2]
-            return (centre[0] <= wanted_x or (centre - start) @ direction >= length - 0.003
+            return ((wanted - centre) @ direction <= 0.0 or (centre - start) @ direction >= length - 0.003
                     or float(np.linalg.norm(self.pinch_now(side)[:2] - end)) < 0.002)
 
         yield from op.track(side, goal, st["drag_speed"], arrived, timeout=2.0 * length / st["drag_speed"] + 1.0,
