@@ -221,8 +221,8 @@ class DishwasherPlan:
                 yield from self.park(side_before)
             side_before = side
             yield from self.drag(side, press, end, wanted)
-        if side_before == "right":
-            yield from self.park("right")
+        if side_before is not None:  # lifted clear (a hand that ends a stroke near the body can pin its arm)
+            yield from self.park(side_before)
         yield from op.pause()
 
     def drag(self, side: str, press: np.ndarray, end: np.ndarray, wanted: np.ndarray) -> Iterator[None]:
@@ -291,8 +291,9 @@ class DishwasherPlan:
         # The height of the plate's mid-plane at the rim point (a held plate droops a little).
         zc = p[2] - dw.PLATE_RADIUS * (n[0] * -out[0] + n[1] * -out[1]) / n[2]
         below = zc - dw.PLATE_HALF_HEIGHT - st["finger_clearance"]
-        yield from op.move({side: at_rim(-0.10, zc + 0.06)}, st["speed"], hands={side: (PINCH_GRIP, THUMB_OPPOSED_X, 0.0)})
-        yield from op.move({side: at_rim(-0.05, below)}, 0.12, precision=0.2)
+        # Down well short of the rim, then in: coming down on a slant, the thumb can catch the rim's top.
+        yield from op.move({side: at_rim(-0.08, zc + 0.06)}, st["speed"], hands={side: (PINCH_GRIP, THUMB_OPPOSED_X, 0.0)})
+        yield from op.move({side: at_rim(-0.08, below)}, 0.12, precision=0.2)
         yield from op.move({side: at_rim(st["pinch_depth"], below)}, 0.06, precision=0.2)
         yield from op.move({side: at_rim(st["pinch_depth"], zc - 0.002)}, 0.03, precision=0.2)
         yield from op.pause(0.1, 0.25)
