@@ -71,8 +71,10 @@ def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | boo
         "press_depth": float(rng.uniform(0.004, 0.008)),  # commanded below the fingertips' touch
         "press_grip": float(rng.uniform(0.5, 0.6)),
         "drag_speed": float(rng.uniform(0.04, 0.07)),
-        # Below the plate's underside on the way in: the ring and pinky tips ride ~1.5 cm above the index.
-        "finger_clearance": float(rng.uniform(0.02, 0.025)),
+        # The pinch point below the plate's underside on the way in. The pinch is ~2.6 cm open between
+        # the pinky's top (it rides ~2 cm above the index) and the thumb's underside, so this puts the
+        # pinky under the plate and the thumb over it with some 0.5 to 1 cm to spare each.
+        "finger_clearance": float(rng.uniform(0.016, 0.02)),
         "pinch_depth": float(rng.uniform(0.02, 0.03)),  # how far past the rim the fingers go
         "pinch_roll": float(rng.uniform(0.3, 0.5)),  # share of the roll that levels the curled fingers
         "handover_x": float(rng.uniform(0.34, 0.38)),  # the plate's centre at the handover
