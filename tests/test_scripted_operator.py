@@ -63,3 +63,56 @@ def test_the_evaluation_table_counts_stages_failures_and_strategies():
     assert rows == {"pickup": ["2", "100%"], "handover": ["1", "50%"], "success": ["1", "50%"], "failure": ["1", "50%"]}
     table = Evaluation("dishwasher", results, 60.0).table()
     assert "2.0 episodes/min" in table and "handover 1" in table and "slide_hand         left: 1  right: 1" in table
+
+
+def _pinch_capsules(side: str) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
+    """Fingertip and thumb-tip capsules (both ends, radius) in the pinch frame, in the approach shape
+    (fingers at the pinch grip, thumb opposed and not yet flexed)."""
+    import mujoco
+
+    from robots import DEFAULT_SPEC_PATH, variant_path
+    from sim_service.tasks.scene_utils import apply_default_pose
+    from teleop_service.scripted.hand_model import PINCH_GRIP, THUMB_OPPOSED_X, pinch_geometry
+
+    pinch = pinch_geometry(SPEC, DEFAULT_SPEC_PATH)[side]
+    model = mujoco.MjModel.from_xml_path(str(variant_path(DEFAULT_SPEC_PATH, SPEC, "shelf")))
+    data = mujoco.MjData(model)
+    apply_default_pose(model, data, SPEC)
+    for joint, value in [(f, PINCH_GRIP * 1.65) for f in ("index", "middle", "ring", "pinky")] + [
+            ("thumb_yaw", -2.09 * THUMB_OPPOSED_X), ("thumb_pitch", 0.0)]:
+        data.qpos[model.jnt_qposadr[model.joint(f"{side}_{joint}").id]] = value
+    mujoco.mj_kinematics(model, data)
+    site = model.site(f"{side}_hand_ee").id
+    world_R_pinch = data.site_xmat[site].reshape(3, 3) @ pinch.hand_R_pinch
+    world_p_pinch = data.site_xpos[site] + data.site_xmat[site].reshape(3, 3) @ pinch.offset
+    capsules = {}
+    for tip in ("index_tip", "middle_tip", "ring_tip", "pinky_tip", "thumb_tip"):
+        geom = model.geom(f"{side}_{tip}").id
+        half = data.geom_xmat[geom].reshape(3, 3)[:, 2] * model.geom_size[geom][1]
+        ends = [world_R_pinch.T @ (data.geom_xpos[geom] + s * half - world_p_pinch) for s in (-1, 1)]
+        capsules[tip] = (*ends, float(model.geom_size[geom][0]))
+    return capsules, pinch.level_roll
+
+
+def test_the_pinch_comes_in_with_the_fingers_under_the_plate_and_the_thumb_over_it():
+    """The drawn approach height and roll (draw_strategy's ranges, at their ends) pass every curled
+    fingertip under the plate's underside and the opposed thumb over its top, on either hand: measured
+    on the robot's MJCF, not assumed."""
+    from sim_service.tasks.dishwasher import PLATE_HALF_HEIGHT
+
+    half = PLATE_HALF_HEIGHT
+    for side in ("left", "right"):
+        capsules, level_roll = _pinch_capsules(side)
+        for clearance in (0.016, 0.02):
+            for share in (0.3, 0.5):
+                roll = share * level_roll
+                pinch_height = -(half + clearance)  # the pinch point below the plate's mid-plane
+
+                def height(point):  # in the plate's frame, the pinch frame rolled about its out axis
+                    return pinch_height + np.sin(roll) * point[1] + np.cos(roll) * point[2]
+
+                for tip, (a, b, radius) in capsules.items():
+                    if tip == "thumb_tip":
+                        assert min(height(a), height(b)) - radius > half, (side, clearance, share)
+                    else:
+                        assert max(height(a), height(b)) + radius < -half, (side, tip, clearance, share)

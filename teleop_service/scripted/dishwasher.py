@@ -71,9 +71,10 @@ def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | boo
         "press_depth": float(rng.uniform(0.004, 0.008)),  # commanded below the fingertips' touch
         "press_grip": float(rng.uniform(0.5, 0.6)),
         "drag_speed": float(rng.uniform(0.04, 0.07)),
-        # The pinch point below the plate's underside on the way in. The pinch is ~2.6 cm open between
-        # the pinky's top (it rides ~2 cm above the index) and the thumb's underside, so this puts the
-        # pinky under the plate and the thumb over it with some 0.5 to 1 cm to spare each.
+        # The pinch point below the plate's underside on the way in. The pinch is 2.1-2.6 cm open (as
+        # rolled) between the highest fingertip (the pinky rides ~2 cm above the index) and the thumb's
+        # underside: this passes the fingers under the plate and the thumb over it with 2-11 mm and
+        # 5-9 mm to spare (tests/test_scripted_operator.py measures it); 2.5 cm left the thumb on the rim.
         "finger_clearance": float(rng.uniform(0.016, 0.02)),
         "pinch_depth": float(rng.uniform(0.02, 0.03)),  # how far past the rim the fingers go
         "pinch_roll": float(rng.uniform(0.3, 0.5)),  # share of the roll that levels the curled fingers
