@@ -1,9 +1,10 @@
 """The dishwasher plan, as a person would do it with two controllers, watching the plate:
 
-1. slide: curled fingertips press on the plate and pull it toward the body, stroke after stroke, until
-   its near rim overhangs the table edge (a flat 1 cm disc cannot be pinched on the table). Each stroke
-   uses a hand that reaches the press point and ends before the press point would leave the table
-   (pressing on the overhang would tip the plate); the hand presses harder while the plate lags;
+1. slide: curled fingertips press on the plate and pull it toward the body (and a plate far to the
+   right toward the left hand too), stroke after stroke, until its near rim overhangs the table edge (a
+   flat 1 cm disc cannot be pinched on the table). Each stroke uses a hand that reaches the press point
+   and ends before the press point would leave the table (pressing on the overhang would tip the
+   plate); the hand presses harder while the plate lags;
 2. pickup: the left hand, turned toward the plate's centre as far as its reach needs, comes in below
    the overhanging rim, slides its fingers under it, rises to touch, squeezes the thumb down, lifts;
 3. handover: the left holds the plate flat, low over the table edge, levels it (a rim-pinched plate
@@ -201,8 +202,9 @@ class DishwasherPlan:
         return (side, *strokes[side]) if length[side] >= 0.01 else None
 
     def slide(self) -> Iterator[None]:
-        """Pull the plate straight toward the body until its near rim overhangs the edge: sideways the
-        fingertips slip (the plate turns about them), so the pinch comes to the plate instead."""
+        """Pull the plate toward the body until its near rim overhangs the edge. Only a plate far to the
+        right is also pulled left (diagonally: straight sideways the fingertips slip and the plate turns
+        about them); elsewhere the pinch comes to the plate instead."""
         op = self.op
         inset = dw.PLATE_RADIUS - self.st["pinch_depth"]
         side_before = None
