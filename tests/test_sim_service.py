@@ -105,7 +105,6 @@ def test_sim_publishes_state_cameras_and_rejects_bad_targets(tmp_path, router):
             assert state.base_mode == "fixed" and state.ground_truth is None and len(state.position) == 44
             assert frames.latest().message.image.shape == (64, 64, 3)
             assert depth.latest().message.encoding == "depth32f"
-            assert events.get(timeout=5).message.kind == "episode_start"
 
             targets = bus.publisher(topics.cmd_upper, UpperBodyTargets)
             good = np.array(SPEC.default_positions()[SPEC.upper_body_indices])
@@ -133,6 +132,10 @@ def test_sim_publishes_state_cameras_and_rejects_bad_targets(tmp_path, router):
 
             [(_, started)] = bus.request(topics.sim_reset, ResetRequest(header=header(), seed=3))
             assert started.kind == "episode_start" and started.episode == 1 and started.detail["seed"] == 3
+            # ... and on the events topic. (Not the autostarted episode 0's: it is published as the
+            # service's session opens, before it may have heard of this subscriber, so it can be missed.)
+            wait_for(lambda: any(e.message.kind == "episode_start" and e.message.episode == 1 for e in events.drain()),
+                     10, what="episode 1's start on the events topic")
         finally:
             out = stop_service(sim)
     assert "service.stopped" in out
