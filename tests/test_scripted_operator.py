@@ -65,9 +65,9 @@ def test_the_evaluation_table_counts_stages_failures_and_strategies():
     assert "2.0 episodes/min" in table and "handover 1" in table and "slide_hand         left: 1  right: 1" in table
 
 
-def _pinch_capsules(side: str) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
+def _pinch_capsules(side: str) -> tuple[dict[str, tuple[np.ndarray, np.ndarray, float]], float]:
     """Fingertip and thumb-tip capsules (both ends, radius) in the pinch frame, in the approach shape
-    (fingers at the pinch grip, thumb opposed and not yet flexed)."""
+    (fingers at the pinch grip, thumb opposed and not yet flexed), and the hand's level roll."""
     import mujoco
 
     from robots import DEFAULT_SPEC_PATH, variant_path
