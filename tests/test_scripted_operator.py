@@ -58,10 +58,10 @@ def test_the_evaluation_table_counts_stages_failures_and_strategies():
         EpisodeResult(True, {"pickup": 1.0, "handover": 2.0, "insertion": 3.0, "success": 3.0}, {"slide_hand": "left"}, 300),
         EpisodeResult(False, {"pickup": 1.0, "failure": 2.0}, {"slide_hand": "right"}, 200, last_phase="handover"),
     ]
-    rows = {line.split()[0]: line.split()[1:3] for line in Evaluation("dishwasher", results, 60.0).table().splitlines()
+    table = Evaluation("dishwasher", results, 60.0).table()
+    rows = {line.split()[0]: line.split()[1:3] for line in table.splitlines()
             if line.split() and line.split()[0] in ("pickup", "handover", "success", "failure")}
     assert rows == {"pickup": ["2", "100%"], "handover": ["1", "50%"], "success": ["1", "50%"], "failure": ["1", "50%"]}
-    table = Evaluation("dishwasher", results, 60.0).table()
     assert "2.0 episodes/min" in table and "handover 1" in table and "slide_hand         left: 1  right: 1" in table
 
 
@@ -73,14 +73,19 @@ def _pinch_capsules(side: str) -> tuple[dict[str, tuple[np.ndarray, np.ndarray, 
     from robots import DEFAULT_SPEC_PATH, variant_path
     from sim_service.tasks.scene_utils import apply_default_pose
     from teleop_service.scripted.hand_model import PINCH_GRIP, THUMB_OPPOSED_X, pinch_geometry
+    from wbc_service.hands import hand_targets
 
     pinch = pinch_geometry(SPEC, DEFAULT_SPEC_PATH)[side]
     model = mujoco.MjModel.from_xml_path(str(variant_path(DEFAULT_SPEC_PATH, SPEC, "shelf")))
     data = mujoco.MjData(model)
     apply_default_pose(model, data, SPEC)
-    for joint, value in [(f, PINCH_GRIP * 1.65) for f in ("index", "middle", "ring", "pinky")] + [
-            ("thumb_yaw", -2.09 * THUMB_OPPOSED_X), ("thumb_pitch", 0.0)]:
-        data.qpos[model.jnt_qposadr[model.joint(f"{side}_{joint}").id]] = value
+    # The device values the operator comes in with, through the controller's own hand mapping.
+    joints = SPEC.indices((f"{side}_hand",))
+    lower, upper = SPEC.limits()
+    values = hand_targets(PINCH_GRIP, np.array([THUMB_OPPOSED_X, 0.0]), lower[joints], upper[joints],
+                          SPEC.default_positions()[joints])
+    for j, value in zip(joints, values):
+        data.qpos[model.jnt_qposadr[model.joint(SPEC.joint_names[j]).id]] = value
     mujoco.mj_kinematics(model, data)
     site = model.site(f"{side}_hand_ee").id
     world_R_pinch = data.site_xmat[site].reshape(3, 3) @ pinch.hand_R_pinch
