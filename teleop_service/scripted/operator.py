@@ -37,7 +37,6 @@ class Observation:
     joint_positions: np.ndarray
     hands: dict[str, np.ndarray]  # "left"/"right" -> base_T_hand (4x4), from forward kinematics
     scene: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (position, quat wxyz)
-    world_T_base: np.ndarray = field(default_factory=lambda: np.eye(4))  # where the robot stands (free base)
     world_T_base: np.ndarray = field(default_factory=lambda: np.eye(4))  # where the robot stands (4x4)
 
 
