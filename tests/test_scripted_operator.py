@@ -104,12 +104,13 @@ def test_the_pinch_comes_in_with_the_fingers_under_the_plate_and_the_thumb_over_
     fingertip under the plate's underside and the opposed thumb over its top, on either hand: measured
     on the robot's MJCF, not assumed."""
     from sim_service.tasks.dishwasher import PLATE_HALF_HEIGHT
+    from teleop_service.scripted.dishwasher import FINGER_CLEARANCE, PINCH_ROLL_SHARE
 
     half = PLATE_HALF_HEIGHT
     for side in ("left", "right"):
         capsules, level_roll = _pinch_capsules(side)
-        for clearance in (0.016, 0.02):
-            for share in (0.3, 0.5):
+        for clearance in FINGER_CLEARANCE:
+            for share in PINCH_ROLL_SHARE:
                 roll = share * level_roll
                 pinch_height = -(half + clearance)  # the pinch point below the plate's mid-plane
 

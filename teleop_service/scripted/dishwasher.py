@@ -63,6 +63,14 @@ TIPPED_RIGHT = pinch_frame([1, 0, -1], [0, 1, 0])
 SLOT_NORMAL = np.array([0.0, 1.0, 0.0])  # a plate stands in a slot with its face towards +-y
 
 
+# The pinch point below the plate's underside on the way in (m). The pinch is 2.1-2.6 cm open (as
+# rolled) between the highest fingertip (the pinky rides ~2 cm above the index) and the thumb's
+# underside: this passes the fingers under the plate and the thumb over it with 2-11 mm and 5-9 mm to
+# spare (tests/test_scripted_operator.py measures it over both ranges); 2.5 cm left the thumb on the rim.
+FINGER_CLEARANCE = (0.016, 0.02)
+PINCH_ROLL_SHARE = (0.3, 0.5)  # share of the roll that levels the curled fingers
+
+
 def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | bool]:
     return {
         "slide_hand": str(rng.choice(["left", "right"])),  # the hand a stroke uses when both reach
@@ -72,13 +80,9 @@ def draw_strategy(rng: np.random.Generator) -> dict[str, str | int | float | boo
         "press_depth": float(rng.uniform(0.004, 0.008)),  # commanded below the fingertips' touch
         "press_grip": float(rng.uniform(0.5, 0.6)),
         "drag_speed": float(rng.uniform(0.04, 0.07)),
-        # The pinch point below the plate's underside on the way in. The pinch is 2.1-2.6 cm open (as
-        # rolled) between the highest fingertip (the pinky rides ~2 cm above the index) and the thumb's
-        # underside: this passes the fingers under the plate and the thumb over it with 2-11 mm and
-        # 5-9 mm to spare (tests/test_scripted_operator.py measures it); 2.5 cm left the thumb on the rim.
-        "finger_clearance": float(rng.uniform(0.016, 0.02)),
+        "finger_clearance": float(rng.uniform(*FINGER_CLEARANCE)),
         "pinch_depth": float(rng.uniform(0.02, 0.03)),  # how far past the rim the fingers go
-        "pinch_roll": float(rng.uniform(0.3, 0.5)),  # share of the roll that levels the curled fingers
+        "pinch_roll": float(rng.uniform(*PINCH_ROLL_SHARE)),
         "handover_x": float(rng.uniform(0.34, 0.38)),  # the plate's centre at the handover
         "handover_y": float(rng.uniform(-0.10, -0.05)),
         "handover_z": float(rng.uniform(-0.06, -0.04)),
