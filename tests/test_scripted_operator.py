@@ -55,14 +55,19 @@ def test_an_episode_loads_the_plate_into_the_rack():
 
 def test_the_evaluation_table_counts_stages_failures_and_strategies():
     results = [
-        EpisodeResult(True, {"pickup": 1.0, "handover": 2.0, "insertion": 3.0, "success": 3.0}, {"slide_hand": "left"}, 300),
-        EpisodeResult(False, {"pickup": 1.0, "failure": 2.0}, {"slide_hand": "right"}, 200, last_phase="handover"),
+        EpisodeResult(True, {"pickup": 1.0, "handover": 2.0, "insertion": 3.0, "success": 3.0}, {"slide_hand": "left"}, 300,
+                      outcome={"cleared": 0.9}),
+        EpisodeResult(False, {"pickup": 1.0, "failure": 2.0}, {"slide_hand": "right"}, 200, last_phase="handover",
+                      outcome={"cleared": 0.1}),
+        EpisodeResult(False, {"pickup": 1.0}, {"slide_hand": "right"}, 200, last_phase="handover",
+                      outcome={"cleared": 0.2}),
     ]
     table = Evaluation("dishwasher", results, 60.0).table()
     rows = {line.split()[0]: line.split()[1:3] for line in table.splitlines()
             if line.split() and line.split()[0] in ("pickup", "handover", "success", "failure")}
-    assert rows == {"pickup": ["2", "100%"], "handover": ["1", "50%"], "success": ["1", "50%"], "failure": ["1", "50%"]}
-    assert "2.0 episodes/min" in table and "handover 1" in table and "slide_hand         left: 1  right: 1" in table
+    assert rows == {"pickup": ["3", "100%"], "handover": ["1", "33%"], "success": ["1", "33%"], "failure": ["1", "33%"]}
+    assert "3.0 episodes/min" in table and "handover 2" in table and "slide_hand         left: 1  right: 2" in table
+    assert "  cleared            0.100 / 0.200 / 0.400 / 0.900" in table
 
 
 def _pinch_capsules(side: str) -> tuple[dict[str, tuple[np.ndarray, np.ndarray, float]], float]:

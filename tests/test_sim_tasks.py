@@ -484,6 +484,7 @@ def test_wiping_stages_in_order():
             break
     assert stages_of(events) == ["wiping", "success"]
     assert task.cleared_fraction >= 0.8 and events[0].detail["cleared"] >= 0.8
+    assert task.outcome() == {"cleared": task.cleared_fraction}
 
 
 def test_eraser_on_the_floor_is_a_failure():

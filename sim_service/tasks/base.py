@@ -80,3 +80,8 @@ class Task:
         """Called after every control tick: the stage events reached since the last call (each stage is
         reported once per episode, in order), and success when the last stage is reached."""
         raise NotImplementedError
+
+    def outcome(self) -> dict[str, float]:
+        """How far the episode got on the task's own continuous measure, read at its end (e.g. the
+        fraction of the ink wiped): finer than the stages, which turn it into a pass or fail."""
+        return {}

@@ -241,6 +241,9 @@ class WipingTask(Task):
         distance = self.base_distance_to_spot(data)
         return {"distance": round(distance, 4)} if distance <= WALK_TOLERANCE else None
 
+    def outcome(self) -> dict[str, float]:
+        return {"cleared": self.cleared_fraction}
+
     def _wiping(self, model, data) -> dict | None:
         return {"cleared": round(self.cleared_fraction, 4)} if self.cleared_fraction >= WIPED_FRACTION else None
 

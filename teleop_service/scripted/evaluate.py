@@ -10,6 +10,8 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from functools import partial
 
+import numpy as np
+
 from sim_service.tasks import TASKS
 from teleop_service.scripted.harness import EpisodeResult, run_episode
 
@@ -35,6 +37,12 @@ class Evaluation:
             lines.append(f"{stage:<12} {self.reached(stage):>8} {self.reached(stage) / max(n, 1):>6.0%}")
         lines.append(f"{'failure':<12} {self.reached('failure'):>8} {self.reached('failure') / max(n, 1):>6.0%}"
                      "   (the task's failure: its object on the floor)")
+        measures = sorted({k for r in self.results for k in r.outcome})
+        if measures:
+            lines += ["", "at the end of the episode (min / median / mean / max):"]
+        for key in measures:
+            values = np.array([r.outcome[key] for r in self.results if key in r.outcome])
+            lines.append(f"  {key:<18} {values.min():.3f} / {np.median(values):.3f} / {values.mean():.3f} / {values.max():.3f}")
         unfinished = Counter(r.last_phase for r in self.results if not r.success)
         if unfinished:
             lines += ["", "unfinished episodes by the operator's last phase: "

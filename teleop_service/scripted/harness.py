@@ -35,6 +35,7 @@ class EpisodeResult:
     episode: dict = field(default_factory=dict)
     wall_s: float = 0.0
     last_phase: str = ""
+    outcome: dict[str, float] = field(default_factory=dict)  # the task's continuous measure at the end
 
 
 class _Stack:
@@ -100,4 +101,5 @@ def run_episode(task: str, seed: int, strategy: dict | None = None, max_seconds:
         if "success" in stages or "failure" in stages or (operator.done and steps % OPERATOR_EVERY == 0):
             break
     return EpisodeResult(success="success" in stages, stages=stages, strategy=operator.strategy, steps=steps,
-                         episode=episode, wall_s=time.perf_counter() - started, last_phase=operator.phase)
+                         episode=episode, wall_s=time.perf_counter() - started, last_phase=operator.phase,
+                         outcome=sim.task.outcome())
