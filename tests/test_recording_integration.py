@@ -329,7 +329,23 @@ def test_sequence_gaps_are_counted_and_reported(run, tmp_path):
     assert (report["sequence_gaps"], report["dropped"]) == (6, 0)
     summary = RecordingReader(out).summary()
     assert json.loads(summary.metadata[STATS_METADATA]["stats"])["sequence_gaps"] == 6
-    assert run["recorded"]["sequence_gaps"] == 0 and run["recorded"]["dropped"] == 0  # the full run lost nothing
+    # The live run publishes over DROP congestion control, so a loaded machine may lose a sample on the
+    # way; whatever was lost, the recorder's count agrees with the numbers missing from its file, and it
+    # dropped nothing itself.
+    assert run["recorded"]["sequence_gaps"] == gaps_in(run["mcap"]) and run["recorded"]["dropped"] == 0
+
+
+def gaps_in(path) -> int:
+    """Sequence numbers missing from a recording, per key and producer (a restart is not a gap)."""
+    last: dict[tuple[str, str], int] = {}
+    gaps = 0
+    for m in RecordingReader(path).messages():
+        header = decode(m.payload, MESSAGE_TYPES[m.type_name], SPEC).header
+        stream = (m.key, header.producer)
+        if stream in last and header.seq > last[stream]:
+            gaps += header.seq - last[stream] - 1
+        last[stream] = header.seq
+    return gaps
 
 
 def test_a_recorder_killed_with_sigkill_leaves_a_file_whose_messages_all_load(run, tmp_path):
