@@ -104,6 +104,12 @@ class Received(Generic[M]):
     received_ns: int  # wall clock at decode time
 
 
+def sequence_gap(last: int | None, seq: int) -> int:
+    """Sequence numbers missing between a stream's last message (None before its first) and this one.
+    A number at or below the last one means the producer restarted: not a gap."""
+    return seq - last - 1 if last is not None and seq > last else 0
+
+
 class Publisher(Generic[M]):
     """Publishes one message type on one key, stamping the header (sequence number, time, producer)."""
 
@@ -207,9 +213,7 @@ class Subscriber(Generic[M]):
         header = message.header
         with self._cond:
             stream = (key, header.producer)
-            last = self._last_seq.get(stream)
-            # A sequence number at or below the last one means the producer restarted: not a gap.
-            gap = header.seq - last - 1 if last is not None and header.seq > last else 0
+            gap = sequence_gap(self._last_seq.get(stream), header.seq)
             self._last_seq[stream] = header.seq
             self._stats.count_received(key, gap)
             if len(self._buffer) == self._buffer.maxlen and self._buffer.maxlen > 1:

@@ -23,7 +23,7 @@ from schemas.codec import decode
 from schemas.messages import (MESSAGE_TYPES, BaseCommand, BaseVelocity, CameraFrame, Intrinsics, Pose, RobotState,
                               TaskEvent, UpperBodyTargets)
 from schemas.topics import Topics
-from services.bus import Bus, BusConfig
+from services.bus import Bus, BusConfig, sequence_gap
 from services.recording.episodes import PARTIAL_PREFIX, DatasetReader, DatasetWriter
 from services.recording.mcap_log import STATS_METADATA, RecordingReader
 from tests.conftest import ROOT, chorus, client, free_port, wait_for, write_manifest
@@ -336,14 +336,13 @@ def test_sequence_gaps_are_counted_and_reported(run, tmp_path):
 
 
 def gaps_in(path) -> int:
-    """Sequence numbers missing from a recording, per key and producer (a restart is not a gap)."""
+    """Sequence numbers missing from a recording, per key and producer."""
     last: dict[tuple[str, str], int] = {}
     gaps = 0
     for m in RecordingReader(path).messages():
         header = decode(m.payload, MESSAGE_TYPES[m.type_name], SPEC).header
         stream = (m.key, header.producer)
-        if stream in last and header.seq > last[stream]:
-            gaps += header.seq - last[stream] - 1
+        gaps += sequence_gap(last.get(stream), header.seq)
         last[stream] = header.seq
     return gaps
 

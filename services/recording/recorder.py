@@ -23,7 +23,7 @@ from schemas.messages import SCHEMA_VERSION
 from schemas.robot_spec import RobotSpec
 from schemas.service_info import schema_hash
 from schemas.topics import message_type_of
-from services.bus import message_class
+from services.bus import message_class, sequence_gap
 from services.logs import RateLimitedLog, get_logger
 from services.recording.mcap_log import RecordingWriter
 
@@ -154,9 +154,7 @@ class Recorder:
             stats = self._keys.setdefault(key, KeyStats())
             stats.recorded += 1
             stats.bytes += len(payload)
-            last = self._last_seq.get(stream)
-            # A sequence number at or below the last one means the producer restarted: not a gap.
-            gap = header.seq - last - 1 if last is not None and header.seq > last else 0
+            gap = sequence_gap(self._last_seq.get(stream), header.seq)
             self._last_seq[stream] = header.seq
             stats.sequence_gaps += gap
         if gap:
