@@ -3,9 +3,10 @@ standing spots cover the whole ink, and (in process, real physics, kinematic bas
 fingers under the handle's bar, lifts the eraser and carries it to the board. Its success rate over
 many seeds is measured by ``chorus teleop scripted-eval --task wiping``, not asserted here."""
 
+import mujoco
 import numpy as np
 
-from robots import DEFAULT_SPEC_PATH, default_spec
+from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.tasks import wiping as wp
 from teleop_service.scripted.harness import run_episode
 from teleop_service.scripted.wiping import PRESS_REACH, _segments, fork_grasp, make_wiping_operator
@@ -44,12 +45,25 @@ def test_strategies_include_the_approach_and_are_flat_scalars():
     assert all(isinstance(v, (str, int, float, bool)) for v in strategy.values())
 
 
-def test_an_episode_lifts_the_eraser_by_its_handle_and_walks_to_the_board():
-    """Seed 2: the eraser rises off the stand on the fingers
-    alone (no weld: contacts and friction), and the robot walks to the board holding it."""
+def test_an_episode_lifts_the_eraser_walks_to_the_board_and_wipes_holding_it_by_the_handle():
+    """Seed 2: the eraser rises off the stand on the fingers alone (no weld: contacts and friction), the
+    robot walks to the board holding it, and through the turn to wiping and the first strokes it hangs by
+    its handle's upper post on the index finger: the finger row stays between the posts (with soft
+    contacts the fingers sank into the handle and it slid through them, see ``wp.ERASER_SOLREF``)."""
     trace = []
-    result = run_episode("wiping", 2, max_seconds=19, trace=trace)
+    result = run_episode("wiping", 2, max_seconds=30, trace=trace)
     assert list(result.stages)[:3] == ["move_head", "pickup", "walk"], result.stages
+    assert "failure" not in result.stages
     eraser_z = [obs.scene["eraser"][0][2] for _, _, obs in trace]
     assert max(eraser_z) - eraser_z[0] > 0.08
-    assert "failure" not in result.stages
+    assert result.outcome["cleared"] > 0.1
+
+    model = mujoco.MjModel.from_xml_path(str(variant_path(DEFAULT_SPEC_PATH, SPEC, "free")))
+    index = model.body("right_index_link")
+    row_half = abs(index.pos[0]) + model.geom_size[index.geomadr[0]][0]  # the index is the row's end
+    post_inner = wp.HANDLE_HALF[0] - 2 * wp.POST_HALF[0]  # the posts' inner faces from the bar's centre
+    phases = [phase for _, phase, _ in trace]
+    for _, _, obs in trace[phases.index("turn_eraser"):]:
+        hand = obs.hands["right"]  # its y axis runs along the finger row
+        along_row = float((obs.scene["eraser"][0] - hand[:3, 3]) @ hand[:3, 1])
+        assert abs(along_row) + row_half < post_inner + 0.005, (obs.time, along_row)
