@@ -9,7 +9,7 @@ import numpy as np
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.tasks import wiping as wp
 from teleop_service.scripted.harness import run_episode
-from teleop_service.scripted.wiping import PRESS_REACH, _segments, fork_grasp, make_wiping_operator
+from teleop_service.scripted.wiping import OVERSHOOT, PRESS_REACH, _segments, fork_grasp, make_wiping_operator
 
 SPEC = default_spec()
 
@@ -31,8 +31,8 @@ def test_the_standing_spots_cover_the_ink_within_reach():
         xs = sorted(r for _, r in segments)
         across = wp.ERASER_HALF[1]
         ink_half = wp.INK_COLS * wp.INK_CELL / 2
-        assert np.isclose(xs[0][0] - across, wp.INK_CENTER_XZ[0] - ink_half)
-        assert np.isclose(xs[-1][1] + across, wp.INK_CENTER_XZ[0] + ink_half)
+        assert np.isclose(xs[0][0] - across + OVERSHOOT, wp.INK_CENTER_XZ[0] - ink_half)
+        assert np.isclose(xs[-1][1] + across - OVERSHOOT, wp.INK_CENTER_XZ[0] + ink_half)
         assert all(np.isclose(a[1], b[0]) for a, b in zip(xs, xs[1:]))  # no gap between stretches
         for standing, (lo, hi) in segments:
             assert lo - standing >= PRESS_REACH[0] - 1e-9 and hi - standing <= PRESS_REACH[1] + 1e-9

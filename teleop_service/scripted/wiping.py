@@ -1,7 +1,8 @@
 """The whiteboard-wiping plan, as a person would do it with two controllers and the walking stick:
 
-1. look: the head tracks the right hand, which goes beside the eraser on the stand to the robot's right
-   (the eraser comes into the head camera's view);
+1. look: the robot turns to the stand on its right (a step up to it if it is too far ahead to reach
+   down to), and the head tracks the right hand, which goes beside the eraser (which comes into the
+   head camera's view);
 2. pickup: the fingers curl into a flat fork at the height of the gap under the handle's bar, the hand
    comes down beside the bar, slides the fork in under it (a person nudges the hand where they see it
    miss), lifts so the bar rests on the fork and carries the eraser with the fork's tips raised;
@@ -99,6 +100,10 @@ STROKE_LIFT = 0.025  # how far the felt comes off the board between strokes
 TURN_SECONDS = 2.5  # the turn from carrying to wiping, slow: the eraser hangs loose on the fork
 
 
+# How far ahead of the base (m) the right hand still comes down to the bar's height beside the stand:
+# from further out (the robot turned far towards the stand) the arm stops 6-7 cm above it.
+REACH_AHEAD = 0.36
+
 # Carried with the fork's tips raised this much, so the bar stays against the palm while walking.
 CARRY_TILT = 0.35
 
@@ -182,6 +187,10 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     yield from op.pause()
     start_yaw = yaw_of(op.obs.world_T_base)
     yield from _walk(op, lambda: (wrap(start_yaw - st["face_stand"] - yaw_of(op.obs.world_T_base)), 0.0, 0.0))
+    ahead = float(op.obs.scene["eraser"][0][0]) - REACH_AHEAD
+    if ahead > 0:  # too far ahead for the hand to come down beside it: a step up to the stand
+        world_T_base = op.obs.world_T_base
+        yield from _walk(op, _toward(op, world_T_base[:2, 3] + ahead * world_T_base[:2, 0], yaw_of(world_T_base)))
     centre, R = bar()
     # The fork slides in at mid-gap, from beside the bar with its tips clear of it.
     drop = wp.HANDLE_GAP / 2 - fork.finger_radius
@@ -249,6 +258,9 @@ def _yaw_only(R: np.ndarray) -> np.ndarray:
 # board; measured with this operator), so the ink is wiped in thirds, each from its own standing spot.
 PRESS_REACH = (-0.02, 0.12)
 SEGMENTS = 3
+# How far the outermost strokes take the felt past the ink's sides: the eraser hangs turned 10-30° in the
+# board's plane, and a felt steered exactly to the side leaves the corner cells.
+OVERSHOOT = 0.015
 
 
 def _segments(st: dict) -> list[tuple[float, tuple[float, float]]]:
@@ -256,7 +268,8 @@ def _segments(st: dict) -> list[tuple[float, tuple[float, float]]]:
     order the strategy wipes them. Facing the board (+y), the robot's right is world +x."""
     across = wp.ERASER_HALF[1]  # the upright felt's half width
     ink_half = wp.INK_COLS * wp.INK_CELL / 2
-    edges = np.linspace(wp.INK_CENTER_XZ[0] - ink_half + across, wp.INK_CENTER_XZ[0] + ink_half - across, SEGMENTS + 1)
+    edges = np.linspace(wp.INK_CENTER_XZ[0] - ink_half + across - OVERSHOOT,
+                        wp.INK_CENTER_XZ[0] + ink_half - across + OVERSHOOT, SEGMENTS + 1)
     segments = [(float(lo - PRESS_REACH[0]), (float(lo), float(hi))) for lo, hi in zip(edges[:-1], edges[1:])]
     return segments[::-1] if st["first_side"] == "right" else segments
 
@@ -285,18 +298,22 @@ def _walk(op: ScriptedOperator, errors, walk_while_turning: bool = True) -> Iter
     yield from op.pause()
 
 
-def _to_spot(op: ScriptedOperator, standing_x: float):
-    """Errors to the standing spot in front of the board, facing it (+y)."""
-    goal = np.array([standing_x, wp.STANDING_SPOT[1]])
+def _toward(op: ScriptedOperator, goal: np.ndarray, heading: float):
+    """Errors (yaw, forward, leftward) to the world position ``goal`` (x, y), facing ``heading``."""
 
     def errors() -> tuple[float, float, float]:
         world_T_base = op.obs.world_T_base
         yaw = yaw_of(world_T_base)
         offset = goal - world_T_base[:2, 3]
         c, s = np.cos(yaw), np.sin(yaw)
-        return wrap(np.pi / 2 - yaw), c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]
+        return wrap(heading - yaw), c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]
 
     return errors
+
+
+def _to_spot(op: ScriptedOperator, standing_x: float):
+    """Errors to the standing spot in front of the board, facing it (+y)."""
+    return _toward(op, np.array([standing_x, wp.STANDING_SPOT[1]]), np.pi / 2)
 
 
 def _walk_to_board(op: ScriptedOperator, st: dict, standing_x: float) -> Iterator[None]:
