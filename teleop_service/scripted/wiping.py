@@ -97,6 +97,9 @@ def fork_grasp(spec: RobotSpec, spec_path: Path, clearance: float = 0.005) -> Fo
 # thumb up): the bar stands upright, its upper post hanging on the index finger.
 WIPE = np.array([[0.0, 0.0, -1.0], [0.0, -1.0, 0.0], [-1.0, 0.0, 0.0]])
 STROKE_LIFT = 0.025  # how far the felt comes off the board between strokes
+# How much each stroke's felt covers of the one before (m, of its 6 cm width): the eraser hangs turned in
+# the board's plane, which narrows the band it clears.
+STROKE_OVERLAP = 0.03
 TURN_SECONDS = 2.5  # the turn from carrying to wiping, slow: the eraser hangs loose on the fork
 
 
@@ -256,7 +259,9 @@ def _yaw_only(R: np.ndarray) -> np.ndarray:
 
 # The right hand presses the felt well from 2 cm left of the base to 12 cm right of it (facing the
 # board; measured with this operator), so the ink is wiped in thirds, each from its own standing spot.
-PRESS_REACH = (-0.02, 0.12)
+# With the strokes past the ink's sides (OVERSHOOT) a third is 15 cm wide, so each stretch's far end
+# is 13 cm out; the scripted evaluation in BENCHMARKS.md ran with that.
+PRESS_REACH = (-0.02, 0.13)
 SEGMENTS = 3
 # How far the outermost strokes take the felt past the ink's sides: the eraser hangs turned 10-30° in the
 # board's plane, and a felt steered exactly to the side leaves the corner cells.
@@ -334,7 +339,7 @@ def _sweep(op: ScriptedOperator, st: dict, xs: tuple[float, float]) -> Iterator[
     across, up = wp.ERASER_HALF[1], wp.ERASER_HALF[0]  # the upright felt's half width and half height
     bottom = wp.INK_CENTER_XZ[1] - wp.INK_ROWS * wp.INK_CELL / 2 + up - 0.01
     top = wp.INK_CENTER_XZ[1] + wp.INK_ROWS * wp.INK_CELL / 2 - up + 0.01
-    columns = np.linspace(xs[0], xs[1], max(2, int(np.ceil((xs[1] - xs[0]) / (2 * across - 0.02))) + 1))
+    columns = np.linspace(xs[0], xs[1], max(2, int(np.ceil((xs[1] - xs[0]) / (2 * across - STROKE_OVERLAP))) + 1))
     for i, x in enumerate(columns):
         start, end = (top, bottom) if st["pattern"] == "downward" or i % 2 == 0 else (bottom, top)
         hand_for = _felt_steering(op, base_T_world)
