@@ -50,7 +50,7 @@ def test_an_episode_lifts_the_eraser_walks_to_the_board_and_wipes_holding_it_by_
     """Seed 2: the eraser rises off the stand on the fingers alone (no weld: contacts and friction), the
     robot walks to the board holding it, and through the turn to wiping and the first strokes it hangs by
     its handle's upper post on the index finger: the finger row stays between the posts (with soft
-    contacts the fingers sank into the handle and it slid through them, see ``wp.ERASER_SOLREF``)."""
+    contacts the fingers sank into the handle and it slid through them, see ``wp.ERASER_SOLREF_STEPS``)."""
     trace = []
     result = run_episode("wiping", 2, max_seconds=30, trace=trace)
     assert list(result.stages)[:3] == ["move_head", "pickup", "walk"], result.stages

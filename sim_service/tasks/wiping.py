@@ -57,12 +57,13 @@ POST_HALF = np.array([0.005, 0.0075, HANDLE_GAP / 2])
 HANDLE_Z = ERASER_HALF[2] + HANDLE_GAP + HANDLE_HALF[2]  # the bar's centre above the block's
 ERASER_MASS, HANDLE_MASS, POST_MASS = 0.08, 0.01, 0.005
 ERASER_FRICTION = 0.8  # felt and plastic: the hand's 1.0 wins against fingers, the board's applies there
-# Contact stiffness of the eraser's parts, as MuJoCo's solref (time constant, damping ratio), with a mixing
-# weight that makes it govern every contact they take part in. At the default time constant (0.02 s) a
-# body this light is soft: the fork's 20-30 N squeeze in the turn to wiping sank the fingers 6-9 mm into
-# the handle, until the eraser slid through them and past its own posts. Twice the physics step is the
-# stiffest a contact can be made and stay stable; the handle then gives under 0.5 mm.
-ERASER_SOLREF = (0.004, 1.0)
+# Contact stiffness of the eraser's parts: MuJoCo's solref time constant, in physics steps (damping ratio
+# 1), with a mixing weight that makes it govern every contact they take part in. At the default time
+# constant (0.02 s) a body this light is soft: the fork's 20-30 N squeeze in the turn to wiping sank the
+# fingers 6-9 mm into the handle, until the eraser slid through them and past its own posts. Two steps
+# (0.004 s at the robot's 2 ms) is the stiffest a contact can be made and stay stable; the handle then
+# gives under 0.5 mm.
+ERASER_SOLREF_STEPS = 2
 ERASER_SOLMIX = 100.0
 
 BOARD_FACE_Y = 1.30  # the writing face; the board extends to +y behind it
@@ -132,7 +133,7 @@ class WipingTask(Task):
             part.friction = [ERASER_FRICTION, 0.01, 0.0005]
             part.condim = 4
         for part in (geom, *handle):
-            part.solref, part.solmix = list(ERASER_SOLREF), ERASER_SOLMIX
+            part.solref, part.solmix = [ERASER_SOLREF_STEPS * scene.option.timestep, 1.0], ERASER_SOLMIX
         # The felt, drawn on the bottom face (visual only).
         felt = eraser.add_geom(type=su.BOX, pos=[0, 0, -ERASER_HALF[2] + 0.002], size=[ERASER_HALF[0], ERASER_HALF[1], 0.0025],
                                rgba=[0.3, 0.3, 0.3, 1], mass=0)
