@@ -4,6 +4,7 @@ and in lockstep."""
 
 import numpy as np
 import pytest
+import zenoh
 
 import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
 from robots import DEFAULT_SPEC_PATH, default_spec
@@ -106,7 +107,8 @@ def test_sim_publishes_state_cameras_and_rejects_bad_targets(tmp_path, router):
             assert frames.latest().message.image.shape == (64, 64, 3)
             assert depth.latest().message.encoding == "depth32f"
 
-            targets = bus.publisher(topics.cmd_upper, UpperBodyTargets)
+            # Every bad message must arrive to be counted: block rather than drop on a congested link.
+            targets = bus.publisher(topics.cmd_upper, UpperBodyTargets, block_when_congested=True)
             good = np.array(SPEC.default_positions()[SPEC.upper_body_indices])
             pitch = list(SPEC.joint_names[i] for i in SPEC.upper_body_indices).index("head_pitch")
             good[pitch] = 0.7
@@ -118,8 +120,8 @@ def test_sim_publishes_state_cameras_and_rejects_bad_targets(tmp_path, router):
                 targets.publish(**fields)
             nan = encode(UpperBodyTargets(header=header(), robot_spec_hash=SPEC.hash, source="t", position=np.zeros(29)))
             nan = nan.replace(np.zeros(29).tobytes(), np.full(29, np.nan).tobytes())
-            bus.session.put(topics.cmd_upper, nan)
-            bus.session.put(topics.cmd_upper, b"\x93garbage")
+            for raw in (nan, b"\x93garbage"):
+                bus.session.put(topics.cmd_upper, raw, congestion_control=zenoh.CongestionControl.BLOCK)
             targets.publish(robot_spec_hash=SPEC.hash, source="t", position=good)
             head_pitch = SPEC.joint_names.index("head_pitch")
             wait_for(lambda: abs(states.latest().message.position[head_pitch] - 0.7) < 0.05, 20,
