@@ -62,15 +62,27 @@ def scripted_eval(
     seed: Annotated[int, typer.Option(help="the first episode's seed; the others follow")] = 0,
     max_seconds: Annotated[float, typer.Option(help="simulated seconds an episode may last")] = 90.0,
     workers: Annotated[int, typer.Option(min=1, help="episodes run in this many processes")] = 1,
+    base: Annotated[str, typer.Option(help="a free-standing robot's base: 'kinematic' (it follows the walking "
+                                           "command) or a locomotion policy (a shipped name or a directory)")] = "kinematic",
 ) -> None:
-    """Run the scripted operator in process (simulator and controller, no bus) and print how often each
+    """Run the scripted operator in process (simulator and controllers, no bus) and print how often each
     stage is reached, episodes per minute and the strategies drawn."""
+    from locomotion_service.policy import PolicyLoadError, load_policy
+    from locomotion_service.service import resolve_policy
+    from sim_service.tasks import TASKS
     from teleop_service.scripted.evaluate import evaluate
-    from teleop_service.scripted.harness import OPERATORS
+    from teleop_service.scripted.harness import KINEMATIC, OPERATORS
 
     if task not in OPERATORS:
         fail(f"no scripted operator for task {task!r}; there are: {', '.join(OPERATORS)}")
-    typer.echo(evaluate(task, episodes, seed, max_seconds, workers).table())
+    if base != KINEMATIC:
+        if TASKS[task].variant != "free":
+            fail(f"--base: the {task} robot stands fixed; a base applies to a free-standing task")
+        try:
+            load_policy(resolve_policy(base))
+        except (PolicyLoadError, OSError) as error:
+            fail(f"--base {base!r}: not a locomotion policy: {error}")
+    typer.echo(evaluate(task, episodes, seed, max_seconds, workers, base).table())
 
 
 def register(app: typer.Typer) -> None:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
+from locomotion_service.legs import LegController, LegInputs
 from locomotion_service.observation import (CLIP, FRAME_LAYOUT, FRAME_SIZE, FRAMES, OBS_SIZE,
                                             ObservationBuilder, layout_hash)
 from locomotion_service.policy import PolicyLoadError, build_mlp, export_policy, load_policy
@@ -200,6 +201,42 @@ def test_load_policy_errors_are_clear(tmp_path):
 # -- the service over Zenoh --------------------------------------------------------------------------------
 
 @pytest.mark.integration
+def test_leg_controller_chooses_counts_switches_and_blends(tmp_path):
+    import torch
+
+    model = build_mlp((8,))
+    offset = 0.01 * np.arange(12)
+    with torch.no_grad():  # a policy that always asks for the same offsets from the default pose
+        for layer in model:
+            if isinstance(layer, torch.nn.Linear):
+                layer.weight.zero_()
+                layer.bias.zero_()
+        model[-1].bias.copy_(torch.from_numpy(offset))
+    export_policy(model, tmp_path / "p")
+    legs = LegController(SPEC, load_policy(tmp_path / "p"), blend_s=0.03)
+    q, v, quat, gyro, _ = hand_built()
+    walk = BaseCommand(vx=0.3, vy=0.0, yaw_rate=0.0, move=True)
+
+    def step(command, state_age=0.0, command_age=0.0):
+        return legs.step(LegInputs(q, v, quat, gyro, command, state_age, command_age))
+
+    stand_targets, switch = step(None)
+    assert (legs.controller, legs.reason, switch.previous) == ("stand", "no_command", "none")
+    np.testing.assert_allclose(stand_targets, legs.stand.targets(quat, gyro))
+    # Three ticks blended from the stand's last targets, then the policy's own.
+    for alpha in (0.25, 0.5, 0.75, 1.0):
+        targets, _ = step(walk)
+        np.testing.assert_allclose(targets, (1 - alpha) * stand_targets + alpha * (DEFAULT + offset), atol=1e-6)
+    assert (legs.controller, legs.reason) == ("policy", "ok")
+    assert step(walk)[1] is None  # no switch: none counted
+    assert step(walk, command_age=0.5)[1].reason == "no_command"
+    assert step(walk, state_age=0.2)[1].reason == "stale_state"
+    legs.blend_left = 0
+    np.testing.assert_allclose(step(walk, state_age=0.2)[0], DEFAULT)  # stale: the plain default pose
+    assert legs.switches == {"none->stand:no_command": 1, "stand->policy:ok": 1, "policy->stand:no_command": 1,
+                             "stand->hold:stale_state": 1}
+
+
 def test_service_keeps_the_free_robot_standing_over_zenoh(tmp_path, router):
     manifest = write_manifest(tmp_path / "loco.yaml", router, [
         {"name": "sim", "kind": "sim", "params": {"task": "none", "variant": "free", "cameras": []}},

@@ -493,6 +493,19 @@ def test_eraser_on_the_floor_is_a_failure():
     su.set_free_pose(model, data, task.eraser_joint, [-0.6, -0.8, 0.1])  # behind the robot: out of view
     events = settle(task, model, data, 0.2)
     assert [e.kind for e in events] == ["failure"]
+    assert events[0].detail["reason"] == "eraser on the floor"
+
+
+def test_a_fallen_robot_is_a_wiping_failure():
+    task, model, data = build("wiping")
+    new_episode(task, model, data)
+    adr = model.jnt_qposadr[task.base_joint]
+    data.qpos[adr + 2] = 0.3  # the pelvis near the ground: a robot lying down
+    data.qpos[adr + 3:adr + 7] = [np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0]
+    mujoco.mj_forward(model, data)
+    events = task.update(model, data)
+    assert [(e.kind, e.detail["reason"]) for e in events] == [("failure", "robot fell")]
+    assert task.update(model, data) == []  # reported once
 
 
 def test_patch_geometry():

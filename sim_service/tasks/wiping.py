@@ -86,6 +86,7 @@ WIPED_FRACTION = 0.8
 PRESS_FORCE = 1.0  # N, summed over the eraser-board contacts
 PATCH_GROWTH = 0.005
 DROPPED_Z = 0.2
+FALLEN_BASE_Z = 0.6  # the pelvis stands at 0.985 m; below this the robot is on the ground
 
 
 def ink_cell_centers() -> np.ndarray:
@@ -259,7 +260,11 @@ class WipingTask(Task):
 
     def update(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[StageEvent]:
         self.wipe(model, data)  # the eraser wipes whatever stage the episode is at
-        dropped = data.xpos[self.eraser_body][2] < DROPPED_Z
+        if data.site_xpos[self.base_site][2] < FALLEN_BASE_Z:
+            failure = "robot fell"
+        elif data.xpos[self.eraser_body][2] < DROPPED_Z:
+            failure = "eraser on the floor"
+        else:
+            failure = None
         return self.sequence_stages(model, data, (self._move_head, self._pickup, self._walk, self._wiping),
-                                    lambda: {"cleared": round(self.cleared_fraction, 4)},
-                                    "eraser on the floor" if dropped else None)
+                                    lambda: {"cleared": round(self.cleared_fraction, 4)}, failure)

@@ -13,7 +13,7 @@ from functools import partial
 import numpy as np
 
 from sim_service.tasks import TASKS
-from teleop_service.scripted.harness import EpisodeResult, run_episode
+from teleop_service.scripted.harness import KINEMATIC, EpisodeResult, run_episode
 
 
 @dataclass
@@ -35,8 +35,10 @@ class Evaluation:
                  f"({self.wall_s:.0f} s wall)", "", f"{'stage':<12} {'reached':>8} {'rate':>6}"]
         for stage in self.stages:
             lines.append(f"{stage:<12} {self.reached(stage):>8} {self.reached(stage) / max(n, 1):>6.0%}")
+        reasons = Counter(r.failure for r in self.results if r.failure)
         lines.append(f"{'failure':<12} {self.reached('failure'):>8} {self.reached('failure') / max(n, 1):>6.0%}"
-                     "   (the task's failure: its object on the floor)")
+                     + ("   (" + ", ".join(f"{reason} {count}" for reason, count in reasons.most_common()) + ")"
+                        if reasons else ""))
         measures = sorted({k for r in self.results for k in r.outcome})
         if measures:
             lines += ["", "at the end of the episode (min / median / mean / max):"]
@@ -59,12 +61,14 @@ class Evaluation:
         return "\n".join(lines)
 
 
-def evaluate(task: str, episodes: int, seed: int = 0, max_seconds: float = 90.0, workers: int = 1) -> Evaluation:
+def evaluate(task: str, episodes: int, seed: int = 0, max_seconds: float = 90.0, workers: int = 1,
+             base: str = KINEMATIC) -> Evaluation:
     """Episodes with seeds ``seed`` .. ``seed + episodes - 1``, in ``workers`` processes (each builds
-    its own simulator; episodes are independent and seeded, so the split changes no result)."""
+    its own simulator; episodes are independent and seeded, so the split changes no result). ``base``:
+    how a free-standing robot moves (harness.KINEMATIC or a locomotion policy)."""
     started = time.perf_counter()
     seeds = range(seed, seed + episodes)
-    play = partial(run_episode, task, max_seconds=max_seconds)
+    play = partial(run_episode, task, max_seconds=max_seconds, base=base)
     if workers <= 1:
         results = [play(s) for s in seeds]
     else:

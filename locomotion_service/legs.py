@@ -1,0 +1,117 @@
+"""The leg controller, transport-free: which controller drives the legs this tick, and its targets.
+
+A trained policy drives the legs when one is loaded and everything is fresh; otherwise the stand
+controller does (DESIGN.md §6): no policy, stale state, no command for the timeout, or a stand request.
+With stale state the legs hold the plain default pose (old IMU readings are not fed back). Every switch
+is counted, and the first targets of a new controller are blended in from the last ones sent so that a
+switch never jumps. The service shell (service.py) and the in-process harness both run this.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from locomotion_service.observation import ObservationBuilder
+from locomotion_service.policy import Policy
+from locomotion_service.stand import StandController
+from schemas.robot_spec import RobotSpec
+
+
+@dataclass
+class LegInputs:
+    """What one tick sees: leg joints in spec leg order, the IMU, and the newest base command (None if
+    there is none) with the ages of the state and the command."""
+
+    legs_q: np.ndarray
+    legs_v: np.ndarray
+    imu_orientation: np.ndarray
+    imu_angular_velocity: np.ndarray
+    command: object | None  # a BaseCommand (vx, vy, yaw_rate, move)
+    state_age_s: float = 0.0
+    command_age_s: float = 0.0
+
+
+@dataclass
+class Switch:
+    previous: str
+    controller: str
+    reason: str
+
+
+@dataclass
+class LegController:
+    spec: RobotSpec
+    policy: Policy | None
+    rate_hz: float = 100.0
+    gait_period_s: float = 0.64
+    stale_after_s: float = 0.05
+    command_timeout_s: float = 0.2
+    stand_only: bool = False
+    blend_s: float = 0.1
+    controller: str = "none"  # "policy", "stand" or "hold" once the first tick has run
+    reason: str = "starting"
+    switches: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        legs = self.spec.leg_indices
+        self.default = self.spec.default_positions()[legs]
+        lower, upper = self.spec.limits()
+        self.lower, self.upper = lower[legs], upper[legs]
+        self.stand = StandController(self.spec)
+        self.observation = ObservationBuilder(self.default, self.gait_period_s, 1.0 / self.rate_hz)
+        self.last_targets = self.default.copy()
+        self.blend_from: np.ndarray | None = None
+        self.blend_left = 0
+
+    @property
+    def blend_steps(self) -> int:
+        return int(round(self.blend_s * self.rate_hz))
+
+    def _choose(self, inputs: LegInputs) -> tuple[str, str]:
+        if inputs.state_age_s > self.stale_after_s:
+            return "hold", "stale_state"
+        if self.stand_only:
+            return "stand", "requested"
+        if self.policy is None:
+            return "stand", "no_policy"
+        if inputs.command is None or inputs.command_age_s > self.command_timeout_s:
+            return "stand", "no_command"
+        return "policy", "ok"
+
+    def _switch(self, controller: str, reason: str) -> Switch | None:
+        if controller == self.controller and reason == self.reason:
+            return None
+        switch = Switch(self.controller, controller, reason)
+        key = f"{self.controller}->{controller}:{reason}"
+        self.switches[key] = self.switches.get(key, 0) + 1
+        if controller != self.controller and self.controller != "none":
+            self.blend_from = self.last_targets.copy()
+            self.blend_left = self.blend_steps
+        self.controller, self.reason = controller, reason
+        return switch
+
+    def step(self, inputs: LegInputs) -> tuple[np.ndarray, Switch | None]:
+        """Leg targets (spec leg order, within the joint limits) and the switch this tick made, if any."""
+        switch = self._switch(*self._choose(inputs))
+        controller = self.controller
+        previous_action = self.last_targets - self.default
+        if controller != "hold":
+            # The history runs whichever controller is active, so a policy taking over sees a real past.
+            obs = self.observation.step(inputs.legs_q, inputs.legs_v, inputs.imu_orientation,
+                                        inputs.imu_angular_velocity,
+                                        inputs.command if controller == "policy" else None, previous_action)
+        if controller == "policy":
+            targets = self.default + self.policy(obs)
+        elif controller == "stand":
+            targets = self.stand.targets(inputs.imu_orientation, inputs.imu_angular_velocity)
+        else:
+            targets = self.default.copy()
+        if self.blend_left > 0 and self.blend_from is not None:
+            alpha = 1.0 - self.blend_left / (self.blend_steps + 1)
+            targets = (1 - alpha) * self.blend_from + alpha * targets
+            self.blend_left -= 1
+        targets = np.clip(targets, self.lower, self.upper)  # policy outputs never leave the joint limits
+        self.last_targets = targets
+        return targets, switch
