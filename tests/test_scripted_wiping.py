@@ -10,6 +10,7 @@ import numpy as np
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.tasks import wiping as wp
 from teleop_service.scripted.harness import run_episode
+from tests.conftest import chorus
 from teleop_service.scripted.wiping import OVERSHOOT, PRESS_REACH, _segments, fork_grasp, make_wiping_operator
 
 SPEC = default_spec()
@@ -68,3 +69,23 @@ def test_an_episode_lifts_the_eraser_walks_to_the_board_and_wipes_holding_it_by_
         hand = obs.hands["right"]  # its y axis runs along the finger row
         along_row = float((obs.scene["eraser"][0] - hand[:3, 3]) @ hand[:3, 1])
         assert abs(along_row) + row_half < post_inner + 0.005, (obs.time, along_row)
+
+
+def test_on_a_locomotion_policy_the_legs_turn_the_robot_to_the_stand():
+    """The harness's other base: the shipped walking policy drives the legs (the base is free, not
+    kinematic), and the operator's stick turns the robot right, towards the stand, on its feet."""
+    trace = []
+    result = run_episode("wiping", 0, max_seconds=3.0, trace=trace, base="walk")
+    assert result.episode["base_mode"] == "floating" and result.episode["locomotion_policy"] == "walk"
+    yaws = [np.arctan2(obs.world_T_base[1, 0], obs.world_T_base[0, 0]) for _, _, obs in trace]
+    assert yaws[-1] < yaws[0] - 0.1, (yaws[0], yaws[-1])
+    assert min(obs.world_T_base[2, 3] for _, _, obs in trace) > 0.85
+    assert "failure" not in result.stages
+
+
+def test_scripted_eval_rejects_a_base_it_cannot_use(tmp_path):
+    fixed = chorus("teleop", "scripted-eval", "--task", "dishwasher", "--episodes", "1", "--base", "walk")
+    assert fixed.returncode != 0 and "stands fixed" in fixed.stderr + fixed.stdout
+    missing = chorus("teleop", "scripted-eval", "--task", "wiping", "--episodes", "1", "--base", str(tmp_path / "nope"))
+    assert missing.returncode != 0 and "not a locomotion policy" in missing.stderr + missing.stdout
+    assert "policy.json" in missing.stderr + missing.stdout  # which file is missing
