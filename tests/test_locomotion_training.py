@@ -85,6 +85,29 @@ def test_environment_reset_and_step_shapes():
     env.close()
 
 
+def test_single_axis_commands_keep_one_axis_and_leave_other_runs_unchanged():
+    cfg = tiny_config()
+    cfg.env.num_envs = 64
+    plain = BatchedEnv(cfg.env, cfg.reward, seed=0)
+    plain.reset()
+    cfg.env.single_axis_probability = 1.0
+    single = BatchedEnv(cfg.env, cfg.reward, seed=0)
+    single.reset()
+    ids = np.arange(64)
+    single.rng.bit_generator.state = plain.rng.bit_generator.state
+    plain._sample_commands(ids)
+    single._sample_commands(ids)
+    moving = single.command[:, 3] == 1
+    assert moving.sum() > 40 and np.all(np.count_nonzero(single.command[moving, :3], axis=1) == 1)
+    # the kept axis is the value a full command would have had
+    np.testing.assert_array_equal(single.command[:, 3], plain.command[:, 3])
+    kept = single.command[:, :3] != 0
+    np.testing.assert_array_equal(single.command[:, :3][kept], plain.command[:, :3][kept])
+    assert set(np.argmax(kept[moving], axis=1)) == {0, 1, 2}
+    plain.close()
+    single.close()
+
+
 def _terms(**override):
     n = 1
     base = dict(command=np.array([[0.5, 0.0, 0.2, 1.0]]), base_lin_vel=np.array([[0.5, 0.0, 0.0]]),

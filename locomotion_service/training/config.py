@@ -16,6 +16,10 @@ class EnvConfig:
     episode_s: float = 20.0  # time-out (bootstrapped, not a failure)
     command_resample_s: float = 4.0
     stand_probability: float = 0.1
+    # Of the walking commands, this share keeps one of vx, vy, yaw rate alone (the others zero): turning
+    # on the spot and stepping sideways, as an operator does near a task, are rare in the full product
+    # of the ranges.
+    single_axis_probability: float = 0.0
     vx_range: tuple[float, float] = (-0.5, 1.0)
     vy_range: tuple[float, float] = (-0.3, 0.3)
     yaw_range: tuple[float, float] = (-0.6, 0.6)

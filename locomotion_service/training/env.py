@@ -275,6 +275,11 @@ class BatchedEnv:
         cmd = np.stack([r.uniform(*c.vx_range, k), r.uniform(*c.vy_range, k), r.uniform(*c.yaw_range, k),
                         (r.random(k) >= c.stand_probability).astype(np.float64)], axis=1)
         cmd[cmd[:, 3] == 0, :3] = 0.0
+        if c.single_axis_probability > 0:  # (no draws otherwise: runs without it replay unchanged)
+            single = r.random(k) < c.single_axis_probability
+            kept = r.integers(0, 3, k)
+            for axis in range(3):
+                cmd[single & (kept != axis), axis] = 0.0
         self.command[ids] = cmd
         self.command_timer[ids] = c.command_resample_s
 

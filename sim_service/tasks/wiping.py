@@ -26,7 +26,8 @@ Stages (from physics state only; each once, in order):
   nothing fixed to the world.
 - walk: the robot's base (the spec's base frame) is within 0.25 m (horizontally) of the standing spot.
 - wiping: >= 80 % of the ink cells are cleared.
-- then success. An eraser on the floor (centre below z = 0.2) is a failure.
+- then success. An eraser on the floor (centre below z = 0.2) is a failure, and so is a fallen robot (its
+  base below z = 0.6: the legs are walked by a policy, which can fall).
 
 Reset randomises the robot's base (x, y within +-5 cm, yaw within +-0.15 rad, through its free joint)
 and the eraser's place on the stand (+-4 cm, +-3 cm, yaw +-0.4 rad).
