@@ -10,11 +10,12 @@ import torch
 import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
 from locomotion_service.observation import OBS_SIZE, ObservationBuilder
 from locomotion_service.policy import load_policy
-from locomotion_service.training.config import RewardConfig, TrainConfig
+from locomotion_service.training.config import RewardConfig, TrainConfig, read_overrides
 from locomotion_service.training.env import BatchedEnv, BatchedObservation
 from locomotion_service.training.rewards import compute_rewards, reference_offsets
 from locomotion_service.training.train import Trainer, train
 from robots import default_spec
+from tests.conftest import ROOT
 
 torch.set_num_threads(1)
 SPEC = default_spec()
@@ -217,3 +218,12 @@ def test_a_short_training_run_improves_its_reward():
     rewards = [trainer.run_iteration()["mean_reward"] for _ in range(10)]
     trainer.env.close()
     assert np.mean(rewards[-3:]) > np.mean(rewards[:3]) + 0.1, rewards
+
+
+def test_every_stage_file_is_a_valid_override():
+    stages = sorted((ROOT / "locomotion_service" / "training" / "stages").glob("*.yaml"))
+    assert len(stages) >= 3
+    for stage in stages:
+        overrides = read_overrides(stage)
+        assert overrides, stage
+        TrainConfig().with_overrides(overrides)  # an unknown key raises, naming it
