@@ -1,4 +1,4 @@
-# Stage 4, after the shipped run's three (resume with --config; not shipped, see BENCHMARKS.md, Further
+# Stage 4, after the first three (resume with --config; see BENCHMARKS.md, Further
 # stages): the stage-3 policy walks but does not stand still (about 1 m of drift
 # in 10 s of a stand command, under the 0.25 (m/s)^2 kernel a 0.1 m/s drift costs 4 % of the tracking
 # reward) and a manipulating robot must. A narrower tracking kernel makes drift and sloppy tracking
