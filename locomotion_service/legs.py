@@ -50,9 +50,9 @@ class LegController:
     command_timeout_s: float = 0.2
     stand_only: bool = False
     blend_s: float = 0.1
-    controller: str = "none"  # "policy", "stand" or "hold" once the first tick has run
-    reason: str = "starting"
-    switches: dict[str, int] = field(default_factory=dict)
+    controller: str = field(default="none", init=False)  # "policy", "stand" or "hold" once a tick has run
+    reason: str = field(default="starting", init=False)
+    switches: dict[str, int] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
         legs = self.spec.leg_indices

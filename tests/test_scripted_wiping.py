@@ -1,7 +1,7 @@
 """The wiping operator: its fork grasp measured on the robot's hand fits the eraser's handle, its
 standing spots cover the whole ink, and (in process, real physics, kinematic base) it slides its
 fingers under the handle's bar, lifts the eraser, carries it to the board and wipes with it still held
-by the handle. Its success rate over many seeds is measured by ``chorus teleop scripted-eval --task
+by the handle; on the shipped walking policy the legs turn the robot as the operator's stick asks. Its success rate over many seeds is measured by ``chorus teleop scripted-eval --task
 wiping``, not asserted here."""
 
 import mujoco
