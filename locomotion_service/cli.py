@@ -48,8 +48,9 @@ def eval_command(
     minutes: Annotated[float, typer.Option(help="robot-minutes of random commands for the falls count")] = 10.0,
     out: Annotated[Optional[Path], typer.Option(help="write the result as JSON here (default: RUN/eval.json)")] = None,
 ) -> None:
-    """Tracking RMSE over a command grid, largest push, stand drift (training simulator and the 1 ms
-    explicit-PD sim-to-sim check), falls per minute over random commands, export against training."""
+    """Tracking RMSE over a command grid, largest push, stand drift (training simulator, the 1 ms
+    explicit-PD sim-to-sim check and the stack's own simulator), falls per minute over random commands,
+    export against training."""
     import json
 
     import sim_service  # noqa: F401

@@ -91,6 +91,15 @@ class Simulation:
                 mj_joint.actgravcomp = True
                 mj_joint.parent.gravcomp = 1.0
 
+    def _keep_upper_body_weight_on_legs(self) -> None:
+        """MuJoCo's body gravcomp acts on every dof above the body, the free base's included: left
+        alone it would hold the upper body's weight (half the robot's) up from outside, as if on a
+        crane. The joints' share goes through their actuators (actgravcomp); the base's share is cancelled
+        here, so the feet carry the whole robot as on the real one. (From the latest physics step's
+        gravcomp: one step late, which only shifts where on the base the weight acts as the pose moves.)"""
+        base = slice(self.base_qvel, self.base_qvel + 6)
+        self.data.qfrc_applied[base] = -self.data.qfrc_gravcomp[base]
+
     def _fast_rendering(self) -> None:
         # With MuJoCo's defaults a CPU frame costs ~55 ms whatever its size; without multisampling and
         # shadows it costs ~2 ms at 128x128.
@@ -146,6 +155,8 @@ class Simulation:
     def step(self) -> list[StageEvent]:
         """One control tick: the physics substeps, then the task's stage detectors."""
         for _ in range(self.substeps):
+            if self.floating:
+                self._keep_upper_body_weight_on_legs()
             mujoco.mj_step(self.model, self.data)
             if self.kinematic_base:
                 self._move_base_kinematically(self.model.opt.timestep)

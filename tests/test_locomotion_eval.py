@@ -6,6 +6,7 @@ import json
 
 import mujoco
 import numpy as np
+import pytest
 import torch
 from PIL import Image
 
@@ -14,7 +15,9 @@ from locomotion_service.policy import build_mlp, export_policy, load_policy
 from locomotion_service.training import evaluate as ev
 from locomotion_service.training.config import TrainConfig
 from locomotion_service.training.report import format_evaluation, plot_learning_curve, reward_weights
-from locomotion_service.training.sim_to_sim import SimToSimEnv, explicit_pd_model
+from locomotion_service.training.sim_to_sim import SimToSimEnv, explicit_pd_model, simulator_model
+from locomotion_service.training.upper_body_weight import UpperBodyWeight
+from sim_service.tasks.scene_utils import apply_default_pose
 from locomotion_service.training.train import train
 from robots import default_spec
 from tests.test_locomotion_training import tiny_config
@@ -55,6 +58,43 @@ def test_explicit_pd_holds_the_default_pose_at_plus_minus_10_percent(tmp_path):
     assert not sim.fallen.any()
     assert np.abs(sim.measure()["height"] - height0).max() < 0.03
     sim.close()
+
+
+def test_the_weight_wrench_cancels_the_base_share_of_gravcomp_at_any_tilt():
+    model = simulator_model()
+    data = mujoco.MjData(model)
+    apply_default_pose(model, data, SPEC)
+    quat = np.array([0.95, 0.1, -0.2, 0.2])
+    data.qpos[3:7] = quat / np.linalg.norm(quat)
+    mujoco.mj_forward(model, data)
+    pelvis = model.body("pelvis").id
+    weight = UpperBodyWeight(1, pelvis)
+    weight.measure(0, model, data)
+    wrench = weight.wrench(data.qpos[None, 3:7])[0]
+    generalized = np.zeros(model.nv)
+    mujoco.mj_applyFT(model, data, wrench[:3], wrench[3:], data.xipos[pelvis].copy(), pelvis, generalized)
+    np.testing.assert_allclose(generalized[:6], -data.qfrc_gravcomp[:6], atol=1e-9)
+    assert data.qfrc_gravcomp[2] > 0.4 * model.body_mass[1:].sum() * 9.81  # what is cancelled is large
+
+
+def test_the_stack_simulator_is_the_simulators_model_and_holds_the_default_pose(tmp_path):
+    sim = ev.make_sim("stack", 2)
+    assert sim.models[0].opt.timestep == 0.002 and sim.substeps == 5
+    leg = sim.models[0].actuator(SPEC.joints[SPEC.leg_indices[0]].name)
+    assert leg.biastype[0] == mujoco.mjtBias.mjBIAS_AFFINE  # the legs stay position servos
+    act = ev.batched(zero_policy(tmp_path))
+    stand = np.zeros((2, 4))
+    obs = sim.reset(stand)
+    height0 = sim.measure()["height"]
+    for _ in range(50):
+        obs = sim.step(act(obs), stand, np.zeros((2, 2)))
+    assert not sim.fallen.any()
+    assert np.abs(sim.measure()["height"] - height0).max() < 0.03
+    sim.close()
+    with pytest.raises(ValueError, match="unknown simulator 'mujoco'"):
+        ev.make_sim("mujoco", 1)
+    with pytest.raises(ValueError, match="not upper-body spec joints"):
+        SimToSimEnv(np.ones(1), np.ones(1), upper_body_pose={"left_knee_pitch": 0.3})
 
 
 def test_tracking_and_drift_of_a_zero_policy_in_the_training_simulator(tmp_path):

@@ -10,8 +10,8 @@ import torch
 import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
 from locomotion_service.observation import OBS_SIZE, ObservationBuilder
 from locomotion_service.policy import load_policy
-from locomotion_service.training.config import RewardConfig, TrainConfig, read_overrides
-from locomotion_service.training.env import BatchedEnv, BatchedObservation
+from locomotion_service.training.config import EnvConfig, RewardConfig, TrainConfig, read_overrides
+from locomotion_service.training.env import BatchedEnv, BatchedObservation, training_model
 from locomotion_service.training.rewards import compute_rewards, reference_offsets
 from locomotion_service.training.train import Trainer, train
 from robots import default_spec
@@ -227,3 +227,11 @@ def test_every_stage_file_is_a_valid_override():
         overrides = read_overrides(stage)
         assert overrides, stage
         TrainConfig().with_overrides(overrides)  # an unknown key raises, naming it
+
+
+def test_the_frozen_upper_body_weighs_on_the_legs_unless_a_replay_asks_otherwise():
+    weighted = training_model(EnvConfig())
+    assert not weighted.body_gravcomp.any()
+    weightless = training_model(EnvConfig(upper_body_weightless=True))  # runs before the fix
+    lifted = (weightless.body_mass * weightless.body_gravcomp).sum() / weightless.body_mass.sum()
+    assert 0.4 < lifted < 0.6

@@ -2,6 +2,7 @@
 and in lockstep."""
 
 
+import mujoco
 import numpy as np
 import pytest
 import zenoh
@@ -66,6 +67,29 @@ def test_cameras_render_rgb_and_depth_with_intrinsics(shelf):
     assert depth.image.shape == (48, 64) and depth.image.dtype == np.float32 and depth.image.min() > 0
     assert np.isclose(rgb.fy, 24 / np.tan(np.deg2rad(70) / 2))
     assert np.isclose(np.linalg.norm(rgb.world_orientation), 1.0)
+
+
+def floor_load_n(model, data) -> float:
+    """The vertical force the floor pushes up with, summed over its contacts."""
+    floor, total = model.geom("floor").id, 0.0
+    force = np.zeros(6)
+    for i in range(data.ncon):
+        contact = data.contact[i]
+        if floor in (contact.geom1, contact.geom2):
+            mujoco.mj_contactForce(model, data, i, force)
+            total += (contact.frame.reshape(3, 3).T @ force[:3])[2]
+    return total
+
+
+def test_a_free_robot_stands_on_its_whole_weight():
+    """The upper body's gravity compensation is internal to its joints: the feet carry all of the robot
+    (body gravcomp alone would also hold half of it up through the free base)."""
+    sim = Simulation(SPEC, DEFAULT_SPEC_PATH, "free")
+    for _ in range(30):  # 0.3 s: the PD legs settle; the robot has not had time to tip
+        sim.step()
+    weight = sim.model.body_mass[1:].sum() * -sim.model.opt.gravity[2]
+    assert floor_load_n(sim.model, sim.data) == pytest.approx(weight, rel=0.05)
+    np.testing.assert_allclose(sim.data.qfrc_applied[:3], [0.0, 0.0, -sim.data.qfrc_gravcomp[2]])
 
 
 def test_a_kinematic_base_follows_the_velocity_command_within_its_acceleration():

@@ -35,10 +35,14 @@ class EnvConfig:
     # Freeze the waist, head, arms and hands into rigid links at their default pose, in the training
     # model only: 12 leg joints + the free base (nv 18 instead of 50, ~3x fewer dofs, much faster
     # physics). The simulator PD-holds the upper body at those same targets with gravity feedforward,
-    # so the legs see nearly the same robot; the frozen links keep their masses and their gravcomp, and
+    # so the legs see nearly the same robot; the frozen links keep their masses (and weigh on the legs), and
     # the sim-to-sim check in eval (full model) catches what the difference costs. The observation and the
     # exported policy are legs-only either way.
     freeze_upper_body: bool = True
+    # Runs before 2026-12-20 trained a robot whose frozen links kept their gravcomp, which held the upper
+    # body's weight (266 N of the robot's 539 N) up from outside; true replays them (the first shipped
+    # stages set it). The simulator carries the whole weight on the legs.
+    upper_body_weightless: bool = False
     threads: int = 2  # the mujoco.rollout thread pool
 
 

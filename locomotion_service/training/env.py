@@ -5,7 +5,7 @@ state of every environment lives in one (N, nstate) array, so nothing is looped 
 the few environments that reset.
 
 The training model is the simulator's (Simulation.compensate_gravity: upper body PD + gravity
-feedforward, held at its default targets) with three changes: a 5 ms physics step (2 substeps per 10 ms
+feedforward, its weight on the legs, held at its default targets) with three changes: a 5 ms physics step (2 substeps per 10 ms
 policy step; stable with implicitfast, checked standing and falling), pyramidal friction cones with
 impratio 1, when feet_only_contacts, every robot geom except the soles removed from collision, and,
 when freeze_upper_body, the waist and upper-body joints (and their actuators) removed, their links welded
@@ -28,6 +28,7 @@ from locomotion_service.observation import (BACKWARD_SCALE, CLIP, CONSTANT, FORW
 from locomotion_service.training.config import EnvConfig, RewardConfig
 from locomotion_service.training.privileged import PRIVILEGED_SIZE, privileged_observation
 from locomotion_service.training.rewards import compute_rewards
+from locomotion_service.training.upper_body_weight import UpperBodyWeight
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.simulation import Simulation
 from sim_service.tasks.scene_utils import apply_default_pose
@@ -167,10 +168,16 @@ def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
     actuator forces) next to the IMU, so one rollout call returns everything a step needs."""
     spec = spec or default_spec()
     robot = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, spec, "free")))
-    Simulation.compensate_gravity(robot, spec)  # a frozen link keeps its gravcomp, as the PD-held one has
+    Simulation.compensate_gravity(robot, spec)
     if cfg.freeze_upper_body:
         frozen = set(upper_body_joints(spec))
+        bodies = [robot.joint(name).parent for name in frozen]
         freeze_joints(robot, {j.name: j.default for j in spec.joints if j.name in frozen})
+        if not cfg.upper_body_weightless:
+            # A frozen link has no joint to carry its gravcomp: kept, it would lift the link from
+            # outside. Without it the rigid upper body weighs on the legs, as the simulator's does.
+            for body in bodies:
+                body.gravcomp = 0.0
     for side in ("left", "right"):
         robot.add_sensor(name=f"{side}_foot_position", type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
                          objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{side}_foot_site")
@@ -221,6 +228,9 @@ class BatchedEnv:
         self.leg_qvel = np.array([m.jnt_dofadr[m.joint(nm).id] for nm in names])
         self.pelvis = m.body("pelvis").id
         self.floor = m.geom("floor").id
+        # Frozen, the upper body has no gravcomp left (training_model); PD-held, its weight is put back on
+        # the legs from outside.
+        self.upper_body_weight = None if cfg.upper_body_weightless else UpperBodyWeight(n, self.pelvis)
 
         def sensor(name):
             i = m.sensor(name).id
@@ -308,6 +318,8 @@ class BatchedEnv:
             data.ctrl[self.leg_act] = self.default
             data.time = 0.0
             mujoco.mj_forward(model, data)
+            if self.upper_body_weight is not None:
+                self.upper_body_weight.measure(i, model, data)
             mujoco.mj_getState(model, data, self.state[i], STATE)
             self.sensors[i] = data.sensordata
         self._sample_commands(ids)
@@ -346,6 +358,9 @@ class BatchedEnv:
     def _physics(self, targets: np.ndarray) -> None:
         self.control[:, :, self.leg_act] = targets[:, None, :]
         pushing = (self.push_left > 0)[:, None]
+        if self.upper_body_weight is not None:
+            wrench = self.upper_body_weight.wrench(self.qpos()[:, 3:7])
+            self.control[:, :, self.push_at:self.push_at + 6] = wrench[:, None, :]
         self.control[:, :, self.push_at:self.push_at + 2] = (self.push_force * pushing)[:, None, :]
         self.roller.rollout(self.models, self.thread_datas, self.state, self.control, control_spec=CONTROL,
                             nstep=self.substeps, state=self.state_out, sensordata=self.sensor_out, skip_checks=True)

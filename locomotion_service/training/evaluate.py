@@ -1,9 +1,11 @@
-"""Evaluation of an exported locomotion policy (the numpy one the service runs), in two simulators:
+"""Evaluation of an exported locomotion policy (the numpy one the service runs), in three simulators:
 
 - ``training``: the training environment (5 ms step, upper body frozen, feet-only contacts, implicit PD)
   at nominal mass and friction, with no random pushes;
 - ``sim_to_sim``: the simulator's full robot at a 1 ms step with explicit PD torques and ±10 % mass and
-  floor friction (training/sim_to_sim.py).
+  floor friction (training/sim_to_sim.py);
+- ``stack``: the simulator's full robot as sim_service steps it (2 ms, implicit position actuators),
+  with the same mass and friction scales: where the operator's episodes run.
 
 Measures: velocity-tracking RMSE over a command grid (after a settling time; a fall counts, and its
 environment's error stops there), the largest 0.1 s pelvis push survived while standing (per direction),
@@ -203,15 +205,20 @@ def _close(sim: EvalSim) -> None:
         close()
 
 
+SIMULATORS = ("training", "sim_to_sim", "stack")
+
+
 def make_sim(name: str, count: int) -> EvalSim:
-    """``count`` environments of the named simulator; sim_to_sim cycles through SIM_TO_SIM_SCALES."""
+    """``count`` environments of the named simulator; sim_to_sim and stack cycle through SIM_TO_SIM_SCALES."""
+    if name not in SIMULATORS:
+        raise ValueError(f"unknown simulator {name!r}; known: {', '.join(SIMULATORS)}")
     if name == "training":
         return TrainingSim(count)
     scales = np.array([SIM_TO_SIM_SCALES[i % len(SIM_TO_SIM_SCALES)] for i in range(count)])
-    return SimToSimEnv(scales[:, 0], scales[:, 1])
+    return SimToSimEnv(scales[:, 0], scales[:, 1], explicit_pd=name == "sim_to_sim")
 
 
-def evaluate(policy_dir: Path, run: Path | None = None, minutes: float = 10.0, simulators=("training", "sim_to_sim"),
+def evaluate(policy_dir: Path, run: Path | None = None, minutes: float = 10.0, simulators=SIMULATORS,
              log=print) -> dict:
     """Every measure, per simulator (the CLI prints and saves the result)."""
     policy = load_policy(policy_dir)

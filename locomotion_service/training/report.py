@@ -15,7 +15,8 @@ from locomotion_service.training.evaluate import summary
 def format_evaluation(result: dict) -> str:
     lines = []
     for name, title in (("training", "training simulator (5 ms, implicit PD, nominal mass and friction)"),
-                        ("sim_to_sim", "sim-to-sim (full robot, 1 ms, explicit PD, mass and friction x0.9/x1.1)")):
+                        ("sim_to_sim", "sim-to-sim (full robot, 1 ms, explicit PD, mass and friction x0.9/x1.1)"),
+                        ("stack", "the stack's simulator (full robot, 2 ms, implicit PD, mass and friction x0.9/x1.1)")):
         if name not in result:
             continue
         section = result[name]

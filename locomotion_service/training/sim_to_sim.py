@@ -1,8 +1,17 @@
 """The sim-to-sim check: the policy on a robot it was not trained on. The simulator's full free robot
 (all 44 joints, the upper body PD-held with gravity feedforward as sim_service runs it, every contact the
-simulator has), a 1 ms physics step instead of 5 ms, and the legs' PD computed EXPLICITLY in Python at
-every physics step (tau = kp (q* - q) - kd qdot, clipped to the effort limit) instead of MuJoCo's
-implicit position actuators, with each environment's masses and floor friction scaled (e.g. ±10 %).
+simulator has, its weight on the legs: training/upper_body_weight.py), with each environment's masses
+and floor friction scaled (e.g. ±10 %), in one of two ways:
+
+- explicit (the default): a 1 ms physics step instead of 5 ms, and the legs' PD computed EXPLICITLY in
+  Python at every physics step (tau = kp (q* - q) - kd qdot, clipped to the effort limit) instead of
+  MuJoCo's implicit position actuators;
+- the stack's own physics (``explicit_pd=False``): the simulator's model exactly as sim_service steps it
+  (its MJCF step, 2 ms, implicit position actuators, elliptic cones), the case the operator's episodes
+  run in.
+
+The upper body can be held at another pose than the default (``upper_body_pose``, joint name -> rad),
+e.g. an arm reaching out, as the whole-body controller holds it during a task.
 
 It offers the small interface evaluate.py drives (EvalSim): commands and pushes are set from outside,
 nothing resets by itself, and a fallen environment stays fallen (frozen where it fell).
@@ -19,9 +28,18 @@ from mujoco import rollout
 from locomotion_service.observation import NUM_LEG_JOINTS
 from locomotion_service.training.env import (CONTROL, STATE, BatchedObservation, quat_z_row,
                                              roll_pitch_yaw_batch)
+from locomotion_service.training.upper_body_weight import UpperBodyWeight
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.simulation import Simulation
 from sim_service.tasks.scene_utils import apply_default_pose
+
+
+def simulator_model(spec=None) -> mujoco.MjModel:
+    """The free robot as sim_service steps it (no task scene)."""
+    spec = spec or default_spec()
+    robot = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, spec, "free")))
+    Simulation.compensate_gravity(robot, spec)
+    return robot.compile()
 
 
 def explicit_pd_model(physics_dt: float, spec=None) -> mujoco.MjModel:
@@ -43,16 +61,30 @@ def explicit_pd_model(physics_dt: float, spec=None) -> mujoco.MjModel:
 
 
 class SimToSimEnv:
-    """The batch is stepped one physics step at a time with mujoco.rollout (the torques change every
-    step, so they cannot be handed to a longer rollout); the PD law is numpy over the whole batch."""
+    """With explicit PD the batch is stepped one physics step at a time with mujoco.rollout (the torques
+    change every step, so they cannot be handed to a longer rollout) and the PD law is numpy over the
+    whole batch; with the simulator's own actuators one rollout call takes the whole control step."""
 
     def __init__(self, mass_scale: np.ndarray, friction_scale: np.ndarray, physics_dt: float = 0.001,
                  control_dt: float = 0.01, gait_period_s: float = 0.64, fall_height_m: float = 0.6,
-                 fall_tilt_rad: float = 0.8, threads: int = 2) -> None:
+                 fall_tilt_rad: float = 0.8, threads: int = 2, explicit_pd: bool = True,
+                 upper_body_pose: dict[str, float] | None = None) -> None:
         self.spec = spec = default_spec()
-        base = explicit_pd_model(physics_dt, spec)
+        self.explicit_pd = explicit_pd
+        base = explicit_pd_model(physics_dt, spec) if explicit_pd else simulator_model(spec)
+        physics_dt = base.opt.timestep
         self.num = n = len(mass_scale)
         self.substeps = int(round(control_dt / physics_dt))
+        if abs(self.substeps * physics_dt - control_dt) > 1e-9:
+            raise ValueError(f"control_dt {control_dt} s is not a whole number of {physics_dt} s physics steps")
+        pose = dict(upper_body_pose or {})
+        legs = {spec.joint_names[i] for i in spec.leg_indices}
+        bad = sorted(set(pose) - (set(spec.joint_names) - legs))
+        if bad:
+            raise ValueError(f"upper_body_pose names joints that are not upper-body spec joints: {bad}")
+        self.posed_qpos = np.array([base.jnt_qposadr[base.joint(name).id] for name in pose], dtype=np.int64)
+        self.posed_act = np.array([base.actuator(name).id for name in pose], dtype=np.int64)
+        self.posed_angles = np.array(list(pose.values()), dtype=np.float64)
         self.control_dt, self.fall_height_m, self.fall_tilt_rad = control_dt, fall_height_m, fall_tilt_rad
         leg = spec.leg_indices
         names = [spec.joint_names[i] for i in leg]
@@ -66,6 +98,7 @@ class SimToSimEnv:
         self.leg_qpos = np.array([base.jnt_qposadr[base.joint(nm).id] for nm in names])
         self.leg_qvel = np.array([base.jnt_dofadr[base.joint(nm).id] for nm in names])
         self.pelvis = base.body("pelvis").id
+        self.upper_body_weight = UpperBodyWeight(n, self.pelvis)
         robot_bodies = np.arange(1, base.nbody)
         floor = base.geom("floor").id
         self.models = []
@@ -87,9 +120,10 @@ class SimToSimEnv:
         self.qpos_at, self.qvel_at = 1, 1 + base.nq
         self.state = np.zeros((n, size))
         self.sensors = np.zeros((n, base.nsensordata))
-        self.control = np.zeros((n, 1, mujoco.mj_stateSize(base, CONTROL)))
+        steps = 1 if explicit_pd else self.substeps  # the physics steps one rollout call takes
+        self.control = np.zeros((n, steps, mujoco.mj_stateSize(base, CONTROL)))
         self.push_at = base.nu + 6 * self.pelvis
-        self.state_out, self.sensor_out = np.zeros((n, 1, size)), np.zeros((n, 1, base.nsensordata))
+        self.state_out, self.sensor_out = np.zeros((n, steps, size)), np.zeros((n, steps, base.nsensordata))
         self.obs_builder = BatchedObservation(n, self.default, gait_period_s, control_dt)
         self.previous_action = np.zeros((n, NUM_LEG_JOINTS))
         self.fallen = np.zeros(n, dtype=bool)
@@ -98,11 +132,15 @@ class SimToSimEnv:
         data = self.scratch
         for i, model in enumerate(self.models):
             apply_default_pose(model, data, self.spec)
-            data.ctrl[self.leg_act] = 0.0  # the legs' ctrl is torque now
+            data.qpos[self.posed_qpos] = self.posed_angles
+            data.ctrl[self.posed_act] = self.posed_angles
+            if self.explicit_pd:
+                data.ctrl[self.leg_act] = 0.0  # the legs' ctrl is torque now
             mujoco.mj_forward(model, data)
+            self.upper_body_weight.measure(i, model, data)
             mujoco.mj_getState(model, data, self.state[i], STATE)
             self.sensors[i] = data.sensordata
-            self.control[i, 0, :data.ctrl.size] = data.ctrl  # the upper body's position targets stay
+            self.control[i, :, :data.ctrl.size] = data.ctrl  # the upper body's position targets stay
         self.previous_action[:] = 0.0
         self.fallen[:] = False
         self.obs_builder.reset()
@@ -118,21 +156,30 @@ class SimToSimEnv:
         """action (N, 12), command (N, 4), push_force (N, 2) world N on the pelvis for this step. A
         fallen environment is frozen where it fell."""
         targets = np.clip(self.default + action, self.lower, self.upper)
-        self.control[:, 0, self.push_at:self.push_at + 2] = push_force
+        pelvis_quat = self.state[:, self.qpos_at + 3:self.qpos_at + 7]
+        self.control[:, :, self.push_at:self.push_at + 6] = self.upper_body_weight.wrench(pelvis_quat)[:, None]
+        self.control[:, :, self.push_at:self.push_at + 2] = push_force[:, None]  # the weight is vertical
         moving = ~self.fallen
-        for _ in range(self.substeps):
-            q = self.state[:, self.qpos_at:self.qvel_at][:, self.leg_qpos]
-            qd = self.state[:, self.qvel_at:][:, self.leg_qvel]
-            tau = self.kp * (targets - q) - self.kd * qd
-            self.control[:, 0, self.leg_act] = np.clip(tau, -self.effort, self.effort)
-            self.roller.rollout(self.models, self.thread_datas, self.state, self.control, control_spec=CONTROL,
-                                nstep=1, state=self.state_out, sensordata=self.sensor_out, skip_checks=True)
-            self.state[moving] = self.state_out[moving, 0]
-            self.sensors[moving] = self.sensor_out[moving, 0]
+        if self.explicit_pd:
+            for _ in range(self.substeps):
+                q = self.state[:, self.qpos_at:self.qvel_at][:, self.leg_qpos]
+                qd = self.state[:, self.qvel_at:][:, self.leg_qvel]
+                tau = self.kp * (targets - q) - self.kd * qd
+                self.control[:, 0, self.leg_act] = np.clip(tau, -self.effort, self.effort)
+                self._roll(moving, 1)
+        else:
+            self.control[:, :, self.leg_act] = targets[:, None]
+            self._roll(moving, self.substeps)
         self.previous_action = targets - self.default
         m = self.measure()
         self.fallen |= (m["height"] < self.fall_height_m) | (m["tilt"] > self.fall_tilt_rad)
         return self._observe(command)
+
+    def _roll(self, moving: np.ndarray, steps: int) -> None:
+        self.roller.rollout(self.models, self.thread_datas, self.state, self.control, control_spec=CONTROL,
+                            nstep=steps, state=self.state_out, sensordata=self.sensor_out, skip_checks=True)
+        self.state[moving] = self.state_out[moving, -1]
+        self.sensors[moving] = self.sensor_out[moving, -1]
 
     def measure(self) -> dict[str, np.ndarray]:
         """Heading-frame base velocity (N, 3), world yaw rate, base xy, yaw, height and tilt."""
