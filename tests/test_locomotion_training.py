@@ -229,9 +229,25 @@ def test_every_stage_file_is_a_valid_override():
         TrainConfig().with_overrides(overrides)  # an unknown key raises, naming it
 
 
-def test_the_frozen_upper_body_weighs_on_the_legs_unless_a_replay_asks_otherwise():
-    weighted = training_model(EnvConfig())
-    assert not weighted.body_gravcomp.any()
-    weightless = training_model(EnvConfig(upper_body_weightless=True))  # runs before the fix
+def test_the_upper_body_weighs_on_the_legs_unless_a_replay_asks_otherwise():
+    welded = training_model(EnvConfig(freeze_waist=True))
+    assert not welded.body_gravcomp.any()  # rigid on the pelvis: nothing to compensate through
+    weightless = training_model(EnvConfig(freeze_waist=True, upper_body_weightless=True))  # runs before the fix
     lifted = (weightless.body_mass * weightless.body_gravcomp).sum() / weightless.body_mass.sum()
     assert 0.4 < lifted < 0.6
+    env = BatchedEnv(EnvConfig(num_envs=2), RewardConfig())  # the live waist carries it, the wrench unlifts it
+    env.reset()
+    upper = (env.base_model.body_mass * env.base_model.body_gravcomp).sum() * 9.81
+    np.testing.assert_allclose(env.upper_body_weight.weight, upper * env.mass_scale, rtol=1e-9)
+    assert env.base_model.nv == 6 + 12 + 3
+    env.close()
+
+
+def test_a_stage_that_unfreezes_the_waist_resumes_with_a_fresh_batch(tmp_path):
+    cfg = tiny_config()
+    cfg.env.freeze_waist = True
+    train(tmp_path / "run", cfg, iterations=2, log=lambda *_: None)
+    resumed = train(tmp_path / "run", iterations=3, resume=True, overrides={"env": {"freeze_waist": False}},
+                    log=lambda *_: None)
+    assert resumed.iteration == 3 and resumed.env.base_model.nv == 21
+    assert np.isfinite(resumed.env.obs).all()

@@ -32,13 +32,17 @@ class EnvConfig:
     fall_height_m: float = 0.6
     fall_tilt_rad: float = 0.8
     feet_only_contacts: bool = True
-    # Freeze the waist, head, arms and hands into rigid links at their default pose, in the training
-    # model only: 12 leg joints + the free base (nv 18 instead of 50, ~3x fewer dofs, much faster
+    # Freeze the head, arms and hands into rigid links at their default pose, in the training model
+    # only: 12 leg joints, the 3 waist joints and the free base (nv 21 instead of 50, much faster
     # physics). The simulator PD-holds the upper body at those same targets with gravity feedforward,
     # so the legs see nearly the same robot; the frozen links keep their masses (and weigh on the legs), and
     # the sim-to-sim check in eval (full model) catches what the difference costs. The observation and the
     # exported policy are legs-only either way.
     freeze_upper_body: bool = True
+    # Weld the waist too (the first shipped stages did). On the simulator the torso twists on its PD-held
+    # waist (kp 500, kd 10): a policy trained on a rigid one shakes the pelvis in yaw at ~1 rad/s RMSE
+    # there, and stands still within 0.01 rad/s once the waist servo is made 20x stiffer.
+    freeze_waist: bool = False
     # Runs before 2026-12-20 trained a robot whose frozen links kept their gravcomp, which held the upper
     # body's weight (266 N of the robot's 539 N) up from outside; true replays them (the first shipped
     # stages set it). The simulator carries the whole weight on the legs.

@@ -5,11 +5,13 @@ state of every environment lives in one (N, nstate) array, so nothing is looped 
 the few environments that reset.
 
 The training model is the simulator's (Simulation.compensate_gravity: upper body PD + gravity
-feedforward, its weight on the legs, held at its default targets) with three changes: a 5 ms physics step (2 substeps per 10 ms
+feedforward, its weight on the legs, held at its default targets) with these changes: a 5 ms physics step (2 substeps per 10 ms
 policy step; stable with implicitfast, checked standing and falling), pyramidal friction cones with
 impratio 1, when feet_only_contacts, every robot geom except the soles removed from collision, and,
-when freeze_upper_body, the waist and upper-body joints (and their actuators) removed, their links welded
-to their parents at the spec's default pose (freeze_joints): the legs and the free base are the only dofs.
+when freeze_upper_body, the head, arm and hand joints (and their actuators) removed, their links welded
+to their parents at the spec's default pose (freeze_joints): the legs, the waist (PD-held at its default,
+as in the simulator: its torsional give is what the legs must not shake) and the free base are the only
+dofs; with freeze_waist the waist is welded too, as the first shipped stages trained.
 
 Observations come from BatchedObservation, the vectorised twin of
 locomotion_service.observation.ObservationBuilder (tests prove they are equal element for element).
@@ -171,11 +173,15 @@ def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
     Simulation.compensate_gravity(robot, spec)
     if cfg.freeze_upper_body:
         frozen = set(upper_body_joints(spec))
+        if not cfg.freeze_waist:
+            frozen -= {j.name for j in spec.joints if j.group == "waist"}
         bodies = [robot.joint(name).parent for name in frozen]
         freeze_joints(robot, {j.name: j.default for j in spec.joints if j.name in frozen})
-        if not cfg.upper_body_weightless:
-            # A frozen link has no joint to carry its gravcomp: kept, it would lift the link from
-            # outside. Without it the rigid upper body weighs on the legs, as the simulator's does.
+        if cfg.freeze_waist and not cfg.upper_body_weightless:
+            # A link frozen to the pelvis has no joint to carry its gravcomp: kept, it would lift the
+            # link from outside. Without it the rigid upper body weighs on the legs, as the simulator's
+            # does. (Above a live waist the gravcomp stays, carried by the waist's actuators like the
+            # simulator's, and BatchedEnv puts the base's share back on the legs.)
             for body in bodies:
                 body.gravcomp = 0.0
     for side in ("left", "right"):
@@ -224,6 +230,11 @@ class BatchedEnv:
         lower, upper = spec.limits()
         self.lower, self.upper = lower[leg], upper[leg]
         self.leg_act = np.array([m.actuator(nm).id for nm in names])
+        # the actuators left besides the legs' (the waist's, unless frozen) hold their joints' defaults
+        held = [j for j in spec.joints if j.name not in names and mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, j.name) >= 0]
+        self.held_act = np.array([m.actuator(j.name).id for j in held], dtype=np.int64)
+        self.held_targets = np.array([j.default for j in held])
+        self.held_qpos = np.array([m.jnt_qposadr[m.joint(j.name).id] for j in held], dtype=np.int64)
         self.leg_qpos = np.array([m.jnt_qposadr[m.joint(nm).id] for nm in names])
         self.leg_qvel = np.array([m.jnt_dofadr[m.joint(nm).id] for nm in names])
         self.pelvis = m.body("pelvis").id
@@ -253,6 +264,7 @@ class BatchedEnv:
         self.state = np.zeros((n, self.state_size))
         self.sensors = np.zeros((n, m.nsensordata))  # the sensors of the latest physics step
         self.control = np.zeros((n, self.substeps, self.control_size))
+        self.control[:, :, self.held_act] = self.held_targets
         self.state_out = np.zeros((n, self.substeps, self.state_size))
         self.sensor_out = np.zeros((n, self.substeps, m.nsensordata))
         self.command = np.zeros((n, 4))
@@ -306,8 +318,9 @@ class BatchedEnv:
             self.friction[i] = r.uniform(*c.friction_range)
             self._apply_randomisation(i)
             model = self.models[i]
-            if self.cfg.freeze_upper_body:  # only the legs are left: the base from the home keyframe
+            if self.cfg.freeze_upper_body:  # the base from the home keyframe, the joints left at default
                 mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+                data.qpos[self.held_qpos] = self.held_targets
             else:
                 mujoco.mj_resetData(model, data)
                 apply_default_pose(model, data, self.spec)
@@ -434,9 +447,18 @@ class BatchedEnv:
                   "episode_step": self.episode_step, "previous_action": self.previous_action,
                   "previous_velocity": self.previous_velocity, "obs": self.obs, "critic_obs": self.critic_obs,
                   "obs_history": ob.history, "obs_phase_time": ob.phase_time, "obs_empty": ob.empty.astype(np.uint8)}
+        if self.upper_body_weight is not None:
+            arrays["upper_body_weight"] = self.upper_body_weight.weight
+            arrays["pelvis_com_T_upper_com"] = self.upper_body_weight.pelvis_com_T_upper_com
         return {k: np.ascontiguousarray(v) for k, v in arrays.items()}, {"rng": self.rng.bit_generator.state}
 
     def set_state(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        """The batch as a checkpoint left it; a checkpoint of another robot model (a stage that changed
+        which joints are frozen) starts every environment afresh, from the checkpoint's generator."""
+        if arrays["mj_state"].shape != self.state.shape:
+            self.rng.bit_generator.state = meta["rng"]
+            self.reset()
+            return
         self.state[:] = arrays["mj_state"]
         self.sensors[:] = arrays["sensors"]
         for name in ("mass_scale", "friction", "command", "command_timer", "push_timer", "push_left", "push_force",
@@ -444,6 +466,15 @@ class BatchedEnv:
             setattr(self, name, arrays[name].copy())
         for i in range(self.num):
             self._apply_randomisation(i)
+        if self.upper_body_weight is not None:
+            if "upper_body_weight" in arrays:
+                self.upper_body_weight.weight = arrays["upper_body_weight"].copy()
+                self.upper_body_weight.pelvis_com_T_upper_com = arrays["pelvis_com_T_upper_com"].copy()
+            else:  # a checkpoint from before the weight was put back: measured where the batch stands
+                for i in range(self.num):
+                    mujoco.mj_setState(self.models[i], self.scratch, self.state[i], STATE)
+                    mujoco.mj_forward(self.models[i], self.scratch)
+                    self.upper_body_weight.measure(i, self.models[i], self.scratch)
         ob = self.obs_builder
         ob.history, ob.phase_time = arrays["obs_history"].copy(), arrays["obs_phase_time"].copy()
         ob.empty = arrays["obs_empty"].astype(bool)

@@ -4,3 +4,4 @@
 # policy falls in 8 of the evaluation grid's 10 commands.
 env:
   upper_body_weightless: false
+  freeze_waist: true
