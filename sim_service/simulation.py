@@ -155,7 +155,7 @@ class Simulation:
     def step(self) -> list[StageEvent]:
         """One control tick: the physics substeps, then the task's stage detectors."""
         for _ in range(self.substeps):
-            if self.floating:
+            if self.base_mode == "floating":  # a kinematic base is carried: no weight to put on the legs
                 self._keep_upper_body_weight_on_legs()
             mujoco.mj_step(self.model, self.data)
             if self.kinematic_base:

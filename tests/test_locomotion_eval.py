@@ -138,10 +138,12 @@ def test_report_table_and_learning_curve(tmp_path):
            "falls": 0, "runs": 1}
     section = {"tracking": [row], "push_n": {"forward": 150.0}, "stand": {"seconds": 10.0, "drift_m": 0.01,
                                                                           "yaw_drift_rad": 0.0, "falls": 0}}
-    text = format_evaluation({"training": section, "random_commands": {"falls": 0, "minutes": 10.0,
-                                                                      "falls_per_minute": 0.0},
+    stack = dict(section, stand_reaching={"seconds": 10.0, "drift_m": 0.2, "yaw_drift_rad": 0.1, "falls": 0})
+    text = format_evaluation({"training": section, "stack": stack,
+                              "random_commands": {"falls": 0, "minutes": 10.0, "falls_per_minute": 0.0},
                               "export_max_abs_difference": 1e-7})
     assert "| +0.5 | +0.0 | +0.0 | 1 | 0.100 | 0.020 | 0.050 | 0/1 |" in text
+    assert "**the stack's simulator" in text and "right arm held out forward: 20.0 cm, 5.7 deg" in text
     assert "forward 150 N" in text and "0 falls in 10.0 robot-minutes" in text
     progress = tmp_path / "progress.jsonl"
     rows = [{"iteration": i, "samples": 1000 * i, "time_s": 2.0 * i, "episode_length_s": None if i < 2 else 0.1 * i,

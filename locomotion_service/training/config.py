@@ -40,8 +40,8 @@ class EnvConfig:
     # exported policy are legs-only either way.
     freeze_upper_body: bool = True
     # Weld the waist too (the first shipped stages did). On the simulator the torso twists on its PD-held
-    # waist (kp 500, kd 10): a policy trained on a rigid one shakes the pelvis in yaw at ~1 rad/s RMSE
-    # there, and stands still within 0.01 rad/s once the waist servo is made 20x stiffer.
+    # waist (kp 500, kd 10): a policy trained on a rigid one shakes the pelvis in yaw there (the yaw
+    # RMSE of BENCHMARKS.md, Locomotion), and stops once the waist servo is made much stiffer.
     freeze_waist: bool = False
     # Runs before 2026-12-20 trained a robot whose frozen links kept their gravcomp, which held the upper
     # body's weight (266 N of the robot's 539 N) up from outside; true replays them (the first shipped

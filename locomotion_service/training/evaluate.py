@@ -9,7 +9,7 @@
 
 Measures: velocity-tracking RMSE over a command grid (after a settling time; a fall counts, and its
 environment's error stops there), the largest 0.1 s pelvis push survived while standing (per direction),
-stand drift over 10 s, falls per minute over random commands (training environment, its mass and
+stand drift over 10 s (on the stack's simulator also with the right arm held out, REACHING_POSE), falls per minute over random commands (training environment, its mass and
 friction randomisation, commands resampled every 4 s with 10 % stand, no pushes), and, for a run
 directory, the largest difference between the exported policy and the training actor.
 """
@@ -37,6 +37,9 @@ PUSH_DURATION_S = 0.1
 PUSH_MAGNITUDES_N = np.arange(50.0, 501.0, 50.0)
 PUSH_DIRECTIONS = {"forward": 0.0, "left": np.pi / 2, "backward": np.pi, "right": -np.pi / 2}
 SIM_TO_SIM_SCALES = [(0.9, 0.9), (0.9, 1.1), (1.1, 0.9), (1.1, 1.1)]  # (mass, friction)
+# The right arm held out forward near shoulder height, as an operator holds it at a task (the stack's
+# simulator also measures stand drift so)
+REACHING_POSE = {"right_shoulder_pitch": -1.3, "right_elbow_pitch": -0.4}
 
 Act = Callable[[np.ndarray], np.ndarray]
 
@@ -208,14 +211,17 @@ def _close(sim: EvalSim) -> None:
 SIMULATORS = ("training", "sim_to_sim", "stack")
 
 
-def make_sim(name: str, count: int) -> EvalSim:
-    """``count`` environments of the named simulator; sim_to_sim and stack cycle through SIM_TO_SIM_SCALES."""
+def make_sim(name: str, count: int, upper_body_pose: dict[str, float] | None = None) -> EvalSim:
+    """``count`` environments of the named simulator; sim_to_sim and stack cycle through SIM_TO_SIM_SCALES
+    (and may hold the upper body at ``upper_body_pose``)."""
     if name not in SIMULATORS:
         raise ValueError(f"unknown simulator {name!r}; known: {', '.join(SIMULATORS)}")
     if name == "training":
+        if upper_body_pose:
+            raise ValueError("the training simulator's upper body is frozen at its default pose")
         return TrainingSim(count)
     scales = np.array([SIM_TO_SIM_SCALES[i % len(SIM_TO_SIM_SCALES)] for i in range(count)])
-    return SimToSimEnv(scales[:, 0], scales[:, 1], explicit_pd=name == "sim_to_sim")
+    return SimToSimEnv(scales[:, 0], scales[:, 1], explicit_pd=name == "sim_to_sim", upper_body_pose=upper_body_pose)
 
 
 def evaluate(policy_dir: Path, run: Path | None = None, minutes: float = 10.0, simulators=SIMULATORS,
@@ -236,6 +242,10 @@ def evaluate(policy_dir: Path, run: Path | None = None, minutes: float = 10.0, s
         sim = make_sim(name, repeats)
         section["stand"] = stand_drift(sim, act)
         _close(sim)
+        if name == "stack":
+            sim = make_sim(name, repeats, upper_body_pose=REACHING_POSE)
+            section["stand_reaching"] = stand_drift(sim, act)
+            _close(sim)
         result[name] = section
     result["random_commands"] = falls_per_minute(act, minutes)
     log("random commands done")

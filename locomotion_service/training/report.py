@@ -33,7 +33,12 @@ def format_evaluation(result: dict) -> str:
                       f"{s['rmse_yaw']:.3f} rad/s; falls {s['falls']}",
                   "largest 0.1 s push survived standing: " + ", ".join(f"{k} {v:.0f} N" for k, v in push.items()),
                   f"stand drift over {stand['seconds']:.0f} s: {stand['drift_m'] * 100:.1f} cm, "
-                  f"{np.degrees(stand['yaw_drift_rad']):.1f} deg yaw (falls {stand['falls']})", ""]
+                  f"{np.degrees(stand['yaw_drift_rad']):.1f} deg yaw (falls {stand['falls']})"]
+        if "stand_reaching" in section:
+            reach = section["stand_reaching"]
+            lines.append(f"the same with the right arm held out forward: {reach['drift_m'] * 100:.1f} cm, "
+                         f"{np.degrees(reach['yaw_drift_rad']):.1f} deg yaw (falls {reach['falls']})")
+        lines.append("")
     if "random_commands" in result:
         r = result["random_commands"]
         lines.append(f"random commands (training simulator, randomised mass and friction, no pushes): {r['falls']} "
