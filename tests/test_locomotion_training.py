@@ -251,3 +251,31 @@ def test_a_stage_that_unfreezes_the_waist_resumes_with_a_fresh_batch(tmp_path):
                     log=lambda *_: None)
     assert resumed.iteration == 3 and resumed.env.base_model.nv == 21
     assert np.isfinite(resumed.env.obs).all()
+
+
+def test_frozen_arms_are_posed_per_episode_where_the_full_robot_would_hold_them(tmp_path):
+    import mujoco
+
+    env = BatchedEnv(EnvConfig(num_envs=2, arm_pose_fraction=0.4), RewardConfig(), seed=0)
+    env.reset()
+    poses = env.arm_poses
+    assert not np.allclose(env.arm_angles[0], env.arm_angles[1])
+    assert ((env.arm_angles >= np.minimum(poses.low, poses.high) - 1e-12)
+            & (env.arm_angles <= np.maximum(poses.low, poses.high) + 1e-12)).all()
+    model = env.models[0]
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_kinematics(model, data)
+    poses.data.qpos[:7] = data.qpos[:7]
+    poses.data.qpos[poses.qpos] = env.arm_angles[0]
+    mujoco.mj_kinematics(poses.full, poses.data)
+    for name in ("right_thumb_link", "left_thumb_link"):
+        np.testing.assert_allclose(data.xpos[model.body(name).id], poses.data.xpos[poses.full.body(name).id], atol=1e-9)
+    env.close()
+    cfg = tiny_config()
+    cfg.env.arm_pose_fraction = 0.4  # part of the batch state: a resume continues bit for bit
+    straight = train(tmp_path / "a", cfg, iterations=4, log=lambda *_: None)
+    train(tmp_path / "b", cfg, iterations=2, log=lambda *_: None)
+    resumed = train(tmp_path / "b", iterations=4, resume=True, log=lambda *_: None)
+    np.testing.assert_array_equal(straight.env.obs, resumed.env.obs)
+    np.testing.assert_array_equal(straight.env.arm_angles, resumed.env.arm_angles)

@@ -43,6 +43,10 @@ class EnvConfig:
     # waist (kp 500, kd 10): a policy trained on a rigid one shakes the pelvis in yaw there (the yaw
     # RMSE of BENCHMARKS.md, Locomotion), and stops once the waist servo is made much stiffer.
     freeze_waist: bool = False
+    # Each episode welds every frozen arm joint at a uniform draw between its default and this fraction
+    # of the way to either limit (0: the default pose, and no draws): the operator holds the arms
+    # anywhere, and the legs must carry them there. Needs freeze_upper_body.
+    arm_pose_fraction: float = 0.0
     # Runs before 2026-12-20 trained a robot whose frozen links kept their gravcomp, which held the upper
     # body's weight (266 N of the robot's 539 N) up from outside; true replays them (the first shipped
     # stages set it). The simulator carries the whole weight on the legs.

@@ -31,6 +31,7 @@ from locomotion_service.training.config import EnvConfig, RewardConfig
 from locomotion_service.training.privileged import PRIVILEGED_SIZE, privileged_observation
 from locomotion_service.training.rewards import compute_rewards
 from locomotion_service.training.upper_body_weight import UpperBodyWeight
+from locomotion_service.training.welds import FrozenArmPoses, freeze_joints, upper_body_joints
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.simulation import Simulation
 from sim_service.tasks.scene_utils import apply_default_pose
@@ -105,64 +106,6 @@ class BatchedObservation:
         phase_time[moving] = (phase_time[moving] + self.dt) % self.gait_period_s
         self.phase_time[ids] = phase_time
         return history.reshape(len(ids), -1)
-
-
-def upper_body_joints(spec) -> list[str]:
-    """The spec joints freeze_upper_body removes: the waist and every upper-body group."""
-    groups = set(spec.upper_body_groups) | {"waist"}
-    return [j.name for j in spec.joints if j.group in groups]
-
-
-def freeze_joints(robot: mujoco.MjSpec, defaults: dict[str, float]) -> None:
-    """Remove the named hinge joints and their actuators from ``robot``, welding each joint's body to its
-    parent where the joint's ``defaults`` angle puts it. The welded relative poses come from the compiled
-    model's kinematics at that pose (so joint pos, axis and ref are all honoured); the masses, inertias,
-    geoms, sites and gravcomp of the bodies are untouched. Keyframes keep the remaining joints' values."""
-    model = robot.compile()
-    data = mujoco.MjData(model)
-    data.qpos[:] = model.qpos0
-    for name, angle in defaults.items():
-        data.qpos[model.jnt_qposadr[model.joint(name).id]] = angle
-    mujoco.mj_kinematics(model, data)
-    poses = {}
-    for name in defaults:
-        body = model.jnt_bodyid[model.joint(name).id]
-        parent = model.body_parentid[body]
-        rot = data.xmat[parent].reshape(3, 3)
-        pos = rot.T @ (data.xpos[body] - data.xpos[parent])
-        inv, quat = np.zeros(4), np.zeros(4)
-        mujoco.mju_negQuat(inv, data.xquat[parent])
-        mujoco.mju_mulQuat(quat, inv, data.xquat[body])
-        poses[model.body(body).name] = (pos, quat / np.linalg.norm(quat))
-    removed = set(defaults)
-    keep_q = np.ones(model.nq, dtype=bool)
-    for name in removed:
-        joint = model.joint(name)
-        if joint.type[0] != mujoco.mjtJoint.mjJNT_HINGE:
-            raise ValueError(f"can only freeze hinge joints, not {name!r}")
-        if model.body_jntnum[model.jnt_bodyid[joint.id]] != 1:
-            raise ValueError(f"{name!r}: its body has more than one joint")
-        keep_q[model.jnt_qposadr[joint.id]] = False
-    keep_u = np.array([model.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT
-                       or model.joint(model.actuator_trnid[a, 0]).name not in removed for a in range(model.nu)])
-    for name, (pos, quat) in poses.items():
-        body = robot.body(name)
-        body.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
-        body.pos, body.quat = pos, quat
-    for actuator in list(robot.actuators):
-        if actuator.trntype == mujoco.mjtTrn.mjTRN_JOINT and actuator.target in removed:
-            robot.delete(actuator)
-    for name in removed:
-        robot.delete(robot.joint(name))
-    for key in robot.keys:
-        if len(key.qpos):
-            key.qpos = np.asarray(key.qpos)[keep_q]
-        if len(key.qvel):
-            raise ValueError("freeze_joints does not rewrite keyframe qvel")
-        if len(key.ctrl):
-            key.ctrl = np.asarray(key.ctrl)[keep_u]
-        if len(key.act) or len(key.mpos) or len(key.mquat):
-            raise ValueError("freeze_joints does not rewrite keyframe act / mocap")
 
 
 def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
@@ -257,6 +200,12 @@ class BatchedEnv:
         self.control_size = mujoco.mj_stateSize(m, CONTROL)
         self.push_at = m.nu + 6 * self.pelvis  # xfrc_applied follows ctrl; force before torque
         self.robot_bodies = np.arange(1, m.nbody)  # everything but the world
+        self.arm_poses = None
+        if cfg.arm_pose_fraction > 0:
+            if not cfg.freeze_upper_body:
+                raise ValueError("arm_pose_fraction poses frozen arms: it needs freeze_upper_body")
+            self.arm_poses = FrozenArmPoses(spec, m, cfg.arm_pose_fraction)
+        self.arm_angles = np.zeros((n, 0)) if self.arm_poses is None else np.tile(self.arm_poses.default, (n, 1))
         self.nominal_mass = m.body_mass.copy()
         self.nominal_inertia = m.body_inertia.copy()
         self.rng = np.random.default_rng(seed)
@@ -310,12 +259,16 @@ class BatchedEnv:
         model.body_mass[self.robot_bodies] = self.nominal_mass[self.robot_bodies] * self.mass_scale[i]
         model.body_inertia[self.robot_bodies] = self.nominal_inertia[self.robot_bodies] * self.mass_scale[i]
         model.geom_friction[self.floor, 0] = self.friction[i]
+        if self.arm_poses is not None:
+            self.arm_poses.apply(model, self.arm_angles[i])
 
     def _reset_envs(self, ids: np.ndarray) -> None:
         c, r, data = self.cfg, self.rng, self.scratch
         for i in ids:
             self.mass_scale[i] = r.uniform(*c.mass_scale_range)
             self.friction[i] = r.uniform(*c.friction_range)
+            if self.arm_poses is not None:
+                self.arm_angles[i] = self.arm_poses.sample(r)
             self._apply_randomisation(i)
             model = self.models[i]
             if self.cfg.freeze_upper_body:  # the base from the home keyframe, the joints left at default
@@ -447,6 +400,8 @@ class BatchedEnv:
                   "episode_step": self.episode_step, "previous_action": self.previous_action,
                   "previous_velocity": self.previous_velocity, "obs": self.obs, "critic_obs": self.critic_obs,
                   "obs_history": ob.history, "obs_phase_time": ob.phase_time, "obs_empty": ob.empty.astype(np.uint8)}
+        if self.arm_poses is not None:
+            arrays["arm_angles"] = self.arm_angles
         if self.upper_body_weight is not None:
             arrays["upper_body_weight"] = self.upper_body_weight.weight
             arrays["pelvis_com_T_upper_com"] = self.upper_body_weight.pelvis_com_T_upper_com
@@ -464,6 +419,8 @@ class BatchedEnv:
         for name in ("mass_scale", "friction", "command", "command_timer", "push_timer", "push_left", "push_force",
                      "episode_step", "previous_action", "previous_velocity", "obs", "critic_obs"):
             setattr(self, name, arrays[name].copy())
+        if self.arm_poses is not None:  # a checkpoint from before arm poses: the default pose
+            self.arm_angles = arrays["arm_angles"].copy() if "arm_angles" in arrays else self.arm_angles
         for i in range(self.num):
             self._apply_randomisation(i)
         if self.upper_body_weight is not None:
