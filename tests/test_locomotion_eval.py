@@ -112,6 +112,23 @@ def test_tracking_and_drift_of_a_zero_policy_in_the_training_simulator(tmp_path)
     assert drift["falls"] == 0 and drift["drift_m"] < 0.02
 
 
+def test_stopping_counts_the_falls_after_a_walking_command_turns_into_a_stand_command(tmp_path):
+    from locomotion_service.observation import FRAME_LAYOUT, FRAME_SIZE
+
+    grid = [(0.0, 0.0, 0.0, 0.0), (0.5, 0.0, 0.0, 1.0)]
+    stand_flag = FRAME_LAYOUT["stand"].start - FRAME_SIZE  # in the newest frame, the observation's last
+
+    def collapses_when_told_to_stand(obs):  # the zero policy until the stand command, then knees at a limit
+        return np.where(obs[:, [stand_flag]] > 0.5, 1.5, 0.0) * np.ones((len(obs), 12))
+
+    sim = ev.TrainingSim(len(ev.STOP_AFTER_S))
+    result = ev.stopping(sim, collapses_when_told_to_stand, grid, stand_s=2.0)
+    sim.close()
+    assert result == {"runs": 4, "falls_walking": 0, "falls_after_stop": 4, "stand_s": 2.0}
+    with pytest.raises(ValueError, match="stopping needs 4 environments, not 3"):
+        ev.stopping(ev.TrainingSim(3), collapses_when_told_to_stand, grid)
+
+
 def test_a_push_topples_the_training_robot_and_the_fall_is_kept(tmp_path):
     act = ev.batched(zero_policy(tmp_path))
     sim = ev.TrainingSim(2)
@@ -138,12 +155,14 @@ def test_report_table_and_learning_curve(tmp_path):
            "falls": 0, "runs": 1}
     section = {"tracking": [row], "push_n": {"forward": 150.0}, "stand": {"seconds": 10.0, "drift_m": 0.01,
                                                                           "yaw_drift_rad": 0.0, "falls": 0}}
-    stack = dict(section, stand_reaching={"seconds": 10.0, "drift_m": 0.2, "yaw_drift_rad": 0.1, "falls": 0})
+    stack = dict(section, stand_reaching={"seconds": 10.0, "drift_m": 0.2, "yaw_drift_rad": 0.1, "falls": 0},
+                 stopping={"runs": 36, "falls_walking": 1, "falls_after_stop": 3, "stand_s": 4.0})
     text = format_evaluation({"training": section, "stack": stack,
                               "random_commands": {"falls": 0, "minutes": 10.0, "falls_per_minute": 0.0},
                               "export_max_abs_difference": 1e-7})
     assert "| +0.5 | +0.0 | +0.0 | 1 | 0.100 | 0.020 | 0.050 | 0/1 |" in text
     assert "**the stack's simulator" in text and "right arm held out forward: 20.0 cm, 5.7 deg" in text
+    assert "3 of 36 fell after the stop (1 before it)" in text
     assert "forward 150 N" in text and "0 falls in 10.0 robot-minutes" in text
     progress = tmp_path / "progress.jsonl"
     rows = [{"iteration": i, "samples": 1000 * i, "time_s": 2.0 * i, "episode_length_s": None if i < 2 else 0.1 * i,

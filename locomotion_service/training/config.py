@@ -32,6 +32,11 @@ class EnvConfig:
     fall_height_m: float = 0.6
     fall_tilt_rad: float = 0.8
     feet_only_contacts: bool = True
+    # The contact friction model: pyramidal cones with impratio 1 are the cheapest; the simulator runs
+    # elliptic cones with impratio 10 (for the fingertips), where friction slips less, and a policy trained
+    # on the pyramidal ones falls more often when it stops walking there.
+    friction_cone: str = "pyramidal"  # or "elliptic"
+    impratio: float = 1.0
     # Freeze the head, arms and hands into rigid links at their default pose, in the training model
     # only: 12 leg joints, the 3 waist joints and the free base (nv 21 instead of 50, much faster
     # physics). The simulator PD-holds the upper body at those same targets with gravity feedforward,

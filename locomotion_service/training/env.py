@@ -5,9 +5,9 @@ state of every environment lives in one (N, nstate) array, so nothing is looped 
 the few environments that reset.
 
 The training model is the simulator's (Simulation.compensate_gravity: upper body PD + gravity
-feedforward, its weight on the legs, held at its default targets) with these changes: a 5 ms physics step (2 substeps per 10 ms
-policy step; stable with implicitfast, checked standing and falling), pyramidal friction cones with
-impratio 1, when feet_only_contacts, every robot geom except the soles removed from collision, and,
+feedforward, its weight on the legs, held at its default targets) with these changes: a 5 ms physics
+step (2 substeps per 10 ms policy step; stable with implicitfast, checked standing and falling), by
+default pyramidal friction cones with impratio 1 (friction_cone, impratio), when feet_only_contacts, every robot geom except the soles removed from collision, and,
 when freeze_upper_body, the head, arm and hand joints (and their actuators) removed, their links welded
 to their parents at the spec's default pose (freeze_joints): the legs, the waist (PD-held at its default,
 as in the simulator: its torsional give is what the legs must not shake) and the free base are the only
@@ -135,8 +135,11 @@ def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
                          objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname=name)
     model = robot.compile()
     model.opt.timestep = cfg.physics_dt
-    model.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
-    model.opt.impratio = 1.0
+    cones = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+    if cfg.friction_cone not in cones:
+        raise ValueError(f"env.friction_cone must be one of {sorted(cones)}, not {cfg.friction_cone!r}")
+    model.opt.cone = cones[cfg.friction_cone]
+    model.opt.impratio = cfg.impratio
     if cfg.feet_only_contacts:
         floor = model.geom("floor").id
         for g in range(model.ngeom):

@@ -9,7 +9,8 @@
 
 Measures: velocity-tracking RMSE over a command grid (after a settling time; a fall counts, and its
 environment's error stops there), the largest 0.1 s pelvis push survived while standing (per direction),
-stand drift over 10 s (on the stack's simulator also with the right arm held out, REACHING_POSE), falls per minute over random commands (training environment, its mass and
+stand drift over 10 s (on the stack's simulator also with the right arm held out, REACHING_POSE),
+falls when a walking command turns into a stand command (after 1 to 2.5 s of walking), falls per minute over random commands (training environment, its mass and
 friction randomisation, commands resampled every 4 s with 10 % stand, no pushes), and, for a run
 directory, the largest difference between the exported policy and the training actor.
 """
@@ -120,6 +121,30 @@ def tracking(sim: EvalSim, act: Act, grid: list, seconds: float = 6.0, settle_s:
                      "rmse_lin": float(np.sqrt(total[0] + total[1])), "rmse_yaw": float(np.sqrt(total[2])),
                      "falls": int(sim.fallen[ids].sum()), "runs": len(ids)})
     return rows
+
+
+STOP_AFTER_S = (1.0, 1.5, 2.0, 2.5)  # how long each moving command is walked before the stand command
+
+
+def stopping(sim: EvalSim, act: Act, grid: list, stand_s: float = 4.0, control_dt: float = 0.01) -> dict[str, int]:
+    """Every moving command of ``grid`` walked for each of STOP_AFTER_S, then a stand command for
+    ``stand_s``: how many environments fell while walking and how many after the stop. sim.num must be
+    len(moving commands) * len(STOP_AFTER_S)."""
+    moving = [c for c in grid if c[3] > 0]
+    if sim.num != len(moving) * len(STOP_AFTER_S):
+        raise ValueError(f"stopping needs {len(moving) * len(STOP_AFTER_S)} environments, not {sim.num}")
+    walk = np.array([moving[i % len(moving)] for i in range(sim.num)], dtype=np.float64)
+    stop_at = np.repeat(STOP_AFTER_S, len(moving))
+    stand = np.zeros_like(walk)
+    obs = sim.reset(walk)
+    no_push = np.zeros((sim.num, 2))
+    fallen_walking = np.zeros(sim.num, dtype=bool)
+    for t in range(int(round((max(STOP_AFTER_S) + stand_s) / control_dt))):
+        walking = t * control_dt < stop_at
+        obs = sim.step(act(obs), np.where(walking[:, None], walk, stand), no_push)
+        fallen_walking |= sim.fallen & walking
+    return {"runs": sim.num, "falls_walking": int(fallen_walking.sum()),
+            "falls_after_stop": int((sim.fallen & ~fallen_walking).sum()), "stand_s": stand_s}
 
 
 def largest_push(make_sim: Callable[[int], EvalSim], act: Act, push_at_s: float = 1.0, after_s: float = 3.0,
@@ -237,6 +262,10 @@ def evaluate(policy_dir: Path, run: Path | None = None, minutes: float = 10.0, s
         section = {"tracking": tracking(sim, act, COMMAND_GRID, final_observations=observations)}
         _close(sim)
         log(f"{name}: tracking done")
+        moving = sum(1 for c in COMMAND_GRID if c[3] > 0)
+        sim = make_sim(name, moving * len(STOP_AFTER_S))
+        section["stopping"] = stopping(sim, act, COMMAND_GRID)
+        _close(sim)
         section["push_n"] = largest_push(lambda n, name=name: make_sim(name, n), act)
         log(f"{name}: pushes done")
         sim = make_sim(name, repeats)

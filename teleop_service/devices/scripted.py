@@ -102,7 +102,8 @@ class ScriptedDevice:
         else:
             return None  # a free base without ground truth: the operator cannot see where it stands
         world_scene = {name: (pose.position, pose.orientation) for name, pose in scene.message.objects.items()}
-        observation = observation_in_base_frame(elapsed_s, robot.position, world_T_base, world_scene, self.fk)
+        observation = observation_in_base_frame(elapsed_s, robot.position, world_T_base, world_scene, self.fk,
+                                                robot.base_mode)
         device = self.operator(observation)
         self._last, self._last_time = device, elapsed_s
         if not self.hand_eye:

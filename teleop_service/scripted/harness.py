@@ -74,7 +74,8 @@ def observe(stack: _Stack) -> Observation:
     sim = stack.sim
     q, _, _ = sim.joint_state()
     world_T_base = pose_matrix(sim.data.xpos[sim.base_body], sim.data.xquat[sim.base_body])
-    return observation_in_base_frame(float(sim.data.time), q, world_T_base, sim.scene_poses(), stack.fk)
+    return observation_in_base_frame(float(sim.data.time), q, world_T_base, sim.scene_poses(), stack.fk,
+                                     sim.base_mode)
 
 
 def run_episode(task: str, seed: int, strategy: dict | None = None, max_seconds: float = 60.0,

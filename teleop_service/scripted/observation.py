@@ -19,7 +19,8 @@ def pose_matrix(position: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
 
 
 def observation_in_base_frame(time_s: float, joint_positions: np.ndarray, world_T_base: np.ndarray,
-                              world_scene: dict[str, tuple[np.ndarray, np.ndarray]], fk: ArmIK) -> Observation:
+                              world_scene: dict[str, tuple[np.ndarray, np.ndarray]], fk: ArmIK,
+                              base_mode: str = "fixed") -> Observation:
     """``world_scene``: name -> (world position, world quat wxyz)."""
     base_T_world = np.linalg.inv(world_T_base)
     frames = fk.forward(joint_positions)
@@ -29,4 +30,4 @@ def observation_in_base_frame(time_s: float, joint_positions: np.ndarray, world_
         scene[name] = (base_T_object[:3, 3], matrix_to_quat(base_T_object[:3, :3]))
     return Observation(time=time_s, joint_positions=np.asarray(joint_positions, float),
                        hands={"left": frames["left_hand"], "right": frames["right_hand"]}, scene=scene,
-                       world_T_base=world_T_base)
+                       world_T_base=world_T_base, base_mode=base_mode)

@@ -38,6 +38,7 @@ class Observation:
     hands: dict[str, np.ndarray]  # "left"/"right" -> base_T_hand (4x4), from forward kinematics
     scene: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (position, quat wxyz)
     world_T_base: np.ndarray = field(default_factory=lambda: np.eye(4))  # where the robot stands (4x4)
+    base_mode: str = "fixed"  # RobotState.base_mode: "floating" is a robot on its own legs
 
 
 class Wobble:

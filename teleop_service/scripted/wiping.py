@@ -33,7 +33,7 @@ from sim_service.tasks import wiping as wp
 from sim_service.tasks.scene_utils import apply_default_pose
 from teleop_service.scripted.hand_model import GraspPoint
 from teleop_service.scripted.observation import pose_matrix
-from teleop_service.scripted.operator import ScriptedOperator
+from teleop_service.scripted.operator import DT, ScriptedOperator
 from wbc_service.transforms import rotation_about, rotation_between
 
 HAND = "right"  # the stand is on the robot's right
@@ -167,8 +167,8 @@ def press_stick(op: ScriptedOperator, side: str) -> Iterator[None]:
 
 
 def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
-    speed = st["speed"]
     yield  # first observation
+    speed = st["speed"] * (LEGGED_ARM_SLOWDOWN if op.obs.base_mode == "floating" else 1.0)
 
     def bar() -> tuple[np.ndarray, np.ndarray]:
         """Where the fork goes in under the bar and the eraser's frame as the hand takes it (base
@@ -189,7 +189,10 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     op.press(f"head_track_{HAND}")
     yield from op.pause()
     start_yaw = yaw_of(op.obs.world_T_base)
-    yield from _walk(op, lambda: (wrap(start_yaw - st["face_stand"] - yaw_of(op.obs.world_T_base)), 0.0, 0.0))
+    if op.obs.base_mode == "floating":  # legs turn with a step or two of drift: held where it stood, off the stand
+        yield from _walk(op, _toward(op, op.obs.world_T_base[:2, 3].copy(), start_yaw - st["face_stand"]))
+    else:
+        yield from _walk(op, lambda: (wrap(start_yaw - st["face_stand"] - yaw_of(op.obs.world_T_base)), 0.0, 0.0))
     ahead = float(op.obs.scene["eraser"][0][0]) - REACH_AHEAD
     if ahead > 0:  # too far ahead for the hand to come down beside it: a step up to the stand
         world_T_base = op.obs.world_T_base
@@ -279,21 +282,45 @@ def _segments(st: dict) -> list[tuple[float, tuple[float, float]]]:
     return segments[::-1] if st["first_side"] == "right" else segments
 
 
+# A robot on its own legs is walked at half speed with the sticks eased in: full speed a few
+# centimetres from the stand, or a step change of command, is what trips a walking robot (the kinematic
+# base has its acceleration limits instead).
+# A legged robot does not creep: a command of a few cm/s is within its tracking error, so the operator
+# asks for at least a fifth of each speed and stops when a step would not help.
+LEGGED_STICK = 0.575  # half of each walking speed past the dead zone
+LEGGED_STICK_MIN = 0.32  # a fifth of each walking speed past the dead zone
+LEGGED_STICK_SLEW = 1.5  # deflection per second
+LEGGED_TOLERANCE = (0.08, 0.04)  # rad, m: close enough for a robot that moves in steps
+# Standing on its legs, the robot is rocked by the arm's swings: the hand goes out this much slower.
+LEGGED_ARM_SLOWDOWN = 0.5
+
+
+def _ease(current: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    magnitude = np.where(wanted == 0.0, 0.0, np.clip(np.abs(wanted), LEGGED_STICK_MIN, LEGGED_STICK))
+    step = LEGGED_STICK_SLEW * DT
+    return current + np.clip(np.sign(wanted) * magnitude - current, -step, step)
+
+
 def _walk(op: ScriptedOperator, errors, walk_while_turning: bool = True) -> Iterator[None]:
     """Walking mode until ``errors()`` — (yaw error, forward, leftward to go) — are all small; then stand
     and give the sticks back to the thumbs."""
     left, right = op.arms["left"].state, op.arms[HAND].state
     thumb = right.joystick.copy()
     right.joystick = np.zeros(2)
+    legged = op.obs.base_mode == "floating"
+    yaw_tolerance, tolerance = LEGGED_TOLERANCE if legged else (0.05, 0.02)
     yield from press_stick(op, "left")
     for _ in range(int(40 / 0.05)):
         yaw_error, forward, leftward = errors()
-        if abs(yaw_error) < 0.05 and abs(forward) < 0.02 and abs(leftward) < 0.02:
+        if abs(yaw_error) < yaw_tolerance and abs(forward) < tolerance and abs(leftward) < tolerance:
             break
         walk = walk_while_turning or abs(yaw_error) < 0.3
         # Sticks: left (x right, y forward) walks, right x turns (right: clockwise).
-        right.joystick = np.array([stick(-yaw_error, 2.0, 0.05), 0.0])
-        left.joystick = np.array([stick(-leftward, 4.0, 0.02), stick(forward, 3.0, 0.02)]) if walk else np.zeros(2)
+        turn = np.array([stick(-yaw_error, 2.0, yaw_tolerance), 0.0])
+        step = np.array([stick(-leftward, 4.0, tolerance), stick(forward, 3.0, tolerance)]) if walk else np.zeros(2)
+        if legged:
+            turn, step = _ease(right.joystick, turn), _ease(left.joystick, step)
+        right.joystick, left.joystick = turn, step
         yield
     left.joystick = np.zeros(2)
     right.joystick = np.zeros(2)
