@@ -167,8 +167,8 @@ def press_stick(op: ScriptedOperator, side: str) -> Iterator[None]:
 
 
 def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
+    speed = st["speed"]
     yield  # first observation
-    speed = st["speed"] * (LEGGED_ARM_SLOWDOWN if op.obs.base_mode == "floating" else 1.0)
 
     def bar() -> tuple[np.ndarray, np.ndarray]:
         """Where the fork goes in under the bar and the eraser's frame as the hand takes it (base
@@ -282,17 +282,14 @@ def _segments(st: dict) -> list[tuple[float, tuple[float, float]]]:
     return segments[::-1] if st["first_side"] == "right" else segments
 
 
-# A robot on its own legs is walked at half speed with the sticks eased in: full speed a few
-# centimetres from the stand, or a step change of command, is what trips a walking robot (the kinematic
-# base has its acceleration limits instead).
-# A legged robot does not creep: a command of a few cm/s is within its tracking error, so the operator
-# asks for at least a fifth of each speed and stops when a step would not help.
+# A robot on its own legs is walked as a person walks one near furniture: at half speed, the sticks
+# eased in and out (the kinematic base has acceleration limits instead). It does not creep either: a
+# command of a few cm/s is within its tracking error, so the operator asks for at least a fifth of each
+# speed and stops once a step would not help.
 LEGGED_STICK = 0.575  # half of each walking speed past the dead zone
 LEGGED_STICK_MIN = 0.32  # a fifth of each walking speed past the dead zone
 LEGGED_STICK_SLEW = 1.5  # deflection per second
 LEGGED_TOLERANCE = (0.08, 0.04)  # rad, m: close enough for a robot that moves in steps
-# Standing on its legs, the robot is rocked by the arm's swings: the hand goes out this much slower.
-LEGGED_ARM_SLOWDOWN = 0.5
 
 
 def _ease(current: np.ndarray, wanted: np.ndarray) -> np.ndarray:
