@@ -11,7 +11,9 @@ from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.tasks import wiping as wp
 from teleop_service.scripted.harness import run_episode
 from tests.conftest import chorus
-from teleop_service.scripted.wiping import OVERSHOOT, PRESS_REACH, _segments, fork_grasp, make_wiping_operator
+from teleop_service.scripted.operator import DT
+from teleop_service.scripted.wiping import (LEGGED_STICK, LEGGED_STICK_MIN, LEGGED_STICK_SLEW, OVERSHOOT, PRESS_REACH,
+                                           _ease, _segments, fork_grasp, make_wiping_operator)
 
 SPEC = default_spec()
 
@@ -81,6 +83,21 @@ def test_on_a_locomotion_policy_the_legs_turn_the_robot_to_the_stand():
     assert yaws[-1] < yaws[0] - 0.1, (yaws[0], yaws[-1])
     assert min(obs.world_T_base[2, 3] for _, _, obs in trace) > 0.85
     assert "failure" not in result.stages
+    assert trace[-1][2].base_mode == "floating"  # what makes the operator walk it as a legged robot
+
+
+def test_a_legged_robot_is_walked_at_half_stick_eased_in_and_never_at_a_creep():
+    stick = np.zeros(2)
+    ticks = []
+    for _ in range(40):
+        stick = _ease(stick, np.array([1.0, 0.21]))  # full right, a creep forward
+        ticks.append(stick.copy())
+    steps = np.abs(np.diff(np.array([np.zeros(2)] + ticks), axis=0))
+    assert steps.max() <= LEGGED_STICK_SLEW * DT + 1e-12
+    np.testing.assert_allclose(ticks[-1], [LEGGED_STICK, LEGGED_STICK_MIN])
+    for _ in range(40):
+        stick = _ease(stick, np.zeros(2))  # released: eased back to the centre
+    np.testing.assert_allclose(stick, 0.0, atol=1e-12)
 
 
 def test_scripted_eval_rejects_a_base_it_cannot_use(tmp_path):
