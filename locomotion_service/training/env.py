@@ -7,8 +7,8 @@ the few environments that reset.
 The training model is the simulator's (Simulation.compensate_gravity: upper body PD + gravity
 feedforward, its weight on the legs, held at its default targets) with these changes: a 5 ms physics
 step (2 substeps per 10 ms policy step; stable with implicitfast, checked standing and falling), by
-default pyramidal friction cones with impratio 1 (friction_cone, impratio), when feet_only_contacts, every robot geom except the soles removed from collision, and,
-when freeze_upper_body, the head, arm and hand joints (and their actuators) removed, their links welded
+default pyramidal friction cones with impratio 1 (friction_cone, impratio), when feet_only_contacts,
+every robot geom except the soles removed from collision, and, when freeze_upper_body, the head, arm and hand joints (and their actuators) removed, their links welded
 to their parents at the spec's default pose (freeze_joints): the legs, the waist (PD-held at its default,
 as in the simulator: its torsional give is what the legs must not shake) and the free base are the only
 dofs; with freeze_waist the waist is welded too, as the first shipped stages trained.
@@ -185,8 +185,8 @@ class BatchedEnv:
         self.leg_qvel = np.array([m.jnt_dofadr[m.joint(nm).id] for nm in names])
         self.pelvis = m.body("pelvis").id
         self.floor = m.geom("floor").id
-        # Frozen, the upper body has no gravcomp left (training_model); PD-held, its weight is put back on
-        # the legs from outside.
+        # Links frozen to the pelvis have no gravcomp left (training_model); above a live joint it stays,
+        # and its share on the free base is taken back here, so the legs carry the whole robot.
         self.upper_body_weight = None if cfg.upper_body_weightless else UpperBodyWeight(n, self.pelvis)
 
         def sensor(name):
