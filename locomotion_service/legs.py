@@ -4,7 +4,10 @@ A trained policy drives the legs when one is loaded and everything is fresh; oth
 controller does (DESIGN.md §6): no policy, stale state, no command for the timeout, or a stand request.
 With stale state the legs hold the plain default pose (old IMU readings are not fed back). Every switch
 is counted, and the first targets of a new controller are blended in from the last ones sent so that a
-switch never jumps. The service shell (service.py) and the in-process harness both run this.
+switch never jumps. When a walking command turns into a stand command, the policy first steps in place
+for ``settle_s`` (a zero-velocity walking command): on the full robot the policy falls far less often
+when it stops that way (BENCHMARKS.md, Locomotion). The service shell (service.py) and the in-process
+harness both run this.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from locomotion_service.observation import ObservationBuilder
+from locomotion_service.observation import ObservationBuilder, command_values
 from locomotion_service.policy import Policy
 from locomotion_service.stand import StandController
 from schemas.robot_spec import RobotSpec
@@ -50,6 +53,7 @@ class LegController:
     command_timeout_s: float = 0.2
     stand_only: bool = False
     blend_s: float = 0.1
+    settle_s: float = 1.28  # two gait periods
     controller: str = field(default="none", init=False)  # "policy", "stand" or "hold" once a tick has run
     reason: str = field(default="starting", init=False)
     switches: dict[str, int] = field(default_factory=dict, init=False)
@@ -64,6 +68,7 @@ class LegController:
         self.last_targets = self.default.copy()
         self.blend_from: np.ndarray | None = None
         self.blend_left = 0
+        self.settle_left = 0  # ticks of stepping in place still to come
 
     @property
     def blend_steps(self) -> int:
@@ -92,16 +97,29 @@ class LegController:
         self.controller, self.reason = controller, reason
         return switch
 
+    def _settled(self, command):
+        """The command the policy sees: a stand command right after walking becomes stepping in place
+        until settle_s has passed."""
+        if command_values(command)[3]:
+            self.settle_left = int(round(self.settle_s * self.rate_hz))
+            return command
+        if self.settle_left > 0:
+            self.settle_left -= 1
+            return (0.0, 0.0, 0.0, True)
+        return command
+
     def step(self, inputs: LegInputs) -> tuple[np.ndarray, Switch | None]:
         """Leg targets (spec leg order, within the joint limits) and the switch this tick made, if any."""
         switch = self._switch(*self._choose(inputs))
         controller = self.controller
         previous_action = self.last_targets - self.default
+        if controller != "policy":
+            self.settle_left = 0
+        command = self._settled(inputs.command) if controller == "policy" else None
         if controller != "hold":
             # The history runs whichever controller is active, so a policy taking over sees a real past.
             obs = self.observation.step(inputs.legs_q, inputs.legs_v, inputs.imu_orientation,
-                                        inputs.imu_angular_velocity,
-                                        inputs.command if controller == "policy" else None, previous_action)
+                                        inputs.imu_angular_velocity, command, previous_action)
         if controller == "policy":
             targets = self.default + self.policy(obs)
         elif controller == "stand":

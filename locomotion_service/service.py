@@ -37,6 +37,8 @@ class LocomotionParams(BaseModel):
     command_timeout_s: float = Field(default=0.2, gt=0.0)
     mode: Literal["auto", "stand"] = "auto"
     blend_s: float = Field(default=0.1, ge=0.0, description="blend time from the old controller's targets")
+    settle_s: float = Field(default=1.28, ge=0.0, description="steps in place after walking, before the stand "
+                                                              "command reaches the policy")
 
 
 class LocomotionService(Service):
@@ -49,7 +51,8 @@ class LocomotionService(Service):
         params = self.params
         policy = load_policy(resolve_policy(params.policy)) if params.policy else None
         self.legs = LegController(self.spec, policy, self.rates["loop"], params.gait_period_s, params.stale_after_s,
-                                  params.command_timeout_s, params.mode == "stand", params.blend_s)
+                                  params.command_timeout_s, params.mode == "stand", params.blend_s,
+                                  params.settle_s)
         self.leg_indices = self.spec.leg_indices
         self.state_sub = self.bus.subscriber(self.topics.state, RobotState, spec=self.spec)
         self.command_sub = self.bus.subscriber(self.topics.cmd_base_velocity, BaseVelocity)

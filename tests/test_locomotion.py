@@ -237,6 +237,26 @@ def test_leg_controller_chooses_counts_switches_and_blends(tmp_path):
                              "stand->hold:stale_state": 1}
 
 
+def test_after_walking_the_policy_steps_in_place_before_it_is_told_to_stand(tmp_path):
+    export_policy(build_mlp((8,)), tmp_path / "p")
+    legs = LegController(SPEC, load_policy(tmp_path / "p"), rate_hz=100.0, settle_s=0.05)
+    q, v, quat, gyro, _ = hand_built()
+    stand_flag = FRAME_LAYOUT["stand"].start
+
+    def told(command):
+        legs.step(LegInputs(q, v, quat, gyro, command))
+        frame = legs.observation.history[-1]
+        return frame[stand_flag], frame[FRAME_LAYOUT["command"]]
+
+    stand = BaseCommand(vx=0.0, vy=0.0, yaw_rate=0.0, move=False)
+    assert told(stand)[0] == 1.0  # standing from the start: no steps in place
+    told(BaseCommand(vx=0.3, vy=0.0, yaw_rate=0.0, move=True))
+    for _ in range(5):  # 0.05 s of stepping in place: moving, at zero velocity
+        flag, command = told(stand)
+        assert flag == 0.0 and not command.any()
+    assert told(stand)[0] == 1.0
+
+
 def test_service_keeps_the_free_robot_standing_over_zenoh(tmp_path, router):
     manifest = write_manifest(tmp_path / "loco.yaml", router, [
         {"name": "sim", "kind": "sim", "params": {"task": "none", "variant": "free", "cameras": []}},

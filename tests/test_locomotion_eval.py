@@ -124,7 +124,11 @@ def test_stopping_counts_the_falls_after_a_walking_command_turns_into_a_stand_co
     sim = ev.TrainingSim(len(ev.STOP_AFTER_S))
     result = ev.stopping(sim, collapses_when_told_to_stand, grid, stand_s=2.0)
     sim.close()
-    assert result == {"runs": 4, "falls_walking": 0, "falls_after_stop": 4, "stand_s": 2.0}
+    assert result == {"runs": 4, "falls_walking": 0, "falls_after_stop": 4, "stand_s": 2.0, "settle_s": 0.0}
+    sim = ev.TrainingSim(len(ev.STOP_AFTER_S))  # stepping in place is still walking: no stand flag yet
+    settled = ev.stopping(sim, collapses_when_told_to_stand, grid, stand_s=0.5, settle_s=1.0)
+    sim.close()
+    assert settled["falls_walking"] == 0 and settled["falls_after_stop"] == 4
     with pytest.raises(ValueError, match="stopping needs 4 environments, not 3"):
         ev.stopping(ev.TrainingSim(3), collapses_when_told_to_stand, grid)
 
@@ -156,13 +160,16 @@ def test_report_table_and_learning_curve(tmp_path):
     section = {"tracking": [row], "push_n": {"forward": 150.0}, "stand": {"seconds": 10.0, "drift_m": 0.01,
                                                                           "yaw_drift_rad": 0.0, "falls": 0}}
     stack = dict(section, stand_reaching={"seconds": 10.0, "drift_m": 0.2, "yaw_drift_rad": 0.1, "falls": 0},
-                 stopping={"runs": 36, "falls_walking": 1, "falls_after_stop": 3, "stand_s": 4.0})
+                 stopping={"runs": 36, "falls_walking": 1, "falls_after_stop": 3, "stand_s": 4.0},
+                 stopping_settled={"runs": 36, "falls_walking": 0, "falls_after_stop": 1, "stand_s": 4.0,
+                                   "settle_s": 1.28})
     text = format_evaluation({"training": section, "stack": stack,
                               "random_commands": {"falls": 0, "minutes": 10.0, "falls_per_minute": 0.0},
                               "export_max_abs_difference": 1e-7})
     assert "| +0.5 | +0.0 | +0.0 | 1 | 0.100 | 0.020 | 0.050 | 0/1 |" in text
     assert "**the stack's simulator" in text and "right arm held out forward: 20.0 cm, 5.7 deg" in text
     assert "3 of 36 fell after the stop (1 before it)" in text
+    assert "1.28 s of steps in place, then a stand command for 4 s): 1 of 36 fell after the stop" in text
     assert "forward 150 N" in text and "0 falls in 10.0 robot-minutes" in text
     progress = tmp_path / "progress.jsonl"
     rows = [{"iteration": i, "samples": 1000 * i, "time_s": 2.0 * i, "episode_length_s": None if i < 2 else 0.1 * i,

@@ -10,7 +10,8 @@
 Measures: velocity-tracking RMSE over a command grid (after a settling time; a fall counts, and its
 environment's error stops there), the largest 0.1 s pelvis push survived while standing (per direction),
 stand drift over 10 s (on the stack's simulator also with the right arm held out, REACHING_POSE),
-falls when a walking command turns into a stand command (after 1 to 2.5 s of walking), falls per minute over random commands (training environment, its mass and
+falls when a walking command turns into a stand command (after 1 to 2.5 s of walking; straight away,
+and after the leg controller's steps in place), falls per minute over random commands (training environment, its mass and
 friction randomisation, commands resampled every 4 s with 10 % stand, no pushes), and, for a run
 directory, the largest difference between the exported policy and the training actor.
 """
@@ -24,6 +25,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from locomotion_service.legs import LegController
 from locomotion_service.policy import Policy, load_policy
 from locomotion_service.training.config import EnvConfig, RewardConfig
 from locomotion_service.training.env import BatchedEnv, roll_pitch_yaw_batch
@@ -126,25 +128,30 @@ def tracking(sim: EvalSim, act: Act, grid: list, seconds: float = 6.0, settle_s:
 STOP_AFTER_S = (1.0, 1.5, 2.0, 2.5)  # how long each moving command is walked before the stand command
 
 
-def stopping(sim: EvalSim, act: Act, grid: list, stand_s: float = 4.0, control_dt: float = 0.01) -> dict[str, int]:
-    """Every moving command of ``grid`` walked for each of STOP_AFTER_S, then a stand command for
-    ``stand_s``: how many environments fell while walking and how many after the stop. sim.num must be
-    len(moving commands) * len(STOP_AFTER_S)."""
+def stopping(sim: EvalSim, act: Act, grid: list, stand_s: float = 4.0, settle_s: float = 0.0,
+             control_dt: float = 0.01) -> dict[str, int]:
+    """Every moving command of ``grid`` walked for each of STOP_AFTER_S, then (with ``settle_s``) steps in
+    place at zero velocity as the leg controller takes them (LegController.settle_s), then a stand
+    command for ``stand_s``: how many environments fell while walking and how many after the stop.
+    sim.num must be len(moving commands) * len(STOP_AFTER_S)."""
     moving = [c for c in grid if c[3] > 0]
     if sim.num != len(moving) * len(STOP_AFTER_S):
         raise ValueError(f"stopping needs {len(moving) * len(STOP_AFTER_S)} environments, not {sim.num}")
     walk = np.array([moving[i % len(moving)] for i in range(sim.num)], dtype=np.float64)
     stop_at = np.repeat(STOP_AFTER_S, len(moving))
     stand = np.zeros_like(walk)
+    in_place = np.tile([0.0, 0.0, 0.0, 1.0], (sim.num, 1))
     obs = sim.reset(walk)
     no_push = np.zeros((sim.num, 2))
     fallen_walking = np.zeros(sim.num, dtype=bool)
-    for t in range(int(round((max(STOP_AFTER_S) + stand_s) / control_dt))):
+    for t in range(int(round((max(STOP_AFTER_S) + settle_s + stand_s) / control_dt))):
         walking = t * control_dt < stop_at
-        obs = sim.step(act(obs), np.where(walking[:, None], walk, stand), no_push)
+        command = np.where((t * control_dt < stop_at + settle_s)[:, None], in_place, stand)
+        obs = sim.step(act(obs), np.where(walking[:, None], walk, command), no_push)
         fallen_walking |= sim.fallen & walking
     return {"runs": sim.num, "falls_walking": int(fallen_walking.sum()),
-            "falls_after_stop": int((sim.fallen & ~fallen_walking).sum()), "stand_s": stand_s}
+            "falls_after_stop": int((sim.fallen & ~fallen_walking).sum()), "stand_s": stand_s,
+            "settle_s": settle_s}
 
 
 def largest_push(make_sim: Callable[[int], EvalSim], act: Act, push_at_s: float = 1.0, after_s: float = 3.0,
@@ -265,6 +272,9 @@ def evaluate(policy_dir: Path, run: Path | None = None, minutes: float = 10.0, s
         moving = sum(1 for c in COMMAND_GRID if c[3] > 0)
         sim = make_sim(name, moving * len(STOP_AFTER_S))
         section["stopping"] = stopping(sim, act, COMMAND_GRID)
+        _close(sim)
+        sim = make_sim(name, moving * len(STOP_AFTER_S))
+        section["stopping_settled"] = stopping(sim, act, COMMAND_GRID, settle_s=LegController.settle_s)
         _close(sim)
         section["push_n"] = largest_push(lambda n, name=name: make_sim(name, n), act)
         log(f"{name}: pushes done")

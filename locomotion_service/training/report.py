@@ -34,11 +34,13 @@ def format_evaluation(result: dict) -> str:
                   "largest 0.1 s push survived standing: " + ", ".join(f"{k} {v:.0f} N" for k, v in push.items()),
                   f"stand drift over {stand['seconds']:.0f} s: {stand['drift_m'] * 100:.1f} cm, "
                   f"{np.degrees(stand['yaw_drift_rad']):.1f} deg yaw (falls {stand['falls']})"]
-        if "stopping" in section:
-            stop = section["stopping"]
-            lines.append(f"stopping (each moving command walked 1-2.5 s, then a stand command for {stop['stand_s']:.0f} s): "
-                         f"{stop['falls_after_stop']} of {stop['runs']} fell after the stop "
-                         f"({stop['falls_walking']} before it)")
+        for key in ("stopping", "stopping_settled"):
+            if key in section:
+                stop = section[key]
+                settle = f", {stop['settle_s']:.2f} s of steps in place" if stop.get("settle_s") else ""
+                lines.append(f"stopping (each moving command walked 1-2.5 s{settle}, then a stand command for "
+                             f"{stop['stand_s']:.0f} s): {stop['falls_after_stop']} of {stop['runs']} fell after "
+                             f"the stop ({stop['falls_walking']} before it)")
         if "stand_reaching" in section:
             reach = section["stand_reaching"]
             lines.append(f"the same with the right arm held out forward: {reach['drift_m'] * 100:.1f} cm, "
