@@ -4,9 +4,10 @@ A trained policy drives the legs when one is loaded and everything is fresh; oth
 controller does (DESIGN.md §6): no policy, stale state, no command for the timeout, or a stand request.
 With stale state the legs hold the plain default pose (old IMU readings are not fed back). Every switch
 is counted, and the first targets of a new controller are blended in from the last ones sent so that a
-switch never jumps. When a walking command turns into a stand command, the policy first steps in place
-for ``settle_s`` (a zero-velocity walking command): on the full robot the policy falls far less often
-when it stops that way (BENCHMARKS.md, Locomotion). The service shell (service.py) and the in-process
+switch never jumps. With ``settle_s``, a walking command that turns into a stand command first becomes
+steps in place for that long (a zero-velocity walking command): the policy alone falls less often when it
+stops that way, but near the wiping task's stand and board the steps cost more than they saved, so it
+is off by default (BENCHMARKS.md, Locomotion). The service shell (service.py) and the in-process
 harness both run this.
 """
 
@@ -53,7 +54,7 @@ class LegController:
     command_timeout_s: float = 0.2
     stand_only: bool = False
     blend_s: float = 0.1
-    settle_s: float = 1.28  # two gait periods
+    settle_s: float = 0.0  # off: with 1.28 s the wiping operator did worse (BENCHMARKS.md)
     controller: str = field(default="none", init=False)  # "policy", "stand" or "hold" once a tick has run
     reason: str = field(default="starting", init=False)
     switches: dict[str, int] = field(default_factory=dict, init=False)

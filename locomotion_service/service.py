@@ -37,8 +37,8 @@ class LocomotionParams(BaseModel):
     command_timeout_s: float = Field(default=0.2, gt=0.0)
     mode: Literal["auto", "stand"] = "auto"
     blend_s: float = Field(default=0.1, ge=0.0, description="blend time from the old controller's targets")
-    settle_s: float = Field(default=1.28, ge=0.0, description="steps in place after walking, before the stand "
-                                                              "command reaches the policy")
+    settle_s: float = Field(default=0.0, ge=0.0, description="steps in place after walking, before the stand "
+                                                             "command reaches the policy (0: none)")
 
 
 class LocomotionService(Service):

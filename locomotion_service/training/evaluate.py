@@ -25,7 +25,6 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from locomotion_service.legs import LegController
 from locomotion_service.policy import Policy, load_policy
 from locomotion_service.training.config import EnvConfig, RewardConfig
 from locomotion_service.training.env import BatchedEnv, roll_pitch_yaw_batch
@@ -126,6 +125,7 @@ def tracking(sim: EvalSim, act: Act, grid: list, seconds: float = 6.0, settle_s:
 
 
 STOP_AFTER_S = (1.0, 1.5, 2.0, 2.5)  # how long each moving command is walked before the stand command
+STOP_SETTLE_S = 1.28  # steps in place before the stand command, as LegController.settle_s takes them
 
 
 def stopping(sim: EvalSim, act: Act, grid: list, stand_s: float = 4.0, settle_s: float = 0.0,
@@ -274,7 +274,7 @@ def evaluate(policy_dir: Path, run: Path | None = None, minutes: float = 10.0, s
         section["stopping"] = stopping(sim, act, COMMAND_GRID)
         _close(sim)
         sim = make_sim(name, moving * len(STOP_AFTER_S))
-        section["stopping_settled"] = stopping(sim, act, COMMAND_GRID, settle_s=LegController.settle_s)
+        section["stopping_settled"] = stopping(sim, act, COMMAND_GRID, settle_s=STOP_SETTLE_S)
         _close(sim)
         section["push_n"] = largest_push(lambda n, name=name: make_sim(name, n), act)
         log(f"{name}: pushes done")
