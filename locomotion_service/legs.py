@@ -114,9 +114,10 @@ class LegController:
         switch = self._switch(*self._choose(inputs))
         controller = self.controller
         previous_action = self.last_targets - self.default
-        if controller != "policy":
-            self.settle_left = 0
-        command = self._settled(inputs.command) if controller == "policy" else None
+        if controller == "policy":
+            command = self._settled(inputs.command)
+        else:
+            self.settle_left, command = 0, None
         if controller != "hold":
             # The history runs whichever controller is active, so a policy taking over sees a real past.
             obs = self.observation.step(inputs.legs_q, inputs.legs_v, inputs.imu_orientation,

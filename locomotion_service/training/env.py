@@ -108,12 +108,18 @@ class BatchedObservation:
         return history.reshape(len(ids), -1)
 
 
+def simulator_robot(spec) -> mujoco.MjSpec:
+    """The free robot as the simulator builds it (the upper body's gravity compensation), uncompiled."""
+    robot = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, spec, "free")))
+    Simulation.compensate_gravity(robot, spec)
+    return robot
+
+
 def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
     """The free robot as training steps it, with sensors for what the rewards read (sole heights and leg
     actuator forces) next to the IMU, so one rollout call returns everything a step needs."""
     spec = spec or default_spec()
-    robot = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, spec, "free")))
-    Simulation.compensate_gravity(robot, spec)
+    robot = simulator_robot(spec)
     if cfg.freeze_upper_body:
         frozen = set(upper_body_joints(spec))
         if not cfg.freeze_waist:
@@ -185,9 +191,11 @@ class BatchedEnv:
         self.leg_qvel = np.array([m.jnt_dofadr[m.joint(nm).id] for nm in names])
         self.pelvis = m.body("pelvis").id
         self.floor = m.geom("floor").id
-        # Links frozen to the pelvis have no gravcomp left (training_model); above a live joint it stays,
-        # and its share on the free base is taken back here, so the legs carry the whole robot.
-        self.upper_body_weight = None if cfg.upper_body_weightless else UpperBodyWeight(n, self.pelvis)
+        # Links frozen to the pelvis have no gravcomp left (training_model): nothing to correct. Above a
+        # live joint it stays, and its share on the free base is taken back here, so the legs carry the
+        # whole robot.
+        lifted = m.body_gravcomp.any() and not cfg.upper_body_weightless
+        self.upper_body_weight = UpperBodyWeight(n, self.pelvis) if lifted else None
 
         def sensor(name):
             i = m.sensor(name).id

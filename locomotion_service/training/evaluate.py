@@ -11,9 +11,10 @@ Measures: velocity-tracking RMSE over a command grid (after a settling time; a f
 environment's error stops there), the largest 0.1 s pelvis push survived while standing (per direction),
 stand drift over 10 s (on the stack's simulator also with the right arm held out, REACHING_POSE),
 falls when a walking command turns into a stand command (after 1 to 2.5 s of walking; straight away,
-and after the leg controller's steps in place), falls per minute over random commands (training environment, its mass and
-friction randomisation, commands resampled every 4 s with 10 % stand, no pushes), and, for a run
-directory, the largest difference between the exported policy and the training actor.
+and after the leg controller's steps in place), falls per minute over random commands (training
+environment, its mass and friction randomisation, commands resampled every 4 s with 10 % stand, no
+pushes), and, for a run directory, the largest difference between the exported policy and the
+training actor.
 """
 
 from __future__ import annotations

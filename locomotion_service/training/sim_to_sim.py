@@ -27,26 +27,21 @@ from mujoco import rollout
 
 from locomotion_service.observation import NUM_LEG_JOINTS
 from locomotion_service.training.env import (CONTROL, STATE, BatchedObservation, quat_z_row,
-                                             roll_pitch_yaw_batch)
+                                             roll_pitch_yaw_batch, simulator_robot)
 from locomotion_service.training.upper_body_weight import UpperBodyWeight
-from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
-from sim_service.simulation import Simulation
+from robots import default_spec
 from sim_service.tasks.scene_utils import apply_default_pose
 
 
 def simulator_model(spec=None) -> mujoco.MjModel:
     """The free robot as sim_service steps it (no task scene)."""
-    spec = spec or default_spec()
-    robot = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, spec, "free")))
-    Simulation.compensate_gravity(robot, spec)
-    return robot.compile()
+    return simulator_robot(spec or default_spec()).compile()
 
 
 def explicit_pd_model(physics_dt: float, spec=None) -> mujoco.MjModel:
     """The simulator's free robot with the leg actuators turned into plain torque motors."""
     spec = spec or default_spec()
-    robot = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, spec, "free")))
-    Simulation.compensate_gravity(robot, spec)
+    robot = simulator_robot(spec)
     for i in spec.leg_indices:
         joint = spec.joints[i]
         actuator = robot.actuator(joint.name)
