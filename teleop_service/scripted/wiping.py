@@ -357,8 +357,9 @@ def _side_step(op: ScriptedOperator, standing_x: float) -> Iterator[None]:
 def _sweep(op: ScriptedOperator, st: dict, xs: tuple[float, float]) -> Iterator[None]:
     """Wipe the ink between world x ``xs`` (of the felt's centre; the robot faces the board) in
     vertical strokes, along the bar, which the posts hold against the fingers: a stroke across would
-    drag the eraser along the fork and off its tips. Between strokes the felt comes off the board."""
-    base_T_world = np.linalg.inv(op.obs.world_T_base)
+    drag the eraser along the fork and off its tips. Between strokes the felt comes off the board. Each
+    stroke is aimed from where the robot stands then: a robot on its legs sways and turns a little while
+    it stands."""
     felt_y = wp.BOARD_FACE_Y + st["press_depth"]  # where the felt is commanded: into the board
     across, up = wp.ERASER_HALF[1], wp.ERASER_HALF[0]  # the upright felt's half width and half height
     bottom = wp.INK_CENTER_XZ[1] - wp.INK_ROWS * wp.INK_CELL / 2 + up - 0.01
@@ -366,18 +367,19 @@ def _sweep(op: ScriptedOperator, st: dict, xs: tuple[float, float]) -> Iterator[
     columns = np.linspace(xs[0], xs[1], max(2, int(np.ceil((xs[1] - xs[0]) / (2 * across - STROKE_OVERLAP))) + 1))
     for i, x in enumerate(columns):
         start, end = (top, bottom) if st["pattern"] == "downward" or i % 2 == 0 else (bottom, top)
-        hand_for = _felt_steering(op, base_T_world)
+        hand_for = _felt_steering(op)
         yield from op.move({HAND: hand_for([x, felt_y - STROKE_LIFT, start])}, st["speed"])
-        hand_for = _felt_steering(op, base_T_world)  # looked again, close to the board
+        hand_for = _felt_steering(op)  # looked again, close to the board
         yield from op.move({HAND: hand_for([x, felt_y, start])}, 0.08, precision=0.3)
         yield from op.move({HAND: hand_for([x, felt_y, end])}, st["sweep_speed"], precision=0.3)
         yield from op.move({HAND: hand_for([x, felt_y - STROKE_LIFT, end])}, 0.08)
 
 
-def _felt_steering(op: ScriptedOperator, base_T_world: np.ndarray):
+def _felt_steering(op: ScriptedOperator):
     """What a person does with a tool that has shifted in the hand: look at how the eraser sits in it
-    now, and steer the felt rather than the hand. Returns world felt centre -> base_T_hand, with the
-    felt turned flat to the board."""
+    now, and where the robot stands, and steer the felt rather than the hand. Returns world felt centre
+    -> base_T_hand, with the felt turned flat to the board."""
+    base_T_world = np.linalg.inv(op.obs.world_T_base)
     base_T_hand = op.obs.hands[HAND]
     centre, quat = op.obs.scene["eraser"]
     base_T_eraser = pose_matrix(centre, quat)
