@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Generator, Iterator
 
 import mujoco
 import numpy as np
@@ -184,50 +184,18 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     def hand_at(point, R) -> np.ndarray:
         return fork.hand_pose_for(np.asarray(point, float), R)
 
-    # -- 1. turn towards the stand, look at the eraser, hand beside it ---------------------------------
+    # -- 1. turn towards the stand, look at the eraser; 2. take it up (looked at again after a miss) --
     op.phase = "look"
     op.press(f"head_track_{HAND}")
     yield from op.pause()
     start_yaw = yaw_of(op.obs.world_T_base)
-    if op.obs.base_mode == "floating":  # legs turn with a step or two of drift: held where it stood, off the stand
-        yield from _walk(op, _toward(op, op.obs.world_T_base[:2, 3].copy(), start_yaw - st["face_stand"]))
-    else:
-        yield from _walk(op, lambda: (wrap(start_yaw - st["face_stand"] - yaw_of(op.obs.world_T_base)), 0.0, 0.0))
-    ahead = float(op.obs.scene["eraser"][0][0]) - REACH_AHEAD
-    if ahead > 0:  # too far ahead for the hand to come down beside it: a step up to the stand
-        world_T_base = op.obs.world_T_base
-        yield from _walk(op, _toward(op, world_T_base[:2, 3] + ahead * world_T_base[:2, 0], yaw_of(world_T_base)))
-    centre, R = bar()
-    # The fork slides in at mid-gap, from beside the bar with its tips clear of it.
-    drop = wp.HANDLE_GAP / 2 - fork.finger_radius
-    standoff = fork.reach + wp.HANDLE_HALF[1] + st["slide_start"]
-
-    def beside(centre, R, out: float, up: float) -> np.ndarray:
-        return centre + R[:, 1] * out + R[:, 2] * (up - drop)
-
-    yield from op.move({HAND: hand_at(beside(centre, R, standoff, 0.10), R)}, speed,
-                       hands={HAND: (FORK_GRIP, 0.0, 0.0)})  # the thumb in the palm's plane, out of the way
-    yield from op.pause()
-
-    # -- 2. down beside it, fork in under the bar, lift -----------------------------------------------
-    op.phase = "pickup"
-    centre, R = bar()
-    goal = beside(centre, R, standoff, 0.0)
-    # A person sees where the hand really is and nudges it before going in (the arm sags and the IK
-    # gives up a centimetre or two out there): above the slide's start, then at it.
-    aim = goal.copy()
-    for lift in (0.03, 0.03, 0.0):
-        wanted = goal + R[:, 2] * lift
-        yield from op.move({HAND: hand_at(aim + R[:, 2] * lift, R)}, 0.05, precision=0.2)
-        yield from op.wait(0.3)
-        aim = aim + (wanted - fork.pinch_point(op.obs.hands[HAND]))
-        yield from op.move({HAND: hand_at(aim + R[:, 2] * lift, R)}, 0.05, precision=0.2)
-    correction = aim - goal
-    yield from op.move({HAND: hand_at(beside(centre, R, 0.0, 0.0) + correction, R)}, 0.05, precision=0.2)
-    yield from op.pause(0.1, 0.25)
-    yield from op.move({HAND: hand_at(beside(centre, R, 0.0, drop + 0.003) + correction, R)}, 0.03, precision=0.2)
-    yield from op.wait(0.2)
-    yield from op.move({HAND: hand_at(beside(centre, R, 0.0, drop + 0.10) + correction, R)}, 0.1, precision=0.5)
+    resting_z = _world(op, op.obs.scene["eraser"][0])[2]
+    for _ in range(PICKUP_ATTEMPTS):
+        yield from _face_stand(op, st, start_yaw - st["face_stand"])
+        R = yield from _take_up(op, st, fork, bar)
+        if _world(op, op.obs.scene["eraser"][0])[2] > resting_z + LIFTED:
+            break
+        op.phase = "look"
     # Carried in front of the body while walking, felt down.
     carry = np.array([0.30, -0.20, 0.05])
     yield from op.move({HAND: hand_at(carry, _yaw_only(R) @ rotation_about("x", -CARRY_TILT))}, speed)
@@ -251,6 +219,67 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
         yield from _sweep(op, st, xs)
     yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
     yield from op.wait(0.5)
+
+
+# A missed eraser (the fork went in beside the bar, or the legs turned the robot away) is looked at and
+# taken again, this many times in all; taken, it sits this much (m) above where it rested.
+PICKUP_ATTEMPTS = 3
+LIFTED = 0.04
+
+
+def _world(op: ScriptedOperator, base_point: np.ndarray) -> np.ndarray:
+    return op.obs.world_T_base[:3, :3] @ np.asarray(base_point, float) + op.obs.world_T_base[:3, 3]
+
+
+def _face_stand(op: ScriptedOperator, st: dict, heading: float) -> Iterator[None]:
+    """Turn to ``heading`` (the stand in reach of the right hand) and step up to the stand if the eraser
+    is too far ahead to reach down to."""
+    if op.obs.base_mode == "floating":  # legs turn with a step or two of drift: held where it stood, off the stand
+        yield from _walk(op, _toward(op, op.obs.world_T_base[:2, 3].copy(), heading))
+    else:
+        yield from _walk(op, lambda: (wrap(heading - yaw_of(op.obs.world_T_base)), 0.0, 0.0))
+    ahead = float(op.obs.scene["eraser"][0][0]) - REACH_AHEAD
+    if ahead > 0:  # too far ahead for the hand to come down beside it: a step up to the stand
+        world_T_base = op.obs.world_T_base
+        yield from _walk(op, _toward(op, world_T_base[:2, 3] + ahead * world_T_base[:2, 0], yaw_of(world_T_base)))
+
+
+def _take_up(op: ScriptedOperator, st: dict, fork: ForkGrasp, bar) -> Generator[None, None, np.ndarray]:
+    """The hand beside the eraser, down, the fork slid in under the bar, lifted. Aimed at where the bar
+    is in the world, so that a robot on its legs that sways or turns while it stands does not carry the
+    aim away with it; the arm's own error is nudged out in the hand's frame. Returns the eraser's frame
+    as it was taken, in the base frame now."""
+    centre, R = bar()
+    world_T_base = op.obs.world_T_base.copy()
+    centre_w, R_w = world_T_base[:3, :3] @ centre + world_T_base[:3, 3], world_T_base[:3, :3] @ R
+    # The fork slides in at mid-gap, from beside the bar with its tips clear of it.
+    drop = wp.HANDLE_GAP / 2 - fork.finger_radius
+    standoff = fork.reach + wp.HANDLE_HALF[1] + st["slide_start"]
+
+    def at(out: float, up: float, correction=np.zeros(3)) -> np.ndarray:
+        """base_T_hand now for the fork ``out`` beside the bar's centre and ``up`` above mid-gap."""
+        base_T_world = np.linalg.inv(op.obs.world_T_base)
+        point = base_T_world[:3, :3] @ (centre_w + R_w[:, 1] * out + R_w[:, 2] * (up - drop)) + base_T_world[:3, 3]
+        return fork.hand_pose_for(point + correction, base_T_world[:3, :3] @ R_w)
+
+    yield from op.move({HAND: at(standoff, 0.10)}, st["speed"], hands={HAND: (FORK_GRIP, 0.0, 0.0)})  # the thumb in the palm's plane, out of the way
+    yield from op.pause()
+    op.phase = "pickup"
+    # A person sees where the hand really is and nudges it before going in (the arm sags and the IK
+    # gives up a centimetre or two out there): above the slide's start, then at it.
+    correction = np.zeros(3)
+    for lift in (0.03, 0.03, 0.0):
+        yield from op.move({HAND: at(standoff, lift, correction)}, 0.05, precision=0.2)
+        yield from op.wait(0.3)
+        wanted = at(standoff, lift)
+        correction = correction + (fork.pinch_point(wanted) - fork.pinch_point(op.obs.hands[HAND]))
+        yield from op.move({HAND: at(standoff, lift, correction)}, 0.05, precision=0.2)
+    yield from op.move({HAND: at(0.0, 0.0, correction)}, 0.05, precision=0.2)
+    yield from op.pause(0.1, 0.25)
+    yield from op.move({HAND: at(0.0, drop + 0.003, correction)}, 0.03, precision=0.2)
+    yield from op.wait(0.2)
+    yield from op.move({HAND: at(0.0, drop + 0.10, correction)}, 0.1, precision=0.5)
+    return np.linalg.inv(op.obs.world_T_base)[:3, :3] @ R_w
 
 
 def _yaw_only(R: np.ndarray) -> np.ndarray:
