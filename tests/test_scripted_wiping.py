@@ -1,7 +1,7 @@
 """The wiping operator: its fork grasp measured on the robot's hand fits the eraser's handle, its
 standing spots cover the whole ink, and (in process, real physics, kinematic base) it slides its
 fingers under the handle's bar, lifts the eraser, carries it to the board and wipes with it still held
-by the handle; on the shipped walking policy the legs turn the robot as the operator's stick asks. Its success rate over many seeds is measured by ``chorus teleop scripted-eval --task
+by the handle, and takes a missed eraser again; on the shipped walking policy the legs turn the robot as the operator's stick asks. Its success rate over many seeds is measured by ``chorus teleop scripted-eval --task
 wiping``, not asserted here."""
 
 import mujoco
@@ -12,8 +12,8 @@ from sim_service.tasks import wiping as wp
 from teleop_service.scripted.harness import run_episode
 from tests.conftest import chorus
 from teleop_service.scripted.operator import DT
-from teleop_service.scripted.wiping import (LEGGED_STICK, LEGGED_STICK_MIN, LEGGED_STICK_SLEW, OVERSHOOT, PRESS_REACH,
-                                           _ease, _segments, fork_grasp, make_wiping_operator)
+from teleop_service.scripted.wiping import (LEGGED_STICK, LEGGED_STICK_MIN, LEGGED_STICK_SLEW, OVERSHOOT, PICKUP_ATTEMPTS,
+                                           PRESS_REACH, _ease, _segments, fork_grasp, make_wiping_operator)
 
 SPEC = default_spec()
 
@@ -71,6 +71,20 @@ def test_an_episode_lifts_the_eraser_walks_to_the_board_and_wipes_holding_it_by_
         hand = obs.hands["right"]  # its y axis runs along the finger row
         along_row = float((obs.scene["eraser"][0] - hand[:3, 3]) @ hand[:3, 1])
         assert abs(along_row) + row_half < post_inner + 0.005, (obs.time, along_row)
+
+
+def test_a_missed_eraser_is_looked_at_and_taken_again_a_bounded_number_of_times():
+    """With the fork sent in 12 cm along the bar from its centre (past the handle's end) every try misses:
+    the operator sees the eraser still on the stand, turns to it and tries again, PICKUP_ATTEMPTS times in
+    all, and leaves it where it was."""
+    trace = []
+    result = run_episode("wiping", 2, strategy={"grip_offset": 0.12}, max_seconds=35, trace=trace)
+    phases = [phase for _, phase, _ in trace]
+    tries = sum(1 for before, now in zip(phases, phases[1:]) if now == "pickup" and before != "pickup")
+    assert tries == PICKUP_ATTEMPTS, phases
+    assert "pickup" not in result.stages and "failure" not in result.stages
+    world_z = [(obs.world_T_base @ np.r_[obs.scene["eraser"][0], 1.0])[2] for _, _, obs in trace]
+    assert max(world_z) - min(world_z) < 0.01
 
 
 def test_on_a_locomotion_policy_the_legs_turn_the_robot_to_the_stand():
