@@ -5,13 +5,16 @@
    head camera's view);
 2. pickup: the fingers curl into a flat fork at the height of the gap under the handle's bar, the hand
    comes down beside the bar, slides the fork in under it (a person nudges the hand where they see it
-   miss), lifts so the bar rests on the fork and carries the eraser with the fork's tips raised;
+   miss), lifts so the bar rests on the fork and carries the eraser with the fork's tips raised; it
+   aims at where the bar is in the world, and if the eraser is still on the stand, it turns to it again
+   and takes it again;
 3. walk: a press of the left stick switches the sticks to walking; the right stick turns the robot to
    face the whiteboard and the left stick walks it to the board (closed loop on where the robot is,
    as a person watches), a release stands it, and another press gives the thumb back;
 4. wiping: the hand turns to a handshake (the felt to the board), and for each third of the ink, from
    its own standing spot (side steps between, the eraser brought in), presses the felt on the board
-   and sweeps; it steers the felt from where it sees the eraser sit in the hand, which shifts.
+   and sweeps; it steers the felt from where it sees the eraser sit in the hand, which shifts, and aims
+   each stroke from where the robot stands then.
 
 Drawn per episode (see draw_strategy): how far it turns to the stand, where along the handle the fork
 goes in and from how far out, the walking route (turn first, or walk while turning), the sweep pattern (up and
