@@ -27,7 +27,9 @@ def collect_command(
     keep_failures: Annotated[bool, typer.Option(help="also keep episodes that did not succeed")] = False,
     kinematic_base: Annotated[bool, typer.Option(help="wiping: the base follows the walking command "
                                                       "instead of walking on the locomotion policy")] = False,
-    max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
+    max_episode_s: Annotated[Optional[float], typer.Option(
+        help="simulated seconds before an episode is cut (default: 60 dishwasher, 90 wiping on the kinematic "
+             "base, 150 wiping on the walking policy)")] = None,
     cameras: Annotated[Optional[str], typer.Option(help="comma-separated cameras to record (default: all)")] = None,
     resolution: Annotated[int, typer.Option(help="camera images are RESOLUTION x RESOLUTION")] = 128,
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7460,

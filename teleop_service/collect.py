@@ -28,7 +28,7 @@ from services.bus import Bus, BusConfig
 from services.manifest import load_manifest
 from services.supervisor import Supervisor
 from sim_service.tasks import TASKS
-from teleop_service.scripted.harness import OPERATORS
+from teleop_service.scripted.harness import OPERATORS, default_episode_s
 
 HOST = "local"
 ROBOT = "sim0"
@@ -45,7 +45,7 @@ class CollectConfig:
     seed: int = 0
     hand_eye: bool = True
     keep_failures: bool = False
-    max_episode_s: float = 60.0
+    max_episode_s: float | None = None  # None: the task's usual length, default_episode_s
     cameras: list[str] | None = None  # default: every camera of the robot
     camera_resolution: tuple[int, int] = (128, 128)
     port: int = 7460
@@ -66,6 +66,8 @@ class CollectConfig:
             raise ValueError(f"no scripted operator for task {self.task!r}; there are: {', '.join(OPERATORS)}")
         if self.episodes < 1:
             raise ValueError(f"--episodes must be at least 1, got {self.episodes}")
+        if self.max_episode_s is None:
+            self.max_episode_s = default_episode_s(self.task, self.kinematic_base)
         if not 0 < self.max_episode_s <= 3600:
             raise ValueError(f"--max-episode-s must be in (0, 3600], got {self.max_episode_s}")
         if self.timing not in ("lockstep", "realtime"):

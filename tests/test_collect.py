@@ -106,3 +106,19 @@ def test_an_operator_that_vanishes_mid_motion_leaves_the_robot_holding(tmp_path,
             if process.poll() is None:
                 process.terminate()
                 process.communicate(timeout=20)
+
+
+def test_an_episode_s_default_fits_the_task_and_the_base(tmp_path):
+    """Wiping on the walking policy takes 85-130 s (BENCHMARKS.md): its default leaves room for that; an
+    explicit --max-episode-s wins, and a bad one is refused by name."""
+    from teleop_service.collect import CollectConfig
+
+    def limit(**kwargs) -> float:
+        return CollectConfig(episodes=1, out=tmp_path, **kwargs).max_episode_s
+
+    assert limit(task="dishwasher") == 60.0
+    assert limit(task="wiping", kinematic_base=True) == 90.0
+    assert limit(task="wiping") == 150.0
+    assert limit(task="wiping", max_episode_s=20.0) == 20.0
+    with pytest.raises(ValueError, match="--max-episode-s"):
+        limit(task="wiping", max_episode_s=-1.0)

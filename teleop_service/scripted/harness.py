@@ -78,6 +78,15 @@ def observe(stack: _Stack) -> Observation:
                                      sim.base_mode)
 
 
+def default_episode_s(task: str, kinematic_base: bool = False) -> float:
+    """Simulated seconds before an episode is cut: room for the scripted operator's slower episodes
+    (BENCHMARKS.md, Scripted operator: dishwasher about 45 s; wiping 60-70 s on the kinematic base and
+    85-130 s on the walking policy)."""
+    if TASKS[task].variant != "free":
+        return 60.0
+    return 90.0 if kinematic_base else 150.0
+
+
 def run_episode(task: str, seed: int, strategy: dict | None = None, max_seconds: float = 60.0,
                 trace: list | None = None, base: str = KINEMATIC) -> EpisodeResult:
     """One episode of ``task`` under its scripted operator. ``trace``, if given, collects per operator
