@@ -89,12 +89,14 @@ def test_a_missed_eraser_is_looked_at_and_taken_again_a_bounded_number_of_times(
 
 def test_on_a_locomotion_policy_the_legs_turn_the_robot_to_the_stand():
     """The harness's other base: the shipped walking policy drives the legs (the base is free, not
-    kinematic), and the operator's stick turns the robot right, towards the stand, on its feet."""
+    kinematic), and the operator's stick turns the robot right, towards the stand, on its feet. The
+    pelvis rocks a few hundredths of a radian in yaw with each step, so headings are averaged over a
+    gait period (0.64 s: 13 operator ticks)."""
     trace = []
-    result = run_episode("wiping", 0, max_seconds=3.0, trace=trace, base="walk")
+    result = run_episode("wiping", 0, max_seconds=6.0, trace=trace, base="walk")
     assert result.episode["base_mode"] == "floating" and result.episode["locomotion_policy"] == "walk"
-    yaws = [np.arctan2(obs.world_T_base[1, 0], obs.world_T_base[0, 0]) for _, _, obs in trace]
-    assert yaws[-1] < yaws[0] - 0.1, (yaws[0], yaws[-1])
+    yaws = np.unwrap([np.arctan2(obs.world_T_base[1, 0], obs.world_T_base[0, 0]) for _, _, obs in trace])
+    assert yaws[-13:].mean() < yaws[:13].mean() - 0.15, (yaws[:13].mean(), yaws[-13:].mean())
     assert min(obs.world_T_base[2, 3] for _, _, obs in trace) > 0.85
     assert "failure" not in result.stages
     assert trace[-1][2].base_mode == "floating"  # what makes the operator walk it as a legged robot
