@@ -250,7 +250,7 @@ def _face_stand(op: ScriptedOperator, st: dict, heading: float) -> Iterator[None
 def _take_up(op: ScriptedOperator, st: dict, fork: ForkGrasp, bar) -> Generator[None, None, np.ndarray]:
     """The hand beside the eraser, down, the fork slid in under the bar, lifted. Aimed at where the bar
     is in the world, so that a robot on its legs that sways or turns while it stands does not carry the
-    aim away with it; the arm's own error is nudged out in the hand's frame. Returns the eraser's frame
+    aim away with it; the arm's own error is nudged out in the base frame. Returns the eraser's frame
     as it was taken, in the base frame now."""
     centre, R = bar()
     world_T_base = op.obs.world_T_base.copy()
@@ -259,8 +259,9 @@ def _take_up(op: ScriptedOperator, st: dict, fork: ForkGrasp, bar) -> Generator[
     drop = wp.HANDLE_GAP / 2 - fork.finger_radius
     standoff = fork.reach + wp.HANDLE_HALF[1] + st["slide_start"]
 
-    def at(out: float, up: float, correction=np.zeros(3)) -> np.ndarray:
-        """base_T_hand now for the fork ``out`` beside the bar's centre and ``up`` above mid-gap."""
+    def at(out: float, up: float, correction: np.ndarray = np.zeros(3)) -> np.ndarray:
+        """base_T_hand now for the fork ``out`` beside the bar's centre and ``up`` above mid-gap, moved
+        by ``correction`` (base frame)."""
         base_T_world = np.linalg.inv(op.obs.world_T_base)
         point = base_T_world[:3, :3] @ (centre_w + R_w[:, 1] * out + R_w[:, 2] * (up - drop)) + base_T_world[:3, 3]
         return fork.hand_pose_for(point + correction, base_T_world[:3, :3] @ R_w)
