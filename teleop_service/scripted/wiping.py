@@ -253,8 +253,7 @@ def _take_up(op: ScriptedOperator, st: dict, fork: ForkGrasp, bar) -> Generator[
     aim away with it; the arm's own error is nudged out in the base frame. Returns the eraser's frame
     as it was taken, in the base frame now."""
     centre, R = bar()
-    world_T_base = op.obs.world_T_base.copy()
-    centre_w, R_w = world_T_base[:3, :3] @ centre + world_T_base[:3, 3], world_T_base[:3, :3] @ R
+    centre_w, R_w = _world(op, centre), op.obs.world_T_base[:3, :3] @ R
     # The fork slides in at mid-gap, from beside the bar with its tips clear of it.
     drop = wp.HANDLE_GAP / 2 - fork.finger_radius
     standoff = fork.reach + wp.HANDLE_HALF[1] + st["slide_start"]
