@@ -99,13 +99,14 @@ def test_the_stack_simulator_is_the_simulators_model_and_holds_the_default_pose(
 
 def test_tracking_and_drift_of_a_zero_policy_in_the_training_simulator(tmp_path):
     act = ev.batched(zero_policy(tmp_path))
-    grid = [(0.0, 0.0, 0.0, 0.0), (0.5, 0.0, 0.0, 1.0)]
-    sim = ev.TrainingSim(2)
+    grid = [(0.0, 0.0, 0.0, 0.0), (0.5, 0.0, 0.0, 1.0), (0.0, 0.0, 0.4, 1.0)]
+    sim = ev.TrainingSim(3)
     rows = ev.tracking(sim, act, grid, seconds=1.0, settle_s=0.5)
     sim.close()
-    # the zero policy stands still: its error is the command itself
+    # the zero policy stands still: its error is the command itself, and it does not turn
     assert rows[0]["rmse_lin"] < 0.05 and abs(rows[1]["rmse_vx"] - 0.5) < 0.05 and rows[1]["falls"] == 0
-    assert ev.summary(rows)["rmse_lin"] == rows[1]["rmse_lin"]
+    assert abs(rows[2]["rmse_yaw"] - 0.4) < 0.05 and abs(rows[2]["mean_yaw"]) < 0.05
+    assert ev.summary(rows)["rmse_lin"] == (rows[1]["rmse_lin"] + rows[2]["rmse_lin"]) / 2
     sim = ev.TrainingSim(1)
     drift = ev.stand_drift(sim, act, seconds=1.0, settle_s=0.2)
     sim.close()
@@ -159,14 +160,15 @@ def test_report_table_and_learning_curve(tmp_path):
            "falls": 0, "runs": 1}
     section = {"tracking": [row], "push_n": {"forward": 150.0}, "stand": {"seconds": 10.0, "drift_m": 0.01,
                                                                           "yaw_drift_rad": 0.0, "falls": 0}}
-    stack = dict(section, stand_reaching={"seconds": 10.0, "drift_m": 0.2, "yaw_drift_rad": 0.1, "falls": 0},
+    stack = dict(section, tracking=[dict(row, mean_yaw=-0.012)], stand_reaching={"seconds": 10.0, "drift_m": 0.2, "yaw_drift_rad": 0.1, "falls": 0},
                  stopping={"runs": 36, "falls_walking": 1, "falls_after_stop": 3, "stand_s": 4.0},
                  stopping_settled={"runs": 36, "falls_walking": 0, "falls_after_stop": 1, "stand_s": 4.0,
                                    "settle_s": 1.28})
     text = format_evaluation({"training": section, "stack": stack,
                               "random_commands": {"falls": 0, "minutes": 10.0, "falls_per_minute": 0.0},
                               "export_max_abs_difference": 1e-7})
-    assert "| +0.5 | +0.0 | +0.0 | 1 | 0.100 | 0.020 | 0.050 | 0/1 |" in text
+    assert "| +0.5 | +0.0 | +0.0 | 1 | 0.100 | 0.020 | 0.050 | - | 0/1 |" in text  # an older eval.json
+    assert "| 0.050 | -0.012 | 0/1 |" in text
     assert "**the stack's simulator" in text and "right arm held out forward: 20.0 cm, 5.7 deg" in text
     assert "3 of 36 fell after the stop (1 before it)" in text
     assert "1.28 s of steps in place, then a stand command for 4 s): 1 of 36 fell after the stop" in text

@@ -105,6 +105,7 @@ def tracking(sim: EvalSim, act: Act, grid: list, seconds: float = 6.0, settle_s:
     obs = sim.reset(command)
     no_push = np.zeros((sim.num, 2))
     squared, count = np.zeros((sim.num, 3)), np.zeros(sim.num)
+    yaw_sum = np.zeros(sim.num)  # the RMSE mixes a short mean turn rate with rocking: the mean tells them apart
     for t in range(int(round(seconds / control_dt))):
         obs = sim.step(act(obs), command, no_push)
         if (t + 1) * control_dt > settle_s:
@@ -112,6 +113,7 @@ def tracking(sim: EvalSim, act: Act, grid: list, seconds: float = 6.0, settle_s:
             err = np.stack([m["lin_vel"][:, 0], m["lin_vel"][:, 1], m["yaw_rate"]], axis=1) - target
             alive = ~sim.fallen
             squared[alive] += err[alive] ** 2
+            yaw_sum[alive] += m["yaw_rate"][alive]
             count[alive] += 1
     if final_observations is not None:
         final_observations.append(obs)
@@ -121,6 +123,7 @@ def tracking(sim: EvalSim, act: Act, grid: list, seconds: float = 6.0, settle_s:
         total = squared[ids].sum(axis=0) / max(count[ids].sum(), 1)
         rows.append({"command": list(cmd), "rmse_vx": float(np.sqrt(total[0])), "rmse_vy": float(np.sqrt(total[1])),
                      "rmse_lin": float(np.sqrt(total[0] + total[1])), "rmse_yaw": float(np.sqrt(total[2])),
+                     "mean_yaw": float(yaw_sum[ids].sum() / max(count[ids].sum(), 1)),
                      "falls": int(sim.fallen[ids].sum()), "runs": len(ids)})
     return rows
 

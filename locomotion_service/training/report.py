@@ -20,12 +20,13 @@ def format_evaluation(result: dict) -> str:
         if name not in result:
             continue
         section = result[name]
-        lines += [f"**{title}**", "", "| vx | vy | yaw | move | RMSE vx (m/s) | RMSE vy (m/s) | RMSE yaw (rad/s) | falls |",
-                  "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        lines += [f"**{title}**", "", "| vx | vy | yaw | move | RMSE vx (m/s) | RMSE vy (m/s) | RMSE yaw (rad/s) | mean yaw rate (rad/s) | falls |",
+                  "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for row in section["tracking"]:
             vx, vy, yaw, move = row["command"]
+            mean_yaw = f"{row['mean_yaw']:+.3f}" if "mean_yaw" in row else "-"  # evaluations before it had none
             lines.append(f"| {vx:+.1f} | {vy:+.1f} | {yaw:+.1f} | {int(move)} | {row['rmse_vx']:.3f} | "
-                         f"{row['rmse_vy']:.3f} | {row['rmse_yaw']:.3f} | {row['falls']}/{row['runs']} |")
+                         f"{row['rmse_vy']:.3f} | {row['rmse_yaw']:.3f} | {mean_yaw} | {row['falls']}/{row['runs']} |")
         s = summary(section["tracking"])
         push = section["push_n"]
         stand = section["stand"]
