@@ -92,7 +92,8 @@ class SimService(Service):
         bus, topics = self.bus, self.topics
         self.state_pub = bus.publisher(topics.state, RobotState)
         self.camera_pubs = {c.name: bus.publisher(topics.camera(c.name), CameraFrame) for c in self.cameras}
-        self.event_pub = bus.publisher(topics.task_events, TaskEvent)
+        # Episode boundaries split recordings: a few a minute, never worth dropping on a congested link.
+        self.event_pub = bus.publisher(topics.task_events, TaskEvent, block_when_congested=True)
         self.scene_pub = bus.publisher(topics.sim_scene, SceneState) if params.ground_truth and task else None
         self.upper_sub = bus.subscriber(topics.cmd_upper, UpperBodyTargets, spec=self.spec)
         self.legs_sub = bus.subscriber(topics.cmd_legs, LegTargets, spec=self.spec)
