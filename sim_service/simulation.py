@@ -239,7 +239,7 @@ class Simulation:
         return renderer.render()
 
     def scene_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """World (position, orientation w x y z) of the task's scene bodies and sites."""
+        """World (position, orientation w x y z) of the task's scene bodies and sites, and its marks."""
         if self.task is None:
             return {}
         poses = {name: (self.data.xpos[self.model.body(name).id].copy(), self.data.xquat[self.model.body(name).id].copy())
@@ -247,7 +247,7 @@ class Simulation:
         for name in self.task.scene_sites:
             site = self.model.site(name).id
             poses[name] = (self.data.site_xpos[site].copy(), _quat_from_matrix(self.data.site_xmat[site].reshape(3, 3)))
-        return poses
+        return poses | self.task.scene_marks(self.model, self.data)
 
     def render(self, camera: str, width: int, height: int, depth: bool = False) -> RenderedImage:
         renderer = self._renderer(width, height, depth)

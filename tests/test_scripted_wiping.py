@@ -12,8 +12,10 @@ from sim_service.tasks import wiping as wp
 from teleop_service.scripted.harness import run_episode
 from tests.conftest import chorus
 from teleop_service.scripted.operator import DT
-from teleop_service.scripted.wiping import (LEGGED_STICK, LEGGED_STICK_MIN, LEGGED_STICK_SLEW, OVERSHOOT, PICKUP_ATTEMPTS,
-                                           PRESS_REACH, _ease, _segments, fork_grasp, make_wiping_operator)
+from teleop_service.scripted.wiping import (LEGGED_STICK, LEGGED_STICK_MIN, LEGGED_STICK_SLEW, LEGGED_TURN_STICK,
+                                           OVERSHOOT, PICKUP_ATTEMPTS, PRESS_REACH, STROKE_BOTTOM, STROKE_TOP,
+                                           TOUCH_UP_MIN_STROKE, _ease, _segments, _touch_up_strokes, fork_grasp,
+                                           make_wiping_operator)
 
 SPEC = default_spec()
 
@@ -41,6 +43,23 @@ def test_the_standing_spots_cover_the_ink_within_reach():
         for standing, (lo, hi) in segments:
             assert lo - standing >= PRESS_REACH[0] - 1e-9 and hi - standing <= PRESS_REACH[1] + 1e-9
     assert _segments({"first_side": "right"})[0][0] > _segments({"first_side": "left"})[0][0]
+
+
+def test_the_ink_left_is_gone_over_from_the_stretch_nearest_to_it():
+    stretches = [xs for _, xs in _segments({"first_side": "left"})]
+    cells = wp.ink_cell_centers()
+    up = wp.ERASER_HALF[0]
+    # Two cells at the bottom of the middle stretch, a column apart, and one high up in the right one.
+    left_over = cells[[4, 5, 4 * wp.INK_COLS + 10]]
+    middle = _touch_up_strokes(left_over, stretches[1], stretches)
+    assert [x for x, _, _ in middle] == [cells[4, 0], cells[5, 0]]
+    for x, low, high in middle:
+        assert STROKE_BOTTOM <= low and high <= STROKE_TOP and high - low >= TOUCH_UP_MIN_STROKE - 1e-9
+        assert low - up <= cells[4, 1] <= high + up  # the felt passes over the cell
+    [(x, low, high)] = _touch_up_strokes(left_over, stretches[2], stretches)
+    assert stretches[2][0] <= x <= stretches[2][1] and low - up <= cells[4 * wp.INK_COLS + 10, 1] <= high + up
+    assert _touch_up_strokes(left_over, stretches[0], stretches) == []
+    assert _touch_up_strokes(np.zeros((0, 2)), stretches[0], stretches) == []
 
 
 def test_strategies_include_the_approach_and_are_flat_scalars():
@@ -106,14 +125,17 @@ def test_a_legged_robot_is_walked_at_half_stick_eased_in_and_never_at_a_creep():
     stick = np.zeros(2)
     ticks = []
     for _ in range(40):
-        stick = _ease(stick, np.array([1.0, 0.21]))  # full right, a creep forward
+        stick = _ease(stick, np.array([1.0, 0.21]), LEGGED_STICK)  # full right, a creep forward
         ticks.append(stick.copy())
     steps = np.abs(np.diff(np.array([np.zeros(2)] + ticks), axis=0))
     assert steps.max() <= LEGGED_STICK_SLEW * DT + 1e-12
     np.testing.assert_allclose(ticks[-1], [LEGGED_STICK, LEGGED_STICK_MIN])
     for _ in range(40):
-        stick = _ease(stick, np.zeros(2))  # released: eased back to the centre
+        stick = _ease(stick, np.zeros(2), LEGGED_STICK)  # released: eased back to the centre
     np.testing.assert_allclose(stick, 0.0, atol=1e-12)
+    for _ in range(40):  # the turn to the stand, nothing in hand: the whole stick
+        stick = _ease(stick, np.array([1.0, 0.0]), LEGGED_TURN_STICK)
+    np.testing.assert_allclose(stick, [1.0, 0.0])
 
 
 def test_scripted_eval_rejects_a_base_it_cannot_use(tmp_path):

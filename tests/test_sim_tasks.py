@@ -433,6 +433,11 @@ def test_ink_clears_where_the_eraser_presses_and_nowhere_else():
     np.testing.assert_array_equal(task.cleared, expected)
     alpha = model.geom_rgba[task.ink_geoms, 3]
     assert (alpha[expected] == 0).all() and (alpha[~expected] == 1).all()
+    # What an operator sees: the cells left, at their centres on the board's face.
+    marks = task.scene_marks(model, data)
+    assert len(marks) == len(cells) - 8 and not any(f"ink_{k}" in marks for k in np.flatnonzero(expected))
+    k = int(np.flatnonzero(~expected)[0])
+    np.testing.assert_allclose(marks[f"ink_{k}"][0], [cells[k, 0], wp.BOARD_FACE_Y, cells[k, 1]])
     # Rotated 90 degrees in the board's plane it covers 2 x 4 cells, 4 of them new.
     assert press(task, model, data, x0, z0, yaw=np.pi / 2) == 4
     # A new episode brings the ink back.

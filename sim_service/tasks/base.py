@@ -81,6 +81,11 @@ class Task:
         reported once per episode, in order), and success when the last stage is reached."""
         raise NotImplementedError
 
+    def scene_marks(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """What is drawn in the scene that a person at the robot sees, as named world (position, orientation
+        w x y z), published with the scene bodies (e.g. the ink left on a board); none by default."""
+        return {}
+
     def outcome(self) -> dict[str, float]:
         """How far the episode got on the task's own continuous measure, read at its end (e.g. the
         fraction of the ink wiped): finer than the stages, which turn it into a pass or fail."""

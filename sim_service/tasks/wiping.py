@@ -18,7 +18,8 @@ Ink rule (physical, checked after every control tick): the eraser wipes where it
 eraser touches the board with a total normal force of at least 1 N, the contact patch is the convex
 hull, in the board's plane, of this tick's eraser-board contact points (MuJoCo's box-box collider puts
 them at the corners of the touching area, so a flat press gives the whole face and an edge gives a
-segment); every cell whose centre lies within 5 mm of that patch is cleared (alpha 0) and counted.
+segment); every cell whose centre lies within 5 mm of that patch is cleared (alpha 0) and counted. The
+cells left go out with the scene's poses (SceneState, ``ink_<k>``): what a person at the robot sees.
 
 Stages (from physics state only; each once, in order):
 - move_head: the eraser's centre is inside the head camera's image.
@@ -223,6 +224,12 @@ class WipingTask(Task):
             self.cleared |= hit
             model.geom_rgba[self.ink_geoms[hit], 3] = 0.0
         return int(hit.sum())
+
+    def scene_marks(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """The ink cells left on the board, ``ink_<k>`` (row-major from the bottom) at their centres on its face."""
+        upright = np.array([1.0, 0.0, 0.0, 0.0])
+        return {f"ink_{k}": (np.array([u, BOARD_FACE_Y, v]), upright)
+                for k, (u, v) in enumerate(self.cells) if not self.cleared[k]}
 
     @property
     def cleared_fraction(self) -> float:

@@ -12,9 +12,10 @@
    face the whiteboard and the left stick walks it to the board (closed loop on where the robot is,
    as a person watches), a release stands it, and another press gives the thumb back;
 4. wiping: the hand turns to a handshake (the felt to the board), and for each third of the ink, from
-   its own standing spot (side steps between, the eraser brought in), presses the felt on the board
-   and sweeps; it steers the felt from where it sees the eraser sit in the hand, which shifts, and aims
-   each stroke from where the robot stands then.
+   its own standing spot (side steps between, the eraser brought in with the fork's tips raised),
+   presses the felt on the board and sweeps; it steers the felt from where it sees the eraser sit in
+   the hand, which shifts, and aims each stroke from where the robot stands then; then it looks at the
+   board and goes over the ink that is left, from the standing spot nearest to it.
 
 Drawn per episode (see draw_strategy): how far it turns to the stand, where along the handle the fork
 goes in and from how far out, the walking route (turn first, or walk while turning), the sweep pattern (up and
@@ -104,6 +105,10 @@ STROKE_LIFT = 0.025  # how far the felt comes off the board between strokes
 # the board's plane, which narrows the band it clears.
 STROKE_OVERLAP = 0.03
 TURN_SECONDS = 2.5  # the turn from carrying to wiping, slow: the eraser hangs loose on the fork
+# In the wiping pose the fork points to the robot's left, along a side step: a step's sway slides the
+# eraser out along the fingers. For the step the fork's tips are raised this much (rad, about the
+# forward axis), so that gravity holds the bar in the crook by the palm.
+SIDE_STEP_TILT = 0.5
 
 
 # How far ahead of the base (m) the right hand still comes down to the bar's height beside the stand:
@@ -213,15 +218,35 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
     op.phase = "turn_eraser"
     ready = np.array([0.30, -0.12, 0.17])
     yield from op.move({HAND: hand_at(ready, WIPE)}, speed, min_seconds=TURN_SECONDS)
-    for k, (standing_x, xs) in enumerate(segments):
-        if k:  # the eraser brought in to the body for the step
-            op.phase = "side_step"
-            yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
-            yield from _side_step(op, standing_x)
+    standing_x = segments[0][0]
+    for k, (spot, xs) in enumerate(segments):
+        if spot != standing_x:
+            yield from _step_with_eraser(op, fork, spot, ready, speed)
+            standing_x = spot
         op.phase = f"wipe_{k + 1}"
         yield from _sweep(op, st, xs)
+    # A person looks at the board and goes over what is left, nearest stretch first.
+    for spot, xs in sorted(segments, key=lambda segment: abs(segment[0] - standing_x)):
+        strokes = _touch_up_strokes(_ink_left(op), xs, [x for _, x in segments])
+        if not strokes:
+            continue
+        if spot != standing_x:
+            yield from _step_with_eraser(op, fork, spot, ready, speed)
+            standing_x = spot
+        op.phase = "touch_up"
+        yield from _strokes(op, st, strokes)
     yield from op.move({HAND: hand_at(ready, WIPE)}, speed)
     yield from op.wait(0.5)
+
+
+def _step_with_eraser(op: ScriptedOperator, fork: ForkGrasp, standing_x: float, ready: np.ndarray,
+                      speed: float) -> Iterator[None]:
+    """The eraser brought in to the body, the fork's tips raised, for a side step to ``standing_x``;
+    level again after it (tilted, the felt wipes a narrower band)."""
+    op.phase = "side_step"
+    yield from op.move({HAND: fork.hand_pose_for(ready, rotation_about("x", SIDE_STEP_TILT) @ WIPE)}, speed)
+    yield from _side_step(op, standing_x)
+    yield from op.move({HAND: fork.hand_pose_for(ready, WIPE)}, speed)
 
 
 # A missed eraser (the fork went in beside the bar, or the legs turned the robot away) is looked at and
@@ -238,7 +263,8 @@ def _face_stand(op: ScriptedOperator, st: dict, heading: float) -> Iterator[None
     """Turn to ``heading`` (the stand in reach of the right hand) and step up to the stand if the eraser
     is too far ahead to reach down to."""
     if op.obs.base_mode == "floating":  # legs turn with a step or two of drift: held where it stood, off the stand
-        yield from _walk(op, _toward(op, op.obs.world_T_base[:2, 3].copy(), heading))
+        yield from _walk(op, _toward(op, op.obs.world_T_base[:2, 3].copy(), heading),
+                         legged_turn_stick=LEGGED_TURN_STICK)
     else:
         yield from _walk(op, lambda: (wrap(heading - yaw_of(op.obs.world_T_base)), 0.0, 0.0))
     ahead = float(op.obs.scene["eraser"][0][0]) - REACH_AHEAD
@@ -322,38 +348,55 @@ LEGGED_STICK = 0.575  # half of each walking speed past the dead zone
 LEGGED_STICK_MIN = 0.32  # a fifth of each walking speed past the dead zone
 LEGGED_STICK_SLEW = 1.5  # deflection per second
 LEGGED_TOLERANCE = (0.08, 0.04)  # rad, m: close enough for a robot that moves in steps
+LEGGED_SETTLE_S = 1.0  # standing still this long before the operator judges where the legs ended
+LEGGED_RECHECKS = 2  # walks again at most this many times if they ended out of tolerance
 
 
-def _ease(current: np.ndarray, wanted: np.ndarray) -> np.ndarray:
-    magnitude = np.where(wanted == 0.0, 0.0, np.clip(np.abs(wanted), LEGGED_STICK_MIN, LEGGED_STICK))
+# Turning to the stand, with nothing in hand yet, the turn stick goes all the way: on the spot the legs
+# turn at a fraction of the commanded rate, and with a half stick the turn took 10-40 s.
+LEGGED_TURN_STICK = 1.0
+
+
+def _ease(current: np.ndarray, wanted: np.ndarray, cap: float) -> np.ndarray:
+    magnitude = np.where(wanted == 0.0, 0.0, np.clip(np.abs(wanted), LEGGED_STICK_MIN, cap))
     step = LEGGED_STICK_SLEW * DT
     return current + np.clip(np.sign(wanted) * magnitude - current, -step, step)
 
 
-def _walk(op: ScriptedOperator, errors, walk_while_turning: bool = True) -> Iterator[None]:
+def _walk(op: ScriptedOperator, errors, walk_while_turning: bool = True,
+          legged_turn_stick: float = LEGGED_STICK) -> Iterator[None]:
     """Walking mode until ``errors()`` — (yaw error, forward, leftward to go) — are all small; then stand
-    and give the sticks back to the thumbs."""
+    and give the sticks back to the thumbs. ``legged_turn_stick``: the most turn stick on the legs."""
     left, right = op.arms["left"].state, op.arms[HAND].state
     thumb = right.joystick.copy()
     right.joystick = np.zeros(2)
     legged = op.obs.base_mode == "floating"
     yaw_tolerance, tolerance = LEGGED_TOLERANCE if legged else (0.05, 0.02)
     yield from press_stick(op, "left")
-    for _ in range(int(40 / 0.05)):
-        yaw_error, forward, leftward = errors()
-        if abs(yaw_error) < yaw_tolerance and abs(forward) < tolerance and abs(leftward) < tolerance:
+    for _ in range(1 + (LEGGED_RECHECKS if legged else 0)):
+        for _ in range(int(40 / 0.05)):
+            yaw_error, forward, leftward = errors()
+            if abs(yaw_error) < yaw_tolerance and abs(forward) < tolerance and abs(leftward) < tolerance:
+                break
+            walk = walk_while_turning or abs(yaw_error) < 0.3
+            # Sticks: left (x right, y forward) walks, right x turns (right: clockwise).
+            turn = np.array([stick(-yaw_error, 2.0, yaw_tolerance), 0.0])
+            step = np.array([stick(-leftward, 4.0, tolerance), stick(forward, 3.0, tolerance)]) if walk else np.zeros(2)
+            if legged:
+                turn, step = _ease(right.joystick, turn, legged_turn_stick), _ease(left.joystick, step, LEGGED_STICK)
+            right.joystick, left.joystick = turn, step
+            yield
+        left.joystick = np.zeros(2)
+        right.joystick = np.zeros(2)
+        yield from op.wait(0.3)
+        if not legged:
             break
-        walk = walk_while_turning or abs(yaw_error) < 0.3
-        # Sticks: left (x right, y forward) walks, right x turns (right: clockwise).
-        turn = np.array([stick(-yaw_error, 2.0, yaw_tolerance), 0.0])
-        step = np.array([stick(-leftward, 4.0, tolerance), stick(forward, 3.0, tolerance)]) if walk else np.zeros(2)
-        if legged:
-            turn, step = _ease(right.joystick, turn), _ease(left.joystick, step)
-        right.joystick, left.joystick = turn, step
-        yield
-    left.joystick = np.zeros(2)
-    right.joystick = np.zeros(2)
-    yield from op.wait(0.3)
+        # Legs end the walk at a good moment of a step's yaw rocking and settle a few degrees away:
+        # looked at again once they stand still.
+        yield from op.wait(LEGGED_SETTLE_S)
+        yaw_error, forward, leftward = errors()
+        if abs(yaw_error) < yaw_tolerance and abs(forward) < 1.5 * tolerance and abs(leftward) < 1.5 * tolerance:
+            break
     right.joystick = thumb
     yield from press_stick(op, "left")
     yield from op.pause()
@@ -386,18 +429,28 @@ def _side_step(op: ScriptedOperator, standing_x: float) -> Iterator[None]:
     yield from _walk(op, _to_spot(op, standing_x))
 
 
+# The felt centre's vertical travel in a stroke: its ends 1 cm past the ink's top and bottom edges.
+STROKE_BOTTOM = wp.INK_CENTER_XZ[1] - wp.INK_ROWS * wp.INK_CELL / 2 + wp.ERASER_HALF[0] - 0.01
+STROKE_TOP = wp.INK_CENTER_XZ[1] + wp.INK_ROWS * wp.INK_CELL / 2 - wp.ERASER_HALF[0] + 0.01
+# A touch-up stroke is at least this long (m): a scrub, not a dab.
+TOUCH_UP_MIN_STROKE = 0.04
+
+
 def _sweep(op: ScriptedOperator, st: dict, xs: tuple[float, float]) -> Iterator[None]:
     """Wipe the ink between world x ``xs`` (of the felt's centre; the robot faces the board) in
-    vertical strokes, along the bar, which the posts hold against the fingers: a stroke across would
-    drag the eraser along the fork and off its tips. Between strokes the felt comes off the board. Each
-    stroke is aimed from where the robot stands then: a robot on its legs sways and turns a little while
-    it stands."""
-    felt_y = wp.BOARD_FACE_Y + st["press_depth"]  # where the felt is commanded: into the board
-    across, up = wp.ERASER_HALF[1], wp.ERASER_HALF[0]  # the upright felt's half width and half height
-    bottom = wp.INK_CENTER_XZ[1] - wp.INK_ROWS * wp.INK_CELL / 2 + up - 0.01
-    top = wp.INK_CENTER_XZ[1] + wp.INK_ROWS * wp.INK_CELL / 2 - up + 0.01
+    vertical strokes over its whole height."""
+    across = wp.ERASER_HALF[1]  # the upright felt's half width
     columns = np.linspace(xs[0], xs[1], max(2, int(np.ceil((xs[1] - xs[0]) / (2 * across - STROKE_OVERLAP))) + 1))
-    for i, x in enumerate(columns):
+    yield from _strokes(op, st, [(float(x), STROKE_BOTTOM, STROKE_TOP) for x in columns])
+
+
+def _strokes(op: ScriptedOperator, st: dict, strokes: list[tuple[float, float, float]]) -> Iterator[None]:
+    """Vertical strokes (world x, lowest and highest z of the felt's centre), along the bar, which the
+    posts hold against the fingers: a stroke across would drag the eraser along the fork and off its
+    tips. Between strokes the felt comes off the board. Each stroke is aimed from where the robot stands
+    then: a robot on its legs sways and turns a little while it stands."""
+    felt_y = wp.BOARD_FACE_Y + st["press_depth"]  # where the felt is commanded: into the board
+    for i, (x, bottom, top) in enumerate(strokes):
         start, end = (top, bottom) if st["pattern"] == "downward" or i % 2 == 0 else (bottom, top)
         hand_for = _felt_steering(op)
         yield from op.move({HAND: hand_for([x, felt_y - STROKE_LIFT, start])}, st["speed"])
@@ -405,6 +458,44 @@ def _sweep(op: ScriptedOperator, st: dict, xs: tuple[float, float]) -> Iterator[
         yield from op.move({HAND: hand_for([x, felt_y, start])}, 0.08, precision=0.3)
         yield from op.move({HAND: hand_for([x, felt_y, end])}, st["sweep_speed"], precision=0.3)
         yield from op.move({HAND: hand_for([x, felt_y - STROKE_LIFT, end])}, 0.08)
+
+
+def _ink_left(op: ScriptedOperator) -> np.ndarray:
+    """World (x, z) of the ink cells the operator sees still on the board, (n, 2)."""
+    cells = [_world(op, position) for name, (position, _) in op.obs.scene.items() if name.startswith("ink_")]
+    return np.array([[cell[0], cell[2]] for cell in cells]).reshape(-1, 2)
+
+
+def _touch_up_strokes(ink: np.ndarray, xs: tuple[float, float],
+                      stretches: list[tuple[float, float]]) -> list[tuple[float, float, float]]:
+    """Strokes (world x, lowest and highest z of the felt's centre) over the cells of ``ink`` (world x, z)
+    that are nearest to the stretch ``xs`` among ``stretches`` (the felt centres' ranges): one stroke for
+    each group of cells a felt's width covers, from the lowest to the highest cell of the group."""
+    def gap(x: float, stretch: tuple[float, float]) -> float:
+        return max(stretch[0] - x, x - stretch[1], 0.0)
+
+    mine = ink[[min(stretches, key=lambda stretch: gap(x, stretch)) == xs for x in ink[:, 0]]] if len(ink) else ink
+    across, up = wp.ERASER_HALF[1], wp.ERASER_HALF[0]
+    strokes = []
+    for x in np.unique(np.round(mine[:, 0], 4)):
+        if strokes and x - strokes[-1][0] < 2 * across - STROKE_OVERLAP:
+            strokes[-1].append(x)  # within the felt's width of the group's first cell
+        else:
+            strokes.append([x])
+    out = []
+    for group in strokes:
+        cells = mine[(mine[:, 0] >= group[0] - 1e-6) & (mine[:, 0] <= group[-1] + 1e-6)]
+        x = float(np.clip(np.mean(group), *xs))
+        # The felt covers a cell while its centre is within half its height of the cell's.
+        low = float(np.clip(cells[:, 1].min() + up - 0.02, STROKE_BOTTOM, STROKE_TOP))
+        high = float(np.clip(cells[:, 1].max() - up + 0.02, STROKE_BOTTOM, STROKE_TOP))
+        low, high = min(low, high), max(low, high)
+        if high - low < TOUCH_UP_MIN_STROKE:
+            middle = float(np.clip((low + high) / 2, STROKE_BOTTOM + TOUCH_UP_MIN_STROKE / 2,
+                                   STROKE_TOP - TOUCH_UP_MIN_STROKE / 2))
+            low, high = middle - TOUCH_UP_MIN_STROKE / 2, middle + TOUCH_UP_MIN_STROKE / 2
+        out.append((x, low, high))
+    return out
 
 
 def _felt_steering(op: ScriptedOperator):
