@@ -109,15 +109,15 @@ def test_single_axis_commands_keep_one_axis_and_leave_other_runs_unchanged():
     single.close()
 
 
-def _terms(**override):
+def _terms(cfg: RewardConfig = RewardConfig(), **override):
     n = 1
     base = dict(command=np.array([[0.5, 0.0, 0.2, 1.0]]), base_lin_vel=np.array([[0.5, 0.0, 0.0]]),
-                yaw_rate=np.array([0.2]), roll_pitch=np.zeros((n, 2)), base_ang_vel=np.zeros((n, 3)),
+                yaw_rate=np.array([0.2]), mean_yaw_rate=np.array([0.2]), roll_pitch=np.zeros((n, 2)), base_ang_vel=np.zeros((n, 3)),
                 joint_offset=np.zeros((n, 12)), phase=np.array([0.0]), foot_height=np.zeros((n, 2)),
                 action=np.zeros((n, 12)), previous_action=np.zeros((n, 12)), torque=np.zeros((n, 12)),
                 joint_accel=np.zeros((n, 12)), terminated=np.zeros(n, dtype=bool))
     base.update(override)
-    return compute_rewards(RewardConfig(), **base)
+    return compute_rewards(cfg, **base)
 
 
 def test_reward_signs():
@@ -138,6 +138,15 @@ def test_reward_signs():
     assert follow["gait"] > still["gait"] and follow["feet_phase"] > still["feet_phase"]
     # standing: the reference is the default pose
     assert np.all(reference_offsets(phase, np.array([0.0]), RewardConfig()) == 0)
+
+
+def test_the_turn_rate_term_scores_the_averaged_yaw_rate_not_the_rocking():
+    cfg = RewardConfig(turn_rate=0.8)
+    on_average = _terms(cfg)[1]["turn_rate"]
+    # a step's yaw rocking: the instantaneous rate off, the average on the command
+    assert _terms(cfg, yaw_rate=np.array([0.6]))[1]["turn_rate"] == on_average
+    assert _terms(cfg, mean_yaw_rate=np.array([0.05]))[1]["turn_rate"] < on_average  # a turn that falls short
+    assert _terms()[1]["turn_rate"] == 0.0  # off unless a stage weights it
 
 
 def test_one_ppo_iteration_is_finite():
@@ -208,7 +217,7 @@ def test_a_short_training_run_improves_its_reward():
     cfg = TrainConfig(seed=0)
     cfg.env.num_envs, cfg.env.threads, cfg.env.push_force_n = 16, 1, 0.0
     cfg.env.episode_s = cfg.env.control_dt
-    weights = {f.name: 0.0 for f in dataclasses.fields(RewardConfig) if not f.name.endswith(("_sigma", "_rad", "_m"))}
+    weights = {f.name: 0.0 for f in dataclasses.fields(RewardConfig) if not f.name.endswith(("_sigma", "_rad", "_m", "_s"))}
     cfg.reward = dataclasses.replace(RewardConfig(), **{**weights, "action_rate": -1.0})
     cfg.ppo.hidden, cfg.ppo.critic_hidden = (32, 32), (32, 32)
     cfg.ppo.horizon, cfg.ppo.epochs, cfg.ppo.minibatches = 25, 4, 2

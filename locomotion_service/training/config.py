@@ -64,6 +64,11 @@ class RewardConfig:
     tracking_sigma: float = 0.25  # (m/s)^2 and (rad/s)^2 of the exp kernels
     lin_vel: float = 1.5
     ang_vel: float = 0.8
+    # The yaw rate averaged over about a gait period (an exponential average with this time constant)
+    # against the command: the pelvis rocks in yaw with each step, which the instantaneous kernel above
+    # cannot tell from a turn that falls short. Off (0) in the stages before 12.
+    turn_rate: float = 0.0
+    turn_rate_tau_s: float = 0.5
     upright: float = 0.5
     upright_sigma: float = 0.05  # rad^2
     gait: float = 0.6  # phase reference joint tracking

@@ -235,6 +235,7 @@ class BatchedEnv:
         self.episode_step = np.zeros(n, dtype=np.int64)
         self.previous_action = np.zeros((n, NUM_LEG_JOINTS))
         self.previous_velocity = np.zeros((n, NUM_LEG_JOINTS))
+        self.mean_yaw_rate = np.zeros(n)
         self.mass_scale = np.ones(n)
         self.friction = np.ones(n)
         self.obs = np.zeros((n, FRAME_SIZE * FRAMES), dtype=np.float32)
@@ -305,6 +306,7 @@ class BatchedEnv:
         self.episode_step[ids] = 0
         self.previous_action[ids] = 0.0
         self.previous_velocity[ids] = 0.0
+        self.mean_yaw_rate[ids] = 0.0
         mask = np.zeros(self.num, dtype=bool)
         mask[ids] = True
         self.obs_builder.reset(mask)
@@ -378,8 +380,10 @@ class BatchedEnv:
         self.episode_step += 1
         truncated = (self.episode_step >= self.max_steps) & ~terminated
         joint_accel = (leg_v - self.previous_velocity) / c.control_dt
+        self.mean_yaw_rate += (yaw_rate - self.mean_yaw_rate) * min(1.0, c.control_dt / self.reward_cfg.turn_rate_tau_s)
         reward, terms = compute_rewards(
             self.reward_cfg, command=self.command, base_lin_vel=lin_heading, yaw_rate=yaw_rate,
+            mean_yaw_rate=self.mean_yaw_rate,
             roll_pitch=rpy[:, :2], base_ang_vel=self.sensors[:, self.gyro_slice],
             joint_offset=qpos[:, self.leg_qpos] - self.default, phase=self.obs_builder.phase,
             foot_height=self.foot_heights(), action=applied, previous_action=self.previous_action,
@@ -409,7 +413,8 @@ class BatchedEnv:
                   "friction": self.friction, "command": self.command, "command_timer": self.command_timer,
                   "push_timer": self.push_timer, "push_left": self.push_left, "push_force": self.push_force,
                   "episode_step": self.episode_step, "previous_action": self.previous_action,
-                  "previous_velocity": self.previous_velocity, "obs": self.obs, "critic_obs": self.critic_obs,
+                  "previous_velocity": self.previous_velocity, "mean_yaw_rate": self.mean_yaw_rate,
+                  "obs": self.obs, "critic_obs": self.critic_obs,
                   "obs_history": ob.history, "obs_phase_time": ob.phase_time, "obs_empty": ob.empty.astype(np.uint8)}
         if self.arm_poses is not None:
             arrays["arm_angles"] = self.arm_angles
@@ -430,6 +435,8 @@ class BatchedEnv:
         for name in ("mass_scale", "friction", "command", "command_timer", "push_timer", "push_left", "push_force",
                      "episode_step", "previous_action", "previous_velocity", "obs", "critic_obs"):
             setattr(self, name, arrays[name].copy())
+        # A checkpoint from before the running yaw rate: it starts from rest.
+        self.mean_yaw_rate = arrays["mean_yaw_rate"].copy() if "mean_yaw_rate" in arrays else np.zeros(self.num)
         if self.arm_poses is not None:  # a checkpoint from before arm poses: the default pose
             self.arm_angles = arrays["arm_angles"].copy() if "arm_angles" in arrays else self.arm_angles
         for i in range(self.num):

@@ -41,12 +41,13 @@ def reference_offsets(phase: np.ndarray, move: np.ndarray, cfg: RewardConfig) ->
 
 
 def compute_rewards(cfg: RewardConfig, *, command: np.ndarray, base_lin_vel: np.ndarray, yaw_rate: np.ndarray,
-                    roll_pitch: np.ndarray, base_ang_vel: np.ndarray, joint_offset: np.ndarray, phase: np.ndarray,
-                    foot_height: np.ndarray, action: np.ndarray, previous_action: np.ndarray, torque: np.ndarray,
-                    joint_accel: np.ndarray, terminated: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+                    mean_yaw_rate: np.ndarray, roll_pitch: np.ndarray, base_ang_vel: np.ndarray,
+                    joint_offset: np.ndarray, phase: np.ndarray, foot_height: np.ndarray, action: np.ndarray,
+                    previous_action: np.ndarray, torque: np.ndarray, joint_accel: np.ndarray, terminated: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """command (N, 4): vx, vy, yaw rate, move. base_lin_vel (N, 3) in the heading frame; yaw_rate (N,)
-    world z; roll_pitch (N, 2); base_ang_vel (N, 3) body frame; joint_offset (N, 12) leg positions minus
-    default; phase (N,) rad; foot_height (N, 2) sole heights; torque, joint_accel (N, 12)."""
+    world z, ``mean_yaw_rate`` (N,) its running average (RewardConfig.turn_rate_tau_s); roll_pitch (N, 2);
+    base_ang_vel (N, 3) body frame; joint_offset (N, 12) leg positions minus default; phase (N,) rad;
+    foot_height (N, 2) sole heights; torque, joint_accel (N, 12)."""
     move = command[:, 3]
     target = command[:, :3] * move[:, None]
     sigma = cfg.tracking_sigma
@@ -54,6 +55,7 @@ def compute_rewards(cfg: RewardConfig, *, command: np.ndarray, base_lin_vel: np.
     terms = {
         "lin_vel": cfg.lin_vel * np.exp(-lin_err / sigma),
         "ang_vel": cfg.ang_vel * np.exp(-((yaw_rate - target[:, 2]) ** 2) / sigma),
+        "turn_rate": cfg.turn_rate * np.exp(-((mean_yaw_rate - target[:, 2]) ** 2) / sigma),
         "upright": cfg.upright * np.exp(-np.sum(roll_pitch ** 2, axis=1) / cfg.upright_sigma),
         "gait": cfg.gait * np.exp(-np.sum((joint_offset - reference_offsets(phase, move, cfg)) ** 2, axis=1)
                                   / cfg.gait_sigma),
