@@ -476,15 +476,16 @@ def _touch_up_strokes(ink: np.ndarray, xs: tuple[float, float],
 
     mine = ink[[min(stretches, key=lambda stretch: gap(x, stretch)) == xs for x in ink[:, 0]]] if len(ink) else ink
     across, up = wp.ERASER_HALF[1], wp.ERASER_HALF[0]
-    strokes = []
-    for x in np.unique(np.round(mine[:, 0], 4)):
-        if strokes and x - strokes[-1][0] < 2 * across - STROKE_OVERLAP:
-            strokes[-1].append(x)  # within the felt's width of the group's first cell
+    columns = np.round(mine[:, 0], 4)  # the cells' x, read off the board to a tenth of a millimetre
+    groups: list[list[float]] = []  # the columns, by the stroke that goes over them
+    for x in np.unique(columns):
+        if groups and x - groups[-1][0] < 2 * across - STROKE_OVERLAP:
+            groups[-1].append(x)  # within the felt's width of the group's first cell
         else:
-            strokes.append([x])
-    out = []
-    for group in strokes:
-        cells = mine[(mine[:, 0] >= group[0] - 1e-6) & (mine[:, 0] <= group[-1] + 1e-6)]
+            groups.append([x])
+    strokes = []
+    for group in groups:
+        cells = mine[(columns >= group[0]) & (columns <= group[-1])]
         x = float(np.clip(np.mean(group), *xs))
         # The felt covers a cell while its centre is within half its height of the cell's.
         low = float(np.clip(cells[:, 1].min() + up - 0.02, STROKE_BOTTOM, STROKE_TOP))
@@ -494,8 +495,8 @@ def _touch_up_strokes(ink: np.ndarray, xs: tuple[float, float],
             middle = float(np.clip((low + high) / 2, STROKE_BOTTOM + TOUCH_UP_MIN_STROKE / 2,
                                    STROKE_TOP - TOUCH_UP_MIN_STROKE / 2))
             low, high = middle - TOUCH_UP_MIN_STROKE / 2, middle + TOUCH_UP_MIN_STROKE / 2
-        out.append((x, low, high))
-    return out
+        strokes.append((x, low, high))
+    return strokes
 
 
 def _felt_steering(op: ScriptedOperator):
