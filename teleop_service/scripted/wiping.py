@@ -226,8 +226,9 @@ def plan(op: ScriptedOperator, st: dict, fork: ForkGrasp) -> Iterator[None]:
         op.phase = f"wipe_{k + 1}"
         yield from _sweep(op, st, xs)
     # A person looks at the board and goes over what is left, nearest stretch first.
+    stretches = [xs for _, xs in segments]
     for spot, xs in sorted(segments, key=lambda segment: abs(segment[0] - standing_x)):
-        strokes = _touch_up_strokes(_ink_left(op), xs, [x for _, x in segments])
+        strokes = _touch_up_strokes(_ink_left(op), xs, stretches)
         if not strokes:
             continue
         if spot != standing_x:
@@ -372,11 +373,15 @@ def _walk(op: ScriptedOperator, errors, walk_while_turning: bool = True,
     right.joystick = np.zeros(2)
     legged = op.obs.base_mode == "floating"
     yaw_tolerance, tolerance = LEGGED_TOLERANCE if legged else (0.05, 0.02)
+
+    def arrived(yaw_error: float, forward: float, leftward: float, slack: float = 1.0) -> bool:
+        return abs(yaw_error) < yaw_tolerance and abs(forward) < slack * tolerance and abs(leftward) < slack * tolerance
+
     yield from press_stick(op, "left")
     for _ in range(1 + (LEGGED_RECHECKS if legged else 0)):
         for _ in range(int(40 / 0.05)):
             yaw_error, forward, leftward = errors()
-            if abs(yaw_error) < yaw_tolerance and abs(forward) < tolerance and abs(leftward) < tolerance:
+            if arrived(yaw_error, forward, leftward):
                 break
             walk = walk_while_turning or abs(yaw_error) < 0.3
             # Sticks: left (x right, y forward) walks, right x turns (right: clockwise).
@@ -394,8 +399,7 @@ def _walk(op: ScriptedOperator, errors, walk_while_turning: bool = True,
         # Legs end the walk at a good moment of a step's yaw rocking and settle a few degrees away:
         # looked at again once they stand still.
         yield from op.wait(LEGGED_SETTLE_S)
-        yaw_error, forward, leftward = errors()
-        if abs(yaw_error) < yaw_tolerance and abs(forward) < 1.5 * tolerance and abs(leftward) < 1.5 * tolerance:
+        if arrived(*errors(), slack=1.5):
             break
     right.joystick = thumb
     yield from press_stick(op, "left")
@@ -474,7 +478,7 @@ def _touch_up_strokes(ink: np.ndarray, xs: tuple[float, float],
     def gap(x: float, stretch: tuple[float, float]) -> float:
         return max(stretch[0] - x, x - stretch[1], 0.0)
 
-    mine = ink[[min(stretches, key=lambda stretch: gap(x, stretch)) == xs for x in ink[:, 0]]] if len(ink) else ink
+    mine = ink[np.array([min(stretches, key=lambda stretch: gap(x, stretch)) == xs for x in ink[:, 0]], dtype=bool)]
     across, up = wp.ERASER_HALF[1], wp.ERASER_HALF[0]
     columns = np.round(mine[:, 0], 4)  # the cells' x, read off the board to a tenth of a millimetre
     groups: list[list[float]] = []  # the columns, by the stroke that goes over them
