@@ -35,6 +35,7 @@ class PolicyMeta(BaseModel):
     state_dim: int
     action_dims: dict[str, int]  # action key -> width, in the order the action vector concatenates them
     state_dims: dict[str, int]
+    auxiliary_dims: dict[str, int] = {}  # training-only regression targets (EncoderConfig.auxiliary_keys)
     robot_spec_hash: str
     robot_name: str
     dataset: str
@@ -112,7 +113,7 @@ def export_policy(run: str | Path, out: str | Path, half: bool = False, dataset:
 
 
 def build_network(meta: PolicyMeta) -> PolicyNetwork:
-    return PolicyNetwork(meta.config, meta.state_dim, sum(meta.action_dims.values()))
+    return PolicyNetwork(meta.config, meta.state_dim, sum(meta.action_dims.values()), sum(meta.auxiliary_dims.values()))
 
 
 def _load_weights(network: torch.nn.Module, tensors: dict[str, torch.Tensor], path: Path) -> None:

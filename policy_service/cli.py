@@ -174,10 +174,23 @@ def evaluate(
     head: Annotated[int, typer.Option(help="the proposal --selection head executes")] = 0,
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7462,
     report: Annotated[Optional[Path], typer.Option(help="also write the summary here as JSON")] = None,
+    in_process: Annotated[bool, typer.Option(
+        "--in-process", help="simulator, controller and policy in one process per worker, no bus: the same "
+                             "controller and chunking, several times faster")] = False,
+    workers: Annotated[int, typer.Option(min=1, help="--in-process: episodes run in this many processes")] = 1,
+    ood: Annotated[Optional[str], typer.Option(help="--in-process: out of distribution, 'colour' (a green plate) "
+                                                    "or 'position' (just outside the training range)")] = None,
 ) -> None:
-    """Closed loop: the policy drives the simulated robot through the whole stack in lockstep; success
-    and the stages reached per episode."""
+    """Closed loop: the policy drives the simulated robot through the whole stack in lockstep (or in
+    process); success and the stages reached per episode."""
     import tempfile
+
+    if in_process:
+        _evaluate_in_process(run, task, episodes, seed, max_episode_s, selection, head, workers, ood, report)
+        return
+    if workers > 1 or ood:
+        typer.echo("error: --workers and --ood need --in-process", err=True)
+        raise typer.Exit(2)
 
     from pydantic import ValidationError
 
@@ -213,6 +226,57 @@ def evaluate(
     summary = result.summary(TASKS[task].stages)
     summary.update(task=task, seed=seed, hand_eye=True, policy=str(run), epoch=meta.epoch, selection=selection)
     console.print(summary_table(summary))
+    if report is not None:
+        report.write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5 / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def _evaluate_in_process(run: Path, task: str, episodes: int, seed: int, max_episode_s: float, selection: str,
+                         head: int, workers: int, ood: str | None, report: Optional[Path]) -> None:
+    from functools import partial
+
+    from episodes.batch import EvalConfig, evaluate_policy_episode, run_pool, summarize, timed
+    from policy_service.checkpoint import CheckpointError
+    from policy_service.policy import Policy
+    from services.cli_common import fail
+    from sim_service.tasks import TASKS
+
+    if task not in TASKS:
+        fail(f"--task {task!r}: choose from {', '.join(TASKS)}")
+    if ood not in (None, "colour", "position"):
+        fail(f"--ood {ood!r}: choose colour or position")
+    try:
+        policy = Policy.load(run, selection=selection, head=head)
+    except (CheckpointError, OSError, ValueError) as error:
+        fail(f"{run}: {error}")
+    config = EvalConfig(task=task, policy=run, selection=selection, head=head, max_episode_s=max_episode_s,
+                        out_of_distribution=ood is not None, ood_kind=ood)
+    console.print(f"chorus policy eval --in-process: {run} ({policy.config.policy}, epoch {policy.meta.epoch}"
+                  f"{', PRIVILEGED inputs' if policy.config.encoder.privileged else ''}) on {episodes} {task} episodes "
+                  f"from seed {seed}, selection {selection}, {workers} workers", highlight=False)
+    outcomes, wall_s = timed(lambda: run_pool(partial(evaluate_policy_episode, config), range(seed, seed + episodes),
+                                              workers, lambda o: console.print(o.line(), highlight=False)))
+    summary = summarize(outcomes, TASKS[task].stages, wall_s)
+    summary.update(task=task, seed=seed, policy=str(run), kind=policy.config.policy, epoch=policy.meta.epoch,
+                   selection=selection, head=head, ood=ood or "none", privileged=policy.config.encoder.privileged,
+                   engine="in-process")
+    table = Table(title=f"{run}: {episodes} {task} episodes from seed {seed} ({selection}; "
+                        f"{summary['episodes_per_hour']:.0f} episodes/hour)")
+    for column in ("stage", "reached", "rate", "95 % interval"):
+        table.add_column(column)
+    for stage, count in summary["stages"].items():
+        low, high = wilson_interval(count, episodes)
+        table.add_row(stage, f"{count}/{episodes}", f"{count / episodes:.0%}", f"{low:.0%}-{high:.0%}")
+    console.print(table)
     if report is not None:
         report.write_text(json.dumps(summary, indent=2) + "\n")
 

@@ -12,6 +12,8 @@ from schemas.config_files import load_yaml_model
 
 PolicyKind = Literal["choice", "bc", "diffusion"]
 CameraKind = Literal["rgb", "depth"]
+# Arrays only a simulator knows (object poses): never a default input; reading one makes a policy privileged.
+SIMULATION_ONLY_PREFIX = "observation.scene."
 
 
 class _Strict(BaseModel):
@@ -27,10 +29,33 @@ class EncoderConfig(_Strict):
         default={"head_rgb": "rgb", "head_depth": "depth"},
         description="camera name -> kind; each is read from observation.images.<name>")
     state_keys: list[str] = Field(default=["observation.state"], description="proprioception arrays, concatenated")
-    image_size: int = Field(default=96, ge=64, le=512,
-                            description="frames are resized to this square size; the trunk downsamples 32x and the "
-                                        "spatial softmax needs a map of at least 2x2")
+    image_size: int = Field(default=96, ge=32, le=512,
+                            description="frames are resized to this square size; resnet18_gn downsamples 32x, conv "
+                                        "by the product of its strides, and the spatial softmax needs a map of at "
+                                        "least 2x2")
+    trunk: Literal["resnet18_gn", "conv"] = Field(
+        default="resnet18_gn", description="image trunk: a ResNet-18 with GroupNorm, or a plain stack of 3x3 "
+                                           "convolutions (conv_channels, conv_strides) that keeps a finer feature map")
     resnet_width: int = Field(default=24, ge=8, le=128, description="channels of the first stage (64 in ResNet-18)")
+    conv_channels: list[int] = Field(default=[32, 32, 64, 64], min_length=1, description="conv trunk: channels per layer")
+    conv_strides: list[int] = Field(default=[2, 2, 1, 1], min_length=1, description="conv trunk: stride per layer")
+    shift_px: int = Field(default=0, ge=0, le=32,
+                          description="training only: each image is shifted by up to this many pixels (edge-padded, "
+                                      "then cropped back), a random shift per sample")
+    state_noise: float = Field(default=0.0, ge=0.0,
+                               description="training only: Gaussian noise of this std (robot units, rad) added to the "
+                                           "proprioception, so the next action cannot be read off the current state")
+    state_dropout: float = Field(default=0.0, ge=0.0, lt=1.0,
+                                 description="training only: the share of samples whose proprioception is replaced "
+                                             "by its training mean, so the policy must also act from its cameras")
+    auxiliary_keys: list[str] = Field(
+        default=[], description="arrays the camera features must predict in training (say the simulator's "
+                                "observation.scene.plate): a supervision signal that teaches the trunk to find the "
+                                "object; never an input, not needed to serve the policy")
+    auxiliary_weight: float = Field(default=1.0, ge=0.0, description="weight of the auxiliary regression loss")
+    privileged: bool = Field(default=False, description="must be set to read simulation-only arrays "
+                                                        f"({SIMULATION_ONLY_PREFIX}*) as inputs: an oracle, never shipped "
+                                                        "as a default policy")
     camera_features: int = Field(default=64, ge=8, description="features per camera")
     keypoints: int = Field(default=32, ge=4, description="spatial-softmax keypoints per camera")
     state_hidden: int = Field(default=256, ge=8)
@@ -48,6 +73,15 @@ class EncoderConfig(_Strict):
             raise ValueError("rgb_encoder dinov3 needs dinov3_path: a local directory with the checkpoint")
         if not self.cameras and not self.state_keys:
             raise ValueError("the encoder needs at least one camera or one state array")
+        if len(self.conv_channels) != len(self.conv_strides):
+            raise ValueError(f"conv_channels has {len(self.conv_channels)} layers, conv_strides "
+                             f"{len(self.conv_strides)}: one stride a layer")
+        hidden = [k for k in self.state_keys if k.startswith(SIMULATION_ONLY_PREFIX)]
+        if hidden and not self.privileged:
+            raise ValueError(f"state_keys {hidden} are simulation-only (the simulator's object poses); a policy that "
+                             "reads them is an oracle: set encoder.privileged: true to train one")
+        if self.auxiliary_keys and not self.cameras:
+            raise ValueError("auxiliary_keys are predicted from the camera features: the encoder has no camera")
         return self
 
 
@@ -85,6 +119,9 @@ class TrainConfig(_Strict):
     warmup_steps: int = Field(default=200, ge=0)
     grad_clip: float = Field(default=1.0, gt=0)
     ema_decay: float = Field(default=0.999, ge=0, lt=1)
+    window_stride: int = Field(default=1, ge=1, le=100,
+                               description="an epoch visits every k-th window (a different one each epoch): consecutive "
+                                           "20 Hz windows are nearly the same sample")
     val_fraction: float = Field(default=0.1, ge=0, lt=1, description="share of episodes held out (at least one)")
     max_val_samples: int = Field(default=512, ge=1)
     seed: int = Field(default=0, ge=0)

@@ -46,6 +46,11 @@ def observation_keys(config: PolicyConfig) -> list[str]:
     return [*config.encoder.state_keys, *(image_key(c) for c in config.encoder.cameras)]
 
 
+def training_keys(config: PolicyConfig) -> list[str]:
+    """What training reads at the observation's step: the observation and the auxiliary targets."""
+    return [*observation_keys(config), *(k for k in config.encoder.auxiliary_keys if k not in config.encoder.state_keys)]
+
+
 class PolicyData:
     def __init__(self, root: str | Path, config: PolicyConfig) -> None:
         self.root = Path(root)
@@ -54,12 +59,12 @@ class PolicyData:
         indices = self.reader.episode_indices()
         if not indices:
             raise DatasetError(self.root, "", "has no committed episodes (episode_NNNNNN directories)")
-        self.state_dims, self.action_dims = self._check(indices)
+        self.state_dims, self.action_dims, self.auxiliary_dims = self._check(indices)
         episodes = np.random.default_rng(config.train.seed).permutation(indices).tolist()
         held_out = max(1, round(config.train.val_fraction * len(episodes))) if config.train.val_fraction > 0 else 0
         held_out = min(held_out, len(episodes) - 1)
         self.val_episodes, self.train_episodes = sorted(episodes[:held_out]), sorted(episodes[held_out:])
-        keys, actions = observation_keys(config), config.action_keys
+        keys, actions = training_keys(config), config.action_keys
         self.train = WindowSampler(self.reader, config.horizon, keys, actions, self.train_episodes)
         self.val = WindowSampler(self.reader, config.horizon, keys, actions, self.val_episodes) if held_out else None
 
@@ -71,10 +76,11 @@ class PolicyData:
     def action_dim(self) -> int:
         return sum(self.action_dims.values())
 
-    def _check(self, indices: list[int]) -> tuple[dict[str, int], dict[str, int]]:
+    def _check(self, indices: list[int]) -> tuple[dict[str, int], dict[str, int], dict[str, int]]:
         config = self.config
         state_dims: dict[str, int] = {}
         action_dims: dict[str, int] = {}
+        auxiliary_dims: dict[str, int] = {}
         for index in indices:
             meta = self.reader.episode_meta(index)
             directory = self.root / episode_dir_name(index)
@@ -83,6 +89,11 @@ class PolicyData:
                 dims[key] = _check_array(meta, directory, key, "a proprioception vector per step", FLOAT_DTYPES, 1)[0]
             for key in config.action_keys:
                 dims[key] = _check_array(meta, directory, key, "an action vector per step", FLOAT_DTYPES, 1)[0]
+            for key in config.encoder.auxiliary_keys:
+                width = _check_array(meta, directory, key, "an auxiliary target vector per step", FLOAT_DTYPES, 1)[0]
+                if auxiliary_dims.setdefault(key, width) != width:
+                    raise DatasetError(directory / f"{key}.npy", "", f"has {width} values a step; earlier episodes "
+                                                                    f"have {auxiliary_dims[key]}")
             for camera, kind in config.encoder.cameras.items():
                 if kind == "rgb":
                     _check_array(meta, directory, image_key(camera), "an rgb camera", ("uint8",), 3, 3)
@@ -93,18 +104,21 @@ class PolicyData:
                 seen = state_dims if key in config.encoder.state_keys else action_dims
                 if seen.setdefault(key, width) != width:
                     raise DatasetError(directory / f"{key}.npy", "", f"has {width} values a step; earlier episodes have {seen[key]}")
-        return state_dims, action_dims
+        return state_dims, action_dims, auxiliary_dims
 
-    def fit_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every training step's state and action vectors, for the normalisers."""
-        states, actions = [], []
+    def fit_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every training step's state, action and auxiliary vectors, for the normalisers."""
+        states, actions, auxiliary = [], [], []
+        encoder = self.config.encoder
         for episode in self.train.episodes:
             arrays = episode.arrays
-            if self.config.encoder.state_keys:
-                states.append(np.concatenate([arrays[k] for k in self.config.encoder.state_keys], axis=-1))
+            if encoder.state_keys:
+                states.append(np.concatenate([arrays[k] for k in encoder.state_keys], axis=-1))
             actions.append(np.concatenate([arrays[k] for k in self.config.action_keys], axis=-1))
+            if encoder.auxiliary_keys:
+                auxiliary.append(np.concatenate([arrays[k] for k in encoder.auxiliary_keys], axis=-1))
         state = np.concatenate(states) if states else np.zeros((1, 0))
-        return state, np.concatenate(actions)
+        return state, np.concatenate(actions), np.concatenate(auxiliary) if auxiliary else np.zeros((1, 0))
 
     def batch(self, sampler: WindowSampler, indices: np.ndarray) -> dict[str, Any]:
         """observation (state and images as the encoder takes them), action [B, T, A] and valid [B, T]."""
@@ -124,6 +138,9 @@ def to_tensors(raw: dict[str, np.ndarray], config: PolicyConfig) -> dict[str, An
         frames = np.require(frames if kind == "rgb" else depth_in_metres(frames), requirements=["C", "W"])
         observation[image_key(camera)] = torch.from_numpy(frames)
     out: dict[str, Any] = {"observation": observation}
+    if config.encoder.auxiliary_keys and all(k in raw for k in config.encoder.auxiliary_keys):
+        out["auxiliary"] = torch.from_numpy(np.concatenate([raw[k] for k in config.encoder.auxiliary_keys],
+                                                           axis=-1).astype(np.float32))
     if PAD_KEY in raw:
         action = np.concatenate([raw[k] for k in config.action_keys], axis=-1).astype(np.float32)
         out["action"] = torch.from_numpy(action)

@@ -2,9 +2,15 @@
 features concatenated into one vector.
 
 RGB goes through a ResNet-18 whose BatchNorms are GroupNorms (batch statistics do not survive batch-1
-inference, nor EMA weights), trained from scratch, or through a frozen pretrained DINOv3 when its weights
-are on disk. Depth always goes through its own ResNet-18-GN. Each trunk ends in a spatial softmax, which
-keeps *where* things are in the image (a global average would throw that away).
+inference, nor EMA weights), or a plain stack of 3x3 convolutions that keeps a finer feature map for
+less compute, both trained from scratch, or through a frozen pretrained DINOv3 when its weights are on
+disk. Depth goes through the same kind of trunk as RGB (never DINOv3). Each trunk ends in a spatial
+softmax, which keeps *where* things are in the image (a global average would throw that away); its
+keypoints are only as fine as the map it reads: ResNet-18 leaves 3x3 of a 96 px image, the default
+conv stack 16x16 of a 64 px one.
+
+In training (``module.train()``) an image may be shifted by a few pixels (random shift, as DrQ and
+Diffusion Policy's crops do): the policy cannot key on exact pixel positions and must find the object.
 """
 
 from __future__ import annotations
@@ -73,6 +79,34 @@ class ResNet18GN(nn.Module):
         return self.stages(self.stem(x))
 
 
+class ConvTrunk(nn.Module):
+    """3x3 convolutions with GroupNorm and ReLU, one stride a layer (2-2-1-1 by default: a 64 px image
+    leaves a 16x16 map)."""
+
+    def __init__(self, in_channels: int, channels: list[int], strides: list[int]) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        for out, stride in zip(channels, strides):
+            layers += [nn.Conv2d(in_channels, out, 3, stride, 1, bias=False), group_norm(out), nn.ReLU()]
+            in_channels = out
+        self.layers = nn.Sequential(*layers)
+        self.out_channels = in_channels
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.layers(x)
+
+
+def random_shift(images: torch.Tensor, pixels: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """Each image [B, C, H, W] moved by up to ``pixels`` in x and y (edge-padded, cropped back)."""
+    batch, _, height, width = images.shape
+    padded = F.pad(images, (pixels, pixels, pixels, pixels), mode="replicate")
+    dx, dy = (torch.randint(0, 2 * pixels + 1, (2, batch), generator=generator)).unbind(0)
+    rows = torch.arange(height).view(1, height, 1) + dy.view(batch, 1, 1)
+    cols = torch.arange(width).view(1, 1, width) + dx.view(batch, 1, 1)
+    index = torch.arange(batch).view(batch, 1, 1)
+    return padded.permute(0, 2, 3, 1)[index, rows, cols].permute(0, 3, 1, 2)
+
+
 class SpatialSoftmax(nn.Module):
     """Per keypoint channel, the softmax-weighted mean image position (x, y in [-1, 1])."""
 
@@ -105,7 +139,10 @@ class CameraEncoder(nn.Module):
         self.kind = kind
         self.size = config.image_size
         self.depth_max_m = config.depth_max_m
-        self.trunk = ResNet18GN(3 if kind == "rgb" else 1, config.resnet_width)
+        self.shift_px = config.shift_px
+        channels = 3 if kind == "rgb" else 1
+        self.trunk = (ConvTrunk(channels, config.conv_channels, config.conv_strides) if config.trunk == "conv"
+                      else ResNet18GN(channels, config.resnet_width))
         self.pool = SpatialSoftmax(self.trunk.out_channels, config.keypoints)
         self.head = nn.Sequential(nn.Linear(2 * config.keypoints, config.camera_features), nn.ReLU())
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
@@ -118,8 +155,11 @@ class CameraEncoder(nn.Module):
         images = frames.float().clamp(0.0, self.depth_max_m).unsqueeze(1) / self.depth_max_m
         return _resize(images, self.size)
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        return self.head(self.pool(self.trunk(self.prepare(frames))))
+    def forward(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        images = self.prepare(frames)
+        if self.training and self.shift_px:
+            images = random_shift(images, self.shift_px, generator)
+        return self.head(self.pool(self.trunk(images)))
 
 
 class DinoV3Encoder(nn.Module):
@@ -143,7 +183,7 @@ class DinoV3Encoder(nn.Module):
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+    def forward(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         images = (_resize(frames.permute(0, 3, 1, 2).float() / 255.0, self.size) - self.mean) / self.std
         with torch.no_grad():
             token = self.backbone(pixel_values=images).last_hidden_state[:, 0]
@@ -170,10 +210,12 @@ class ObservationEncoder(nn.Module):
             name: DinoV3Encoder(config) if kind == "rgb" and config.rgb_encoder == "dinov3" else CameraEncoder(kind, config)
             for name, kind in config.cameras.items()})
         self.state = StateEncoder(state_dim, config) if config.state_keys else None
-        self.features = config.camera_features * len(config.cameras) + (config.state_features if self.state else 0)
+        self.camera_features = config.camera_features * len(config.cameras)
+        self.features = self.camera_features + (config.state_features if self.state else 0)
 
-    def forward(self, observation: dict[str, torch.Tensor]) -> torch.Tensor:
-        parts = [encoder(observation[image_key(name)]) for name, encoder in self.cameras.items()]
+    def forward(self, observation: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:
+        """One feature: the cameras' (the first ``camera_features`` values), then the state's."""
+        parts = [encoder(observation[image_key(name)], generator) for name, encoder in self.cameras.items()]
         if self.state is not None:
             parts.append(self.state(observation["state"]))
         return torch.cat(parts, dim=-1)

@@ -35,13 +35,16 @@ class LossTerms:
 
 
 class PolicyNetwork(nn.Module):
-    def __init__(self, config: PolicyConfig, state_dim: int, action_dim: int) -> None:
+    def __init__(self, config: PolicyConfig, state_dim: int, action_dim: int, auxiliary_dim: int = 0) -> None:
         super().__init__()
         self.config = config
         self.state_dim, self.action_dim = state_dim, action_dim
         self.state_normalizer = Standardizer(state_dim)
         self.action_normalizer = RangeNormalizer(action_dim)
         self.encoder = ObservationEncoder(config.encoder, state_dim)
+        # Training-only supervision: the camera features regress the (standardised) auxiliary arrays.
+        self.auxiliary_normalizer = Standardizer(auxiliary_dim) if auxiliary_dim else None
+        self.auxiliary = nn.Linear(self.encoder.camera_features, auxiliary_dim) if auxiliary_dim else None
         features, horizon = self.encoder.features, config.horizon
         if config.policy == "choice":
             self.head: nn.Module = ChoiceHead(features, horizon, action_dim, config.choice)
@@ -50,22 +53,37 @@ class PolicyNetwork(nn.Module):
         else:
             self.head = DiffusionHead(features, horizon, action_dim, config.diffusion)
 
-    def encode(self, observation: dict[str, torch.Tensor]) -> torch.Tensor:
+    def encode(self, observation: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:
         inputs = dict(observation)
         if "state" in inputs:
-            inputs["state"] = self.state_normalizer(inputs["state"])
-        return self.encoder(inputs)
+            state = inputs["state"]
+            config = self.config.encoder
+            if self.training and config.state_noise:
+                state = state + config.state_noise * torch.randn(state.shape, generator=generator)
+            state = self.state_normalizer(state)
+            if self.training and config.state_dropout:
+                kept = torch.rand(len(state), 1, generator=generator) >= config.state_dropout
+                state = state * kept  # a dropped sample reads the training mean
+            inputs["state"] = state
+        return self.encoder(inputs, generator)
 
     def loss(self, observation: dict[str, torch.Tensor], action: torch.Tensor, valid: torch.Tensor,
-             generator: torch.Generator | None = None) -> LossTerms:
-        feature = self.encode(observation)
+             generator: torch.Generator | None = None, auxiliary: torch.Tensor | None = None) -> LossTerms:
+        feature = self.encode(observation, generator)
         target = self.action_normalizer(action)
         if self.config.policy == "choice":
             terms = self.head.loss(feature, target, valid)
-            return LossTerms(terms.total, {"action": terms.action, "score": terms.score}, terms.winner)
-        if self.config.policy == "bc":
-            return LossTerms(self.head.loss(feature, target, valid))
-        return LossTerms(self.head.loss(feature, target, valid, generator))
+            result = LossTerms(terms.total, {"action": terms.action, "score": terms.score}, terms.winner)
+        elif self.config.policy == "bc":
+            result = LossTerms(self.head.loss(feature, target, valid))
+        else:
+            result = LossTerms(self.head.loss(feature, target, valid, generator))
+        if self.auxiliary is not None and auxiliary is not None:
+            predicted = self.auxiliary(feature[:, :self.encoder.camera_features])
+            error = ((predicted - self.auxiliary_normalizer(auxiliary)) ** 2).mean()
+            result.parts["auxiliary"] = error
+            result.total = result.total + self.config.encoder.auxiliary_weight * error
+        return result
 
     @torch.no_grad()
     def act(self, observation: dict[str, torch.Tensor], selection: str = "score", head: int = 0,

@@ -18,7 +18,8 @@ from policy_service.chunking import ActionChunker
 from policy_service.choice import SELECTIONS
 from policy_service.encoders import image_key
 from policy_service.policy import Policy
-from schemas.messages import BaseCommand, CameraFrame, PolicyCommand, RobotState, TaskEvent
+from policy_service.config import SIMULATION_ONLY_PREFIX
+from schemas.messages import BaseCommand, CameraFrame, PolicyCommand, RobotState, SceneState, TaskEvent
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.recording.assembler import state_arrays
@@ -82,6 +83,9 @@ class PolicyService(Service):
         self.lower, self.upper = lower[self.spec.upper_body_indices], upper[self.spec.upper_body_indices]
         self.state = self.bus.subscriber(self.topics.state, RobotState, spec=self.spec)
         self.cameras = {name: self.bus.subscriber(self.topics.camera(name), CameraFrame) for name in self.policy.cameras}
+        # An oracle (privileged) policy reads the simulator's object poses: only a simulator publishes them.
+        self.scene_keys = [k for k in meta.state_dims if k.startswith(SIMULATION_ONLY_PREFIX)]
+        self.scene = self.bus.subscriber(self.topics.sim_scene, SceneState) if self.scene_keys else None
         self.events = self.bus.subscriber(self.topics.task_events, TaskEvent, depth=64)
         self.publisher = None if params.shadow else self.bus.publisher(
             self.topics.policy_command(self.policy_name, self.version), PolicyCommand)
@@ -101,11 +105,17 @@ class PolicyService(Service):
     def _observation(self) -> dict[str, np.ndarray] | None:
         state = self.state.latest()
         frames = {name: sub.latest() for name, sub in self.cameras.items()}
-        inputs = [state, *frames.values()]
+        scene = self.scene.latest() if self.scene is not None else None
+        inputs = [state, *frames.values(), *([scene] if self.scene is not None else [])]
         if any(self.age_s(received) > self.params.stale_after_s for received in inputs):
             return None
         observation = state_arrays(state.message, self.spec)
         observation.update({image_key(name): received.message.image for name, received in frames.items()})
+        for key in self.scene_keys:
+            pose = scene.message.objects.get(key[len(SIMULATION_ONLY_PREFIX):])
+            if pose is None:
+                return None
+            observation[key] = np.concatenate([pose.position, pose.orientation]).astype(np.float32)
         return observation
 
     def _predict(self, observation: dict[str, np.ndarray]) -> np.ndarray:

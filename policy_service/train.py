@@ -114,13 +114,16 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
     data = PolicyData(data_dir, config)
     dataset = data.reader.meta
     meta = PolicyMeta(config=config, state_dim=data.state_dim, state_dims=data.state_dims, action_dims=data.action_dims,
+                      auxiliary_dims=data.auxiliary_dims,
                       robot_spec_hash=dataset.robot.spec_hash, robot_name=dataset.robot.name,
                       dataset=str(Path(data_dir).resolve()), epoch=0, step=0)
     network = build_network(meta)
-    states, actions = data.fit_arrays()
+    states, actions, auxiliary = data.fit_arrays()
     if config.encoder.state_keys:
         network.state_normalizer.fit(states)
     network.action_normalizer.fit(actions)
+    if network.auxiliary_normalizer is not None:
+        network.auxiliary_normalizer.fit(auxiliary)
     ema = EMA(network, config.train.ema_decay)
     optimizer = torch.optim.AdamW([p for p in network.parameters() if p.requires_grad], lr=config.train.lr,
                                   weight_decay=config.train.weight_decay)
@@ -130,7 +133,9 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
         restore_training(tensors, state, network, ema.model, optimizer, out / "checkpoint.safetensors")
         ema.updates, first_epoch, step = state["ema_updates"], state["epoch"], state["step"]
         log(f"resuming {out} after epoch {first_epoch} (step {step})")
-    batches = math.ceil(len(data.train) / config.train.batch_size)
+    stride = config.train.window_stride
+    per_epoch = len(range(0, len(data.train), stride))
+    batches = math.ceil(per_epoch / config.train.batch_size)
     total_steps = batches * config.train.epochs
     out.mkdir(parents=True, exist_ok=True)
     log(f"{config.policy}: {len(data.train_episodes)} training episodes ({len(data.train)} windows), "
@@ -142,16 +147,17 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
         for epoch in range(first_epoch, config.train.epochs):
             rng = np.random.default_rng(epoch_seed(config.train.seed, epoch))
             generator = torch.Generator().manual_seed(epoch_seed(config.train.seed, epoch))
-            order = rng.permutation(len(data.train))
+            order = rng.permutation(np.arange(epoch % stride, len(data.train), stride))
             network.train()
             task = bar.add_task(f"epoch {epoch + 1}/{config.train.epochs}", total=batches)
-            started, loss_sum = time.perf_counter(), 0.0
+            started, loss_sum, auxiliary_sum = time.perf_counter(), 0.0, 0.0
             wins = torch.zeros(config.choice.num_proposals)
             for index in range(batches):
                 batch = data.batch(data.train, order[index * config.train.batch_size:(index + 1) * config.train.batch_size])
                 for group in optimizer.param_groups:
                     group["lr"] = learning_rate(step, total_steps, config)
-                terms = network.loss(batch["observation"], batch["action"], batch["valid"], generator)
+                terms = network.loss(batch["observation"], batch["action"], batch["valid"], generator,
+                                     batch.get("auxiliary"))
                 loss = terms.total
                 if terms.winner is not None:
                     wins += torch.bincount(terms.winner, minlength=len(wins))
@@ -162,6 +168,8 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
                 ema.update(network)
                 step += 1
                 loss_sum += float(loss.detach())
+                if "auxiliary" in terms.parts:
+                    auxiliary_sum += float(terms.parts["auxiliary"].detach())
                 bar.update(task, advance=1, description=f"epoch {epoch + 1}/{config.train.epochs} loss {loss_sum / (index + 1):.4f}")
             seconds = time.perf_counter() - started
             bar.remove_task(task)
@@ -169,7 +177,8 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
                 for model in (network, ema.model):
                     model.head.win_share.copy_(wins / wins.sum())
             row = {"epoch": epoch + 1, "step": step, "train_loss": loss_sum / batches, "train_seconds": seconds,
-                   "train_windows": len(data.train),
+                   "train_windows": len(order),
+                   **({"train_auxiliary_loss": auxiliary_sum / batches} if config.encoder.auxiliary_keys else {}),
                    **({"train_win_share": (wins / wins.sum()).tolist()} if config.policy == "choice" else {}),
                    **validate(ema.model, data)}
             meta = meta.model_copy(update={"epoch": epoch + 1, "step": step})

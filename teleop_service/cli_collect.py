@@ -34,12 +34,26 @@ def collect_command(
     resolution: Annotated[int, typer.Option(help="camera images are RESOLUTION x RESOLUTION")] = 128,
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7460,
     log_dir: Annotated[Optional[Path], typer.Option(help="where the manifest and each service's log go")] = None,
+    in_process: Annotated[bool, typer.Option(
+        "--in-process", help="simulator, controller and operator in one process per worker, no bus (several times "
+                             "faster; also records the simulator's object poses as observation.scene.*)")] = False,
+    noise: Annotated[float, typer.Option(
+        help="--in-process: execution noise (rad, std of a smooth offset on the arm joints); the clean targets are "
+             "recorded as the action (DART)")] = 0.0,
+    noise_tau: Annotated[float, typer.Option(help="correlation time of the execution noise (s)")] = 0.5,
+    workers: Annotated[int, typer.Option(min=1, help="--in-process: episodes run in this many processes")] = 1,
 ) -> None:
     """Run simulator, whole-body controller, scripted operator and recorder in lockstep; record N episodes."""
     from teleop_service.collect import CollectConfig, collect
     from sim_service.tasks import TASKS
 
     setup_logging()
+    if in_process:
+        _collect_in_process(task, episodes, out, seed, hand_eye, keep_failures, max_episode_s, cameras, resolution,
+                            noise, noise_tau, workers)
+        return
+    if noise or workers > 1:
+        fail("--noise and --workers need --in-process (the lockstep stack records one episode at a time, clean)")
     try:
         config = CollectConfig(task=task, episodes=episodes, out=out, seed=seed, hand_eye=hand_eye,
                                keep_failures=keep_failures, kinematic_base=kinematic_base, max_episode_s=max_episode_s,
@@ -70,6 +84,42 @@ def collect_command(
     out.mkdir(parents=True, exist_ok=True)
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
     console.print(summary_table(summary))
+
+
+def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye: bool, keep_failures: bool,
+                        max_episode_s: float | None, cameras: str | None, resolution: int, noise: float,
+                        noise_tau: float, workers: int) -> None:
+    from functools import partial
+
+    from pydantic import ValidationError
+
+    from episodes.batch import DemoConfig, code_commit, record_demonstration, run_pool, summarize, timed
+    from episodes.noise import NoiseConfig
+    from robots import default_spec
+    from sim_service.tasks import TASKS
+
+    if episodes < 1:
+        fail(f"--episodes must be at least 1, got {episodes}")
+    try:
+        config = DemoConfig(task=task, out=out, resolution=resolution, hand_eye=hand_eye, keep_failures=keep_failures,
+                            max_episode_s=max_episode_s, noise=NoiseConfig(sigma_rad=noise, tau_s=noise_tau),
+                            cameras=cameras.split(",") if cameras else [c.name for c in default_spec().cameras])
+    except (ValueError, ValidationError) as error:
+        fail(str(error).replace("\n", "; "))
+    console.print(f"chorus collect --in-process: {episodes} {task} episodes → {out} ({workers} workers, "
+                  f"noise {noise:g} rad)", highlight=False)
+    outcomes, wall_s = timed(lambda: run_pool(partial(record_demonstration, config), range(seed, seed + episodes),
+                                              workers, lambda o: console.print(o.line(), highlight=False)))
+    summary = summarize(outcomes, TASKS[task].stages, wall_s)
+    summary.update(task=task, seed=seed, hand_eye=hand_eye, out=str(out), engine="in-process", commit=code_commit(),
+                   noise_sigma_rad=noise, noise_tau_s=noise_tau, committed=sum(o.committed for o in outcomes),
+                   cameras=config.cameras, resolution=resolution)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"collect_seed{seed}.json").write_text(json.dumps(summary, indent=2) + "\n")
+    console.print(f"success {summary['successes']}/{episodes}; stages "
+                  + ", ".join(f"{k} {v}" for k, v in summary["stages"].items())
+                  + f"; {summary['committed']} committed; {summary['episodes_per_hour']:.0f} episodes/hour",
+                  highlight=False)
 
 
 def summary_table(summary: dict) -> Table:

@@ -167,3 +167,32 @@ def test_every_modality_the_config_names_reaches_the_network(policy):
         changed = dict(observation)
         changed[key] = observation[key].flip(-1) if key != "observation.images.head_rgb" else 255 - observation[key]
         assert not torch.allclose(output(changed), base), f"changing only {key} left the output unchanged"
+
+
+def test_the_conv_trunk_keeps_a_fine_map_and_random_shift_moves_whole_images():
+    from policy_service.encoders import ConvTrunk, random_shift
+
+    trunk = ConvTrunk(3, [8, 8, 16, 16], [2, 2, 1, 1])
+    assert trunk(torch.zeros(1, 3, 64, 64)).shape == (1, 16, 16, 16)  # 16x16 keypoint map at 64 px
+    image = torch.zeros(4, 1, 9, 9)
+    image[:, :, 4, 4] = 1.0
+    shifted = random_shift(image, 2, torch.Generator().manual_seed(0))
+    assert shifted.shape == image.shape and torch.all(shifted.sum(dim=(1, 2, 3)) == 1.0)  # moved, not blurred
+    where = shifted[:, 0].flatten(1).argmax(dim=1)
+    rows, cols = where // 9, where % 9
+    assert torch.all((rows - 4).abs() <= 2) and torch.all((cols - 4).abs() <= 2) and len(set(where.tolist())) > 1
+
+
+def test_augmentations_act_in_training_only_and_simulation_inputs_need_the_privileged_flag():
+    config = tiny_config("bc", encoder={"state_noise": 0.5, "state_dropout": 0.5})
+    network = PolicyNetwork(config, 3, 2)
+    observation = {"state": torch.ones(8, 3)}
+    network.eval()
+    assert torch.equal(network.encode(observation), network.encode(observation))
+    network.train()
+    assert not torch.equal(network.encode(observation), network.encode(observation))
+    with pytest.raises(ValueError, match="privileged"):
+        tiny_config("bc", encoder={"state_keys": ["observation.state", "observation.scene.plate"]})
+    assert tiny_config("bc", encoder={"state_keys": ["observation.scene.plate"], "privileged": True}).encoder.privileged
+    with pytest.raises(ValueError, match="one stride a layer"):
+        tiny_config("bc", encoder={"conv_channels": [8, 8], "conv_strides": [2]})

@@ -1,0 +1,194 @@
+"""Many in-process episodes (inprocess.play) in a pool of processes: scripted demonstrations recorded
+into an episode dataset (``chorus collect --in-process``), and closed-loop policy evaluations
+(``chorus policy eval --in-process``). Episodes are seeded and independent, so how they are split
+between workers changes no result; each worker builds its own simulator once."""
+
+from __future__ import annotations
+
+import multiprocessing
+import subprocess
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Callable, Iterable
+
+from episodes.drivers import PolicyDriver, ScriptedDriver
+from episodes.inprocess import Recording, play
+from episodes.noise import NoiseConfig
+from robots import DEFAULT_SPEC_PATH, default_spec
+from services.recording.episodes import DatasetWriter
+from teleop_service.scripted.harness import OPERATORS, EpisodeResult, default_episode_s
+
+SIMULATION_ONLY = "observation.scene.*"
+
+
+def code_commit() -> str:
+    """The commit the code runs at (``+dirty`` with uncommitted changes), recorded with the data."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True,
+                               text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
+@dataclass
+class DemoConfig:
+    task: str
+    out: Path
+    cameras: list[str]
+    resolution: int = 96
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    hand_eye: bool = True
+    keep_failures: bool = False
+    max_episode_s: float | None = None  # None: the task's usual length
+
+    def __post_init__(self) -> None:
+        if self.task not in OPERATORS:
+            raise ValueError(f"no scripted operator for task {self.task!r}; there are: {', '.join(OPERATORS)}")
+        if self.max_episode_s is None:
+            self.max_episode_s = default_episode_s(self.task)
+        if not 0 < self.max_episode_s <= 3600:
+            raise ValueError(f"max episode length must be in (0, 3600] s, got {self.max_episode_s}")
+        if not 16 <= self.resolution <= 512:
+            raise ValueError(f"resolution must be in [16, 512] pixels, got {self.resolution}")
+
+
+@dataclass
+class Outcome:
+    seed: int
+    success: bool
+    stages: dict[str, float]
+    sim_s: float
+    wall_s: float
+    strategy: dict
+    last_phase: str
+    failure: str
+    committed: bool = False
+    chosen: list[int] = field(default_factory=list)  # Choice: the executed proposal at each prediction
+
+    @classmethod
+    def of(cls, seed: int, result: EpisodeResult, **extra) -> Outcome:
+        return cls(seed=seed, success=result.success, stages=result.stages, sim_s=result.steps * 0.01,
+                   wall_s=result.wall_s, strategy=result.strategy, last_phase=result.last_phase,
+                   failure=result.failure, **extra)
+
+    def line(self) -> str:
+        stages = ", ".join(f"{k} {v:.1f} s" for k, v in self.stages.items()) or "no stage"
+        return f"seed {self.seed}: {'success' if self.success else 'no success'}; {stages}; " \
+               f"{self.sim_s:.1f} s simulated in {self.wall_s:.1f} s"
+
+
+_WRITERS: dict[str, DatasetWriter] = {}
+
+
+def record_demonstration(config: DemoConfig, seed: int) -> Outcome:
+    """One scripted episode, committed to the dataset if it succeeded (or failures are kept)."""
+    spec = default_spec()
+    key = str(config.out.resolve())
+    if key not in _WRITERS:
+        _WRITERS[key] = DatasetWriter(config.out, spec)
+    make_operator = OPERATORS[config.task]
+    strategy = {**make_operator(spec, seed, None, DEFAULT_SPEC_PATH).strategy, "hand_eye": config.hand_eye}
+    source = {"engine": "in-process", "seed": seed, "commit": code_commit(), "noise_sigma_rad": config.noise.sigma_rad,
+              "noise_tau_s": config.noise.tau_s, "noise_groups": ",".join(config.noise.groups),
+              "simulation_only": SIMULATION_ONLY, "resolution": config.resolution}
+    writer = _WRITERS[key].begin_episode(config.task, 20.0, strategy, source)
+    try:
+        result = play(config.task, seed,
+                      lambda spec_, info: ScriptedDriver(make_operator(spec_, seed, None, DEFAULT_SPEC_PATH), config.hand_eye),
+                      config.max_episode_s, Recording(writer, config.cameras, config.resolution), config.noise)
+        keep = result.success or config.keep_failures
+        if keep and writer.num_steps:
+            writer.commit(result.success)
+        else:
+            writer.abort()
+    except BaseException:
+        writer.abort()
+        raise
+    return Outcome.of(seed, result, committed=keep)
+
+
+@dataclass
+class EvalConfig:
+    task: str
+    policy: Path
+    selection: str = "score"
+    head: int = 0
+    max_episode_s: float = 60.0
+    out_of_distribution: bool = False
+    ood_kind: str | None = None
+    threads: int = 1
+
+
+_POLICIES: dict[tuple, object] = {}
+
+
+def evaluate_policy_episode(config: EvalConfig, seed: int) -> Outcome:
+    """One closed-loop episode of a trained policy (its cameras at its own image size)."""
+    import torch
+
+    from policy_service.policy import Policy
+
+    torch.set_num_threads(config.threads)
+    key = (str(config.policy), config.selection, config.head)
+    if key not in _POLICIES:
+        _POLICIES[key] = Policy.load(config.policy, selection=config.selection, head=config.head, seed=0)
+    policy = _POLICIES[key]
+    policy.generator.manual_seed(seed)
+    encoder = policy.config.encoder
+    drivers: list[PolicyDriver] = []
+
+    def make_driver(spec, info) -> PolicyDriver:
+        drivers.append(PolicyDriver(policy, spec))
+        return drivers[-1]
+
+    recording = Recording(None, list(encoder.cameras), encoder.image_size, scene=True)
+    result = play(config.task, seed, make_driver, config.max_episode_s, recording,
+                  out_of_distribution=config.out_of_distribution, ood_kind=config.ood_kind)
+    return Outcome.of(seed, result, chosen=[index for _, index in drivers[0].chosen])
+
+
+def run_pool(job: Callable[[int], Outcome], seeds: Iterable[int], workers: int,
+             on_outcome: Callable[[Outcome], None] = lambda outcome: None) -> list[Outcome]:
+    """``job`` on every seed, in ``workers`` spawned processes (zenoh and MuJoCo's GL do not survive a
+    fork), outcomes in seed order."""
+    seeds = list(seeds)
+    outcomes: dict[int, Outcome] = {}
+    if workers <= 1:
+        for seed in seeds:
+            outcomes[seed] = job(seed)
+            on_outcome(outcomes[seed])
+    else:
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(job, seed): seed for seed in seeds}
+            from concurrent.futures import as_completed
+            for future in as_completed(futures):
+                outcome = future.result()
+                outcomes[outcome.seed] = outcome
+                on_outcome(outcome)
+    return [outcomes[s] for s in seeds]
+
+
+def summarize(outcomes: list[Outcome], stages: tuple[str, ...], wall_s: float) -> dict:
+    n = len(outcomes)
+    return {"episodes": n, "successes": sum(o.success for o in outcomes),
+            "stages": {s: sum(s in o.stages for o in outcomes) for s in (*stages, "success")},
+            "wall_s": round(wall_s, 1), "sim_s": round(sum(o.sim_s for o in outcomes), 1),
+            "episodes_per_hour": round(3600 * n / wall_s, 1) if wall_s else 0.0,
+            "outcomes": [asdict(o) for o in outcomes]}
+
+
+def timed(function: Callable[[], list[Outcome]]) -> tuple[list[Outcome], float]:
+    started = time.perf_counter()
+    result = function()
+    return result, time.perf_counter() - started
+
+
+__all__ = ["DemoConfig", "EvalConfig", "Outcome", "record_demonstration", "evaluate_policy_episode", "run_pool",
+           "summarize", "timed", "partial"]

@@ -1,0 +1,87 @@
+"""In-process episodes (episodes/): execution noise, demonstrations recorded with the recorder's arrays
+plus the simulator's object poses, and a trained policy driving the controller in closed loop."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from episodes.batch import DemoConfig, EvalConfig, evaluate_policy_episode, record_demonstration
+from episodes.noise import ExecutionNoise, NoiseConfig
+from policy_service.train import train
+from robots import default_spec
+from services.recording.episodes import DatasetReader
+from tests.conftest import chorus
+from tests.policy_helpers import tiny_config
+
+SPEC = default_spec()
+CAMERAS = ["head_rgb", "right_wrist_rgb"]
+
+
+def test_execution_noise_is_a_smooth_offset_of_the_arms_only_at_its_stationary_size():
+    noise = ExecutionNoise(SPEC, NoiseConfig(sigma_rad=0.02, tau_s=0.5), np.random.default_rng(0), 0.01)
+    clean = np.zeros(len(SPEC.upper_body_indices))
+    offsets = np.array([noise(clean) for _ in range(20_000)])
+    moved = np.flatnonzero(np.abs(offsets).max(axis=0) > 0)
+    assert list(moved) == list(noise.columns) and len(moved) == 14  # both arms, not the head or hands
+    assert offsets[:, moved].std() == pytest.approx(0.02, rel=0.15)
+    assert np.diff(offsets[:, moved], axis=0).std() < 0.25 * 0.02  # drifts over tau: small steps a tick
+    silent = ExecutionNoise(SPEC, NoiseConfig(), np.random.default_rng(0), 0.01)
+    assert silent(clean) is clean
+    with pytest.raises(ValueError, match="not upper-body groups"):
+        ExecutionNoise(SPEC, NoiseConfig(sigma_rad=0.01, groups=("left_leg",)), np.random.default_rng(0), 0.01)
+
+
+@pytest.fixture(scope="module")
+def short_demos(tmp_path_factory):
+    """Two 3 s scripted dishwasher episodes with execution noise, kept although they cannot succeed."""
+    out = tmp_path_factory.mktemp("demos") / "data"
+    config = DemoConfig(task="dishwasher", out=out, cameras=CAMERAS, resolution=32, keep_failures=True,
+                        max_episode_s=3.0, noise=NoiseConfig(sigma_rad=0.02))
+    outcomes = [record_demonstration(config, seed) for seed in (7, 8)]
+    return out, outcomes
+
+
+def test_in_process_demonstrations_have_the_recorders_arrays_the_scene_and_the_clean_action(short_demos):
+    out, outcomes = short_demos
+    assert all(o.committed and not o.success for o in outcomes)
+    reader = DatasetReader(out)
+    episode = reader.load(reader.episode_indices()[0])
+    meta = reader.episode_meta(reader.episode_indices()[0])
+    arrays = episode.arrays
+    assert len(episode) == 60  # 3 s at 20 Hz
+    assert arrays["observation.state"].shape == (60, 29) and arrays["action"].shape == (60, 29)
+    assert arrays["observation.images.head_rgb"].shape == (60, 32, 32, 3)
+    assert arrays["observation.scene.plate"].shape == (60, 7)
+    assert 0.45 < arrays["observation.scene.plate"][0, 0] < 0.50  # the plate's x on the table
+    assert meta.source["noise_sigma_rad"] == 0.02 and meta.source["simulation_only"] == "observation.scene.*"
+    assert meta.source["seed"] in (7, 8) and meta.strategy["hand_eye"] is True
+    assert [e.kind for e in meta.events][0] == "episode_start" and meta.events[-1].kind == "episode_end"
+    # The arms are executed off the recorded (clean) targets: the state lags the action by more than PD alone.
+    arms = [list(SPEC.upper_body_indices).index(i) for i in SPEC.indices(("left_arm", "right_arm"))]
+    gap = np.abs(arrays["observation.state"][20:, arms] - arrays["action"][19:-1, arms]).max()
+    assert gap > 0.01
+
+
+def test_a_trained_policy_drives_the_controller_in_process_and_bad_evals_are_refused(short_demos, tmp_path):
+    out, _ = short_demos
+    config = tiny_config("choice", cameras={"head_rgb": "rgb"},
+                         encoder={"trunk": "conv", "image_size": 32, "conv_channels": [8, 8], "conv_strides": [2, 1],
+                                  "shift_px": 2, "state_noise": 0.02, "auxiliary_keys": ["observation.scene.plate"]},
+                         train={"epochs": 1, "val_fraction": 0.5})
+    result = train(out, tmp_path / "run", config, log=lambda _: None, progress=False)
+    assert "train_auxiliary_loss" in result.metrics[-1]
+    outcome = evaluate_policy_episode(EvalConfig(task="dishwasher", policy=tmp_path / "run", max_episode_s=1.0), 9)
+    assert outcome.sim_s == pytest.approx(1.0) and not outcome.success
+    assert len(outcome.chosen) == 10  # one Choice prediction every execute_steps (2) of 20 driver ticks
+    report = tmp_path / "eval.json"
+    ran = chorus("policy", "eval", str(tmp_path / "run"), "--in-process", "--episodes", "1", "--seed", "9",
+                 "--max-episode-s", "0.5", "--report", str(report))
+    assert ran.returncode == 0, ran.stderr
+    assert json.loads(report.read_text())["outcomes"][0]["seed"] == 9
+    refused = chorus("policy", "eval", str(tmp_path / "run"), "--in-process", "--ood", "sideways")
+    assert refused.returncode != 0 and "--ood 'sideways'" in refused.stdout + refused.stderr
+    noisy_bus = chorus("collect", "--noise", "0.01", "--out", str(tmp_path / "x"))
+    assert noisy_bus.returncode != 0 and "--in-process" in noisy_bus.stdout + noisy_bus.stderr
