@@ -122,6 +122,12 @@ class TrainConfig(_Strict):
     window_stride: int = Field(default=1, ge=1, le=100,
                                description="an epoch visits every k-th window (a different one each epoch): consecutive "
                                            "20 Hz windows are nearly the same sample")
+    idle_rad: float | None = Field(
+        default=1e-3, ge=0.0,
+        description="training skips the windows whose first execute_steps actions all stay within this of the "
+                    "action before them (the robot commanded to stand still: a demonstrator's reaction time before "
+                    "the first move, a long pause). A policy cannot tell the first still moment from the last, so "
+                    "such windows teach it to wait forever; none: keep every window")
     val_fraction: float = Field(default=0.1, ge=0, lt=1, description="share of episodes held out (at least one)")
     max_val_samples: int = Field(default=512, ge=1)
     seed: int = Field(default=0, ge=0)

@@ -66,6 +66,7 @@ class PolicyData:
         self.val_episodes, self.train_episodes = sorted(episodes[:held_out]), sorted(episodes[held_out:])
         keys, actions = training_keys(config), config.action_keys
         self.train = WindowSampler(self.reader, config.horizon, keys, actions, self.train_episodes)
+        self.train_windows = moving_windows(self.train, config)
         self.val = WindowSampler(self.reader, config.horizon, keys, actions, self.val_episodes) if held_out else None
 
     @property
@@ -124,6 +125,24 @@ class PolicyData:
         """observation (state and images as the encoder takes them), action [B, T, A] and valid [B, T]."""
         raw = sampler.batch(indices)
         return to_tensors(raw, self.config)
+
+
+def moving_windows(sampler: WindowSampler, config: PolicyConfig) -> np.ndarray:
+    """Flat indices of the training windows to visit: all, or (``train.idle_rad``) those in which the
+    executed part of the chunk moves. The first window of an episode compares with its own first action."""
+    if config.train.idle_rad is None:
+        return np.arange(len(sampler))
+    kept = []
+    steps = config.execute_steps
+    for episode in sampler.episodes:
+        action = np.concatenate([np.asarray(episode.arrays[k]) for k in config.action_keys], axis=-1)
+        before = np.concatenate([action[:1], action[:-1]])
+        change = np.abs(action - before).max(axis=-1)  # how far step t moves from step t-1
+        # The largest change over steps t .. t+N-1 (windows near the end see fewer steps).
+        padded = np.concatenate([change, np.zeros(steps - 1)])
+        largest = np.lib.stride_tricks.sliding_window_view(padded, steps).max(axis=-1)
+        kept.append(largest > config.train.idle_rad)
+    return np.flatnonzero(np.concatenate(kept))
 
 
 def to_tensors(raw: dict[str, np.ndarray], config: PolicyConfig) -> dict[str, Any]:

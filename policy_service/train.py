@@ -134,11 +134,13 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
         ema.updates, first_epoch, step = state["ema_updates"], state["epoch"], state["step"]
         log(f"resuming {out} after epoch {first_epoch} (step {step})")
     stride = config.train.window_stride
-    per_epoch = len(range(0, len(data.train), stride))
+    windows = data.train_windows
+    per_epoch = len(range(0, len(windows), stride))
     batches = math.ceil(per_epoch / config.train.batch_size)
     total_steps = batches * config.train.epochs
     out.mkdir(parents=True, exist_ok=True)
-    log(f"{config.policy}: {len(data.train_episodes)} training episodes ({len(data.train)} windows), "
+    log(f"{config.policy}: {len(data.train_episodes)} training episodes ({len(windows)} of {len(data.train)} windows "
+        f"move), "
         f"{len(data.val_episodes)} held out; {sum(p.numel() for p in network.parameters()):,} parameters; "
         f"{batches} batches an epoch")
     result = TrainResult(out, first_epoch)
@@ -147,7 +149,7 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
         for epoch in range(first_epoch, config.train.epochs):
             rng = np.random.default_rng(epoch_seed(config.train.seed, epoch))
             generator = torch.Generator().manual_seed(epoch_seed(config.train.seed, epoch))
-            order = rng.permutation(np.arange(epoch % stride, len(data.train), stride))
+            order = rng.permutation(windows[epoch % stride::stride])
             network.train()
             task = bar.add_task(f"epoch {epoch + 1}/{config.train.epochs}", total=batches)
             started, loss_sum, auxiliary_sum = time.perf_counter(), 0.0, 0.0

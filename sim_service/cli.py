@@ -11,7 +11,7 @@ import typer
 import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
 
 sim_app = typer.Typer(help="The simulator: render scenes, open the viewer, measure its speed.", no_args_is_help=True)
-TASK_CHOICES = ("dishwasher", "wiping", "none")
+TASK_CHOICES = ("dishwasher", "wiping", "reach", "none")
 
 
 def _simulation(task: str, seed: int, out_of_distribution: bool, kinematic_base: bool = False):

@@ -30,7 +30,7 @@ STARTUP_TIMEOUT_S = 120.0  # services in the loop load models and networks befor
 
 class SimParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    task: Literal["dishwasher", "wiping", "none"] = "dishwasher"
+    task: Literal["dishwasher", "wiping", "reach", "none"] = "dishwasher"
     variant: Literal["shelf", "free"] | None = Field(default=None, description="default: the task's")
     seed: int = Field(default=0, ge=0, lt=2**32)
     out_of_distribution: bool = False

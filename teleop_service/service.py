@@ -97,7 +97,7 @@ class TeleopService(Service):
 
 class ScriptedTeleopParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    task: Literal["dishwasher", "wiping"] = "dishwasher"
+    task: Literal["dishwasher", "wiping", "reach"] = "dishwasher"
     hand_eye: bool = Field(default=True, description="False: head buttons are ignored, the head stays fixed")
 
 

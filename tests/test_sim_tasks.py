@@ -75,7 +75,7 @@ def hand_pose(side: str, pinch: dict[str, float] | None, shoulder_pitch: float |
 
 
 def test_registry():
-    assert set(TASKS) == {"dishwasher", "wiping"}
+    assert set(TASKS) == {"dishwasher", "wiping", "reach"}
     assert TASKS["dishwasher"].variant == "shelf" and TASKS["dishwasher"].stages == ("pickup", "handover", "insertion")
     assert TASKS["wiping"].variant == "free" and TASKS["wiping"].stages == ("move_head", "pickup", "walk", "wiping")
 

@@ -29,6 +29,9 @@ class Task:
     # Bodies and sites whose world poses the simulator publishes as ground truth (SceneState).
     scene_bodies: ClassVar[tuple[str, ...]] = ()
     scene_sites: ClassVar[tuple[str, ...]] = ()
+    # Simulated seconds an episode may last; None: the usual length for the task's robot variant
+    # (teleop_service.scripted.harness.default_episode_s).
+    episode_s: ClassVar[float | None] = None
 
     def __init__(self, spec: RobotSpec, out_of_distribution: bool = False) -> None:
         self.spec = spec

@@ -20,6 +20,7 @@ from sim_service.tasks import TASKS
 from teleop_service.scripted.dishwasher import make_dishwasher_operator
 from teleop_service.scripted.observation import observation_in_base_frame, pose_matrix
 from teleop_service.scripted.operator import Observation, ScriptedOperator
+from teleop_service.scripted.reach import make_reach_operator
 from teleop_service.scripted.wiping import make_wiping_operator
 from teleop_service.service import command_fields
 from wbc_service.controller import ControllerConfig, WholeBodyController
@@ -27,7 +28,7 @@ from wbc_service.ik import ArmIK
 
 OPERATOR_EVERY = 5  # 100 Hz ticks per 20 Hz operator tick
 # task -> make_<task>_operator(spec, seed, strategy, spec_path)
-OPERATORS = {"dishwasher": make_dishwasher_operator, "wiping": make_wiping_operator}
+OPERATORS = {"dishwasher": make_dishwasher_operator, "wiping": make_wiping_operator, "reach": make_reach_operator}
 # How a free-standing robot's base moves: "kinematic" (it follows the walking command exactly, within
 # acceleration limits) or a locomotion policy's name or directory (the legs walk it).
 KINEMATIC = "kinematic"
@@ -79,9 +80,11 @@ def observe(stack: _Stack) -> Observation:
 
 
 def default_episode_s(task: str, kinematic_base: bool = False) -> float:
-    """Simulated seconds before an episode is cut: room for the scripted operator's slower episodes
-    (BENCHMARKS.md, Scripted operator: dishwasher about 45 s; wiping 60-70 s on the kinematic base and
-    85-130 s on the walking policy)."""
+    """Simulated seconds before an episode is cut: the task's own length where it sets one, else room
+    for the scripted operator's slower episodes (BENCHMARKS.md, Scripted operator: dishwasher about 45 s;
+    wiping 60-70 s on the kinematic base and 85-130 s on the walking policy)."""
+    if TASKS[task].episode_s is not None:
+        return TASKS[task].episode_s
     if TASKS[task].variant != "free":
         return 60.0
     return 90.0 if kinematic_base else 150.0
