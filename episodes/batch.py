@@ -8,18 +8,17 @@ from __future__ import annotations
 import multiprocessing
 import subprocess
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
-from functools import partial
 from pathlib import Path
 from typing import Callable, Iterable
 
-from episodes.drivers import PolicyDriver, ScriptedDriver
-from episodes.inprocess import Recording, play
+from episodes.inprocess import EpisodeResult, Recording, ScriptedDriver, play
+from episodes.policy_driver import PolicyDriver
 from episodes.noise import NoiseConfig
 from robots import DEFAULT_SPEC_PATH, default_spec
 from services.recording.episodes import DatasetWriter
-from teleop_service.scripted.harness import OPERATORS, EpisodeResult, default_episode_s
+from teleop_service.scripted.harness import OPERATORS, default_episode_s
 
 SIMULATION_ONLY = "observation.scene.*"
 
@@ -167,7 +166,6 @@ def run_pool(job: Callable[[int], Outcome], seeds: Iterable[int], workers: int,
     else:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = {pool.submit(job, seed): seed for seed in seeds}
-            from concurrent.futures import as_completed
             for future in as_completed(futures):
                 outcome = future.result()
                 outcomes[outcome.seed] = outcome
@@ -189,6 +187,3 @@ def timed(function: Callable[[], list[Outcome]]) -> tuple[list[Outcome], float]:
     result = function()
     return result, time.perf_counter() - started
 
-
-__all__ = ["DemoConfig", "EvalConfig", "Outcome", "record_demonstration", "evaluate_policy_episode", "run_pool",
-           "summarize", "timed", "partial"]

@@ -19,6 +19,17 @@ from services.logs import setup_logging
 SHIPPED_POLICIES = {"dishwasher": Path(policy_service.__file__).resolve().parent / "policies" / "dishwasher_choice"}
 
 
+def _policy_image_size(policy: Path) -> int:
+    from pydantic import ValidationError
+
+    from policy_service.checkpoint import PolicyMeta
+
+    try:
+        return PolicyMeta.model_validate_json((policy / "policy.json").read_text()).config.encoder.image_size
+    except (OSError, ValidationError) as error:
+        fail(f"--policy {policy}: not a policy directory (policy.json): {error}")
+
+
 def demo_command(
     task: Annotated[str, typer.Option(help="dishwasher (wiping needs its scripted operator)")] = "dishwasher",
     policy: Annotated[Optional[Path], typer.Option(help="a trained policy (run or exported directory) that drives "
@@ -32,8 +43,9 @@ def demo_command(
                                                 "up with the wall clock), or the simulator as the clock")] = False,
     hand_eye: Annotated[bool, typer.Option("--hand-eye/--no-hand-eye", help="head tracks the working hand")] = True,
     max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
-    resolution: Annotated[int, typer.Option(help="robot camera images are RESOLUTION x RESOLUTION (a policy sees "
-                                                  "them: match its training data)")] = 96,
+    resolution: Annotated[Optional[int], typer.Option(
+        help="robot camera images are RESOLUTION x RESOLUTION (default: the driving policy's image size, as it "
+             "was trained; 96 for the scripted operator)")] = None,
     out: Annotated[Path, typer.Option(help="where demo.mp4, the dataset and the logs go")] = Path("demo"),
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7461,
 ) -> None:
@@ -48,6 +60,8 @@ def demo_command(
         fail("--scripted and --policy both choose who drives: give one")
     if not scripted and policy is None and task in SHIPPED_POLICIES and SHIPPED_POLICIES[task].is_dir():
         policy = SHIPPED_POLICIES[task]  # else (no shipped policy for the task) the scripted operator drives
+    if resolution is None:
+        resolution = _policy_image_size(policy) if policy is not None else 96
     try:
         config = CollectConfig(task=task, episodes=episodes, out=out / "dataset", seed=seed, hand_eye=hand_eye,
                                keep_failures=True, max_episode_s=max_episode_s, port=port,

@@ -17,7 +17,8 @@ from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.tasks import TASKS
 from sim_service.tasks import reach as rc
 from sim_service.tasks import scene_utils as su
-from teleop_service.scripted.harness import _stack, default_episode_s, run_episode
+from episodes.inprocess import stack
+from teleop_service.scripted.harness import default_episode_s, run_episode
 
 SPEC = default_spec()
 SEEDS = range(50)
@@ -85,7 +86,7 @@ def test_reset_is_seeded():
     assert (rc.TARGET_Y[0] <= ys).all() and (ys <= rc.TARGET_Y[1]).all()
     assert np.ptp(xs) > 0.07 and np.ptp(ys) > 0.18  # spread over the range
     # Published as ground truth, where it is.
-    sim = _stack("reach").sim
+    sim = stack("reach").sim
     info = sim.reset(11)
     position, _ = sim.scene_poses()["target"]
     np.testing.assert_allclose(position, [info["target_x"], info["target_y"], rc.TARGET_Z])
@@ -162,7 +163,7 @@ def test_a_blind_reach_to_the_middle_seldom_touches():
     """The scripted hand sent to the middle of the range whatever the target (what a policy that
     ignores the camera learns) ends where it touches a target placed anywhere in the range in under a
     quarter of the cases (15-22 % over strategies)."""
-    sim = _stack("reach").sim
+    sim = stack("reach").sim
     middle = np.array([np.mean(rc.TARGET_X), np.mean(rc.TARGET_Y)])
 
     def away(seed: int) -> np.ndarray:

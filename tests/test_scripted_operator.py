@@ -9,17 +9,18 @@ from robots import default_spec
 from teleop_service.devices.base import ControllerState, DeviceState
 from teleop_service.scripted.dishwasher import make_dishwasher_operator
 from teleop_service.scripted.evaluate import Evaluation
-from teleop_service.scripted.harness import EpisodeResult, _stack, observe, run_episode
+from episodes.inprocess import EpisodeResult, observe, stack
+from teleop_service.scripted.harness import run_episode
 
 SPEC = default_spec()
 
 
 def test_operator_only_produces_device_states():
-    stack = _stack()
-    stack.sim.reset(3)
+    built = stack()
+    built.sim.reset(3)
     operator = make_dishwasher_operator(SPEC, 3)
     for _ in range(40):
-        state = operator(observe(stack))
+        state = operator(observe(built))
         assert isinstance(state, DeviceState)
         for c in (state.left, state.right):
             assert isinstance(c, ControllerState)

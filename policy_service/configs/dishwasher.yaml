@@ -2,7 +2,7 @@
 # proprioception) at 64 px through a plain conv trunk that leaves a 16x16 map for the spatial softmax
 # (ResNet-18's 3x3 map at 96 px gave keypoints stuck at the corners); random shifts; proprioception
 # noise against the next-target-equals-current-position shortcut; the simulator's plate pose as a
-# training-only auxiliary target of the camera features (never an input); every 2nd window an epoch.
+# training-only auxiliary target of the camera features (never an input); every 3rd window an epoch.
 encoder:
   cameras: {head_rgb: rgb, left_wrist_rgb: rgb, right_wrist_rgb: rgb}
   trunk: conv
@@ -16,9 +16,9 @@ encoder:
 train:
   epochs: 6
   batch_size: 64
-  lr: 3.0e-4
+  lr: 5.0e-4
   warmup_steps: 200
   ema_decay: 0.995
-  window_stride: 2
+  window_stride: 3
   threads: 1
   seed: 0

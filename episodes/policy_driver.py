@@ -1,6 +1,5 @@
-"""The two drivers of an in-process episode (inprocess.Driver): the scripted operator, through the same
-clutch semantics a person's device has, and a trained policy, through the same chunking, clipping and
-command path as the policy service."""
+"""A trained policy as the driver of an in-process episode (inprocess.Driver), through the same chunking,
+clipping and command path as the policy service."""
 
 from __future__ import annotations
 
@@ -9,37 +8,11 @@ import numpy as np
 from episodes.inprocess import DriverTick, policy_command
 from policy_service.chunking import ActionChunker
 from policy_service.policy import Policy
-from schemas.messages import SCHEMA_VERSION, BaseCommand, Header, PolicyCommand, TeleopCommand
+from schemas.messages import BaseCommand, PolicyCommand
 from schemas.robot_spec import RobotSpec
-from teleop_service.scripted.operator import ScriptedOperator
-from teleop_service.service import command_fields
-from wbc_service.mux import TELEOP, policy_source
+from wbc_service.mux import policy_source
 
 POLICY_NAME, POLICY_VERSION = "policy", "eval"
-
-
-class ScriptedDriver:
-    def __init__(self, operator: ScriptedOperator, hand_eye: bool = True) -> None:
-        """``hand_eye`` False: the head buttons are never pressed, the head stays where it starts (the
-        paper's ablation, as the bus's scripted device does it)."""
-        self.operator, self.hand_eye = operator, hand_eye
-        self.source = TELEOP
-        self.strategy = {**operator.strategy, "hand_eye": hand_eye}
-
-    @property
-    def done(self) -> bool:
-        return self.operator.done
-
-    @property
-    def phase(self) -> str:
-        return self.operator.phase
-
-    def __call__(self, tick: DriverTick) -> TeleopCommand:
-        state = self.operator(tick.observe_scripted())
-        if not self.hand_eye:
-            state.head_track_left = state.head_track_right = state.head_track_off = False
-        return TeleopCommand(header=Header(seq=tick.seq, stamp_ns=tick.time_ns, producer="scripted_operator",
-                                           schema_version=SCHEMA_VERSION), **command_fields(state, "scripted"))
 
 
 class PolicyDriver:
@@ -61,9 +34,12 @@ class PolicyDriver:
         self.strategy: dict = {"driver": f"policy:{config.policy}", "selection": policy.selection}
         self.done = False
         self.phase = "policy"
+        self.seen: dict[str, np.ndarray] = {}
         self.chosen: list[tuple[int, int]] = []  # (time ns, executed proposal) per prediction
 
     def __call__(self, tick: DriverTick) -> PolicyCommand:
+        self.seen = tick.arrays
+
         def predict() -> np.ndarray:
             prediction = self.policy.predict(tick.arrays)
             if prediction.index is not None:
