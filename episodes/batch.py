@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
+import numpy as np
+
 from episodes.inprocess import EpisodeResult, Recording, ScriptedDriver, play
 from episodes.policy_driver import PolicyDriver
 from episodes.noise import NoiseConfig
@@ -69,13 +71,14 @@ class Outcome:
     last_phase: str
     failure: str
     committed: bool = False
+    measures: dict[str, float] = field(default_factory=dict)  # the task's continuous measure (Task.outcome)
     chosen: list[int] = field(default_factory=list)  # Choice: the executed proposal at each prediction
 
     @classmethod
     def of(cls, seed: int, result: EpisodeResult, **extra) -> Outcome:
         return cls(seed=seed, success=result.success, stages=result.stages, sim_s=result.steps * 0.01,
                    wall_s=result.wall_s, strategy=result.strategy, last_phase=result.last_phase,
-                   failure=result.failure, **extra)
+                   failure=result.failure, measures=result.outcome, **extra)
 
     def line(self) -> str:
         stages = ", ".join(f"{k} {v:.1f} s" for k, v in self.stages.items()) or "no stage"
@@ -175,7 +178,10 @@ def run_pool(job: Callable[[int], Outcome], seeds: Iterable[int], workers: int,
 
 def summarize(outcomes: list[Outcome], stages: tuple[str, ...], wall_s: float) -> dict:
     n = len(outcomes)
+    measures = sorted({k for o in outcomes for k in o.measures})
     return {"episodes": n, "successes": sum(o.success for o in outcomes),
+            "measures_median": {k: float(np.median([o.measures[k] for o in outcomes if k in o.measures]))
+                                for k in measures},
             "stages": {s: sum(s in o.stages for o in outcomes) for s in (*stages, "success")},
             "wall_s": round(wall_s, 1), "sim_s": round(sum(o.sim_s for o in outcomes), 1),
             "episodes_per_hour": round(3600 * n / wall_s, 1) if wall_s else 0.0,

@@ -113,7 +113,8 @@ def export_policy(run: str | Path, out: str | Path, half: bool = False, dataset:
 
 
 def build_network(meta: PolicyMeta) -> PolicyNetwork:
-    return PolicyNetwork(meta.config, meta.state_dim, sum(meta.action_dims.values()), sum(meta.auxiliary_dims.values()))
+    return PolicyNetwork(meta.config, meta.state_dim, sum(meta.action_dims.values()), sum(meta.auxiliary_dims.values()),
+                         meta.state_dims.get("observation.state", 0))
 
 
 def _load_weights(network: torch.nn.Module, tensors: dict[str, torch.Tensor], path: Path) -> None:

@@ -277,6 +277,9 @@ def _evaluate_in_process(run: Path, task: str, episodes: int, seed: int, max_epi
         low, high = wilson_interval(count, episodes)
         table.add_row(stage, f"{count}/{episodes}", f"{count / episodes:.0%}", f"{low:.0%}-{high:.0%}")
     console.print(table)
+    if summary["measures_median"]:
+        console.print("median over the episodes: " + ", ".join(f"{k} {v:.3f}" for k, v in summary["measures_median"].items()),
+                      highlight=False)
     if report is not None:
         report.write_text(json.dumps(summary, indent=2) + "\n")
 

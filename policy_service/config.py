@@ -124,10 +124,10 @@ class TrainConfig(_Strict):
                                            "20 Hz windows are nearly the same sample")
     idle_rad: float | None = Field(
         default=1e-3, ge=0.0,
-        description="training skips the windows whose first execute_steps actions all stay within this of the "
-                    "action before them (the robot commanded to stand still: a demonstrator's reaction time before "
-                    "the first move, a long pause). A policy cannot tell the first still moment from the last, so "
-                    "such windows teach it to wait forever; none: keep every window")
+        description="training skips each episode's still start: the windows whose executed actions all stay "
+                    "within this of the first action (a demonstrator's reaction time before the first move). A "
+                    "policy cannot tell the first still moment from the last, so such windows teach it to wait "
+                    "forever; none: keep every window")
     val_fraction: float = Field(default=0.1, ge=0, lt=1, description="share of episodes held out (at least one)")
     max_val_samples: int = Field(default=512, ge=1)
     seed: int = Field(default=0, ge=0)
@@ -141,6 +141,12 @@ class PolicyConfig(_Strict):
                                    description="concatenated; add action.base for the base command")
     horizon: int = Field(default=16, ge=1, description="T: steps of a predicted action chunk")
     execute_steps: int = Field(default=8, ge=1, description="N: steps of a chunk executed before predicting again")
+    relative_actions: bool = Field(
+        default=False,
+        description="predict the upper-body targets of a chunk relative to the joint positions observed at its "
+                    "start (observation.state), normalised by the range of those offsets: a 2 cm push is then "
+                    "a large signal instead of a small change of an absolute pose, and copying the current "
+                    "state is no longer a good guess")
     temporal_ensemble: float | None = Field(
         default=None, ge=0, description="predict every tick and average the chunks that cover it with weights "
                                         "exp(-m i), i = 0 the oldest (as ACT does), m this value; "
@@ -154,6 +160,9 @@ class PolicyConfig(_Strict):
     def _chunk(self) -> PolicyConfig:
         if self.execute_steps > self.horizon:
             raise ValueError(f"execute_steps {self.execute_steps} exceeds horizon {self.horizon}")
+        if self.relative_actions and (self.encoder.state_keys[:1] != ["observation.state"] or self.action_keys[0] != "action"):
+            raise ValueError("relative_actions predicts 'action' relative to 'observation.state': both must come first "
+                             f"(state_keys {self.encoder.state_keys}, action_keys {self.action_keys})")
         return self
 
     @classmethod

@@ -115,7 +115,10 @@ class PolicyData:
             arrays = episode.arrays
             if encoder.state_keys:
                 states.append(np.concatenate([arrays[k] for k in encoder.state_keys], axis=-1))
-            actions.append(np.concatenate([arrays[k] for k in self.config.action_keys], axis=-1))
+            action = np.concatenate([arrays[k] for k in self.config.action_keys], axis=-1)
+            if self.config.relative_actions:
+                action = relative_chunks(np.asarray(arrays["observation.state"]), np.asarray(action), self.config.horizon)
+            actions.append(action)
             if encoder.auxiliary_keys:
                 auxiliary.append(np.concatenate([arrays[k] for k in encoder.auxiliary_keys], axis=-1))
         state = np.concatenate(states) if states else np.zeros((1, 0))
@@ -127,21 +130,31 @@ class PolicyData:
         return to_tensors(raw, self.config)
 
 
+def relative_chunks(state: np.ndarray, action: np.ndarray, horizon: int) -> np.ndarray:
+    """Every (step, chunk offset) pair's action relative to the state at the step, as training sees it
+    [steps * horizon, A] (the first state-width columns relative, the rest as they are)."""
+    steps, width = len(action), state.shape[-1]
+    rows = np.minimum(np.arange(steps)[:, None] + np.arange(horizon), steps - 1)
+    chunks = action[rows].astype(np.float64)
+    chunks[..., :width] -= state[:, None, :]
+    return chunks.reshape(-1, action.shape[-1])
+
+
 def moving_windows(sampler: WindowSampler, config: PolicyConfig) -> np.ndarray:
-    """Flat indices of the training windows to visit: all, or (``train.idle_rad``) those in which the
-    executed part of the chunk moves. The first window of an episode compares with its own first action."""
+    """Flat indices of the training windows to visit: all but, with ``train.idle_rad``, each episode's
+    still start (the windows before its first move, whose executed steps all stay at the first action).
+    An episode that never moves keeps every window."""
     if config.train.idle_rad is None:
         return np.arange(len(sampler))
     kept = []
-    steps = config.execute_steps
     for episode in sampler.episodes:
         action = np.concatenate([np.asarray(episode.arrays[k]) for k in config.action_keys], axis=-1)
-        before = np.concatenate([action[:1], action[:-1]])
-        change = np.abs(action - before).max(axis=-1)  # how far step t moves from step t-1
-        # The largest change over steps t .. t+N-1 (windows near the end see fewer steps).
-        padded = np.concatenate([change, np.zeros(steps - 1)])
-        largest = np.lib.stride_tricks.sliding_window_view(padded, steps).max(axis=-1)
-        kept.append(largest > config.train.idle_rad)
+        moved = np.abs(action - action[0]).max(axis=-1) > config.train.idle_rad
+        first_move = int(np.argmax(moved)) if moved.any() else len(action)
+        start = max(0, first_move - config.execute_steps + 1) if moved.any() else 0
+        keep = np.zeros(len(action), bool)
+        keep[start:] = True
+        kept.append(keep)
     return np.flatnonzero(np.concatenate(kept))
 
 

@@ -35,9 +35,13 @@ class LossTerms:
 
 
 class PolicyNetwork(nn.Module):
-    def __init__(self, config: PolicyConfig, state_dim: int, action_dim: int, auxiliary_dim: int = 0) -> None:
+    def __init__(self, config: PolicyConfig, state_dim: int, action_dim: int, auxiliary_dim: int = 0,
+                 relative_dim: int = 0) -> None:
+        """``relative_dim``: with config.relative_actions, the leading action values predicted relative to
+        the leading state values (the upper-body joints)."""
         super().__init__()
         self.config = config
+        self.relative_dim = relative_dim if config.relative_actions else 0
         self.state_dim, self.action_dim = state_dim, action_dim
         self.state_normalizer = Standardizer(state_dim)
         self.action_normalizer = RangeNormalizer(action_dim)
@@ -70,7 +74,7 @@ class PolicyNetwork(nn.Module):
     def loss(self, observation: dict[str, torch.Tensor], action: torch.Tensor, valid: torch.Tensor,
              generator: torch.Generator | None = None, auxiliary: torch.Tensor | None = None) -> LossTerms:
         feature = self.encode(observation, generator)
-        target = self.action_normalizer(action)
+        target = self.action_normalizer(self._to_relative(action, observation))
         if self.config.policy == "choice":
             terms = self.head.loss(feature, target, valid)
             result = LossTerms(terms.total, {"action": terms.action, "score": terms.score}, terms.winner)
@@ -90,7 +94,10 @@ class PolicyNetwork(nn.Module):
             sampler: str | None = None, sampler_steps: int | None = None,
             generator: torch.Generator | None = None) -> Action:
         feature = self.encode(observation)
-        unnormalize = self.action_normalizer.unnormalize
+
+        def unnormalize(x: torch.Tensor) -> torch.Tensor:
+            return self._to_absolute(self.action_normalizer.unnormalize(x), observation)
+
         if self.config.policy == "choice":
             proposals, scores = self.head(feature)
             chunk, index = select(proposals, scores, selection, head, generator, self.head.selectable())
@@ -98,6 +105,18 @@ class PolicyNetwork(nn.Module):
         if self.config.policy == "bc":
             return Action(unnormalize(self.head(feature)))
         return Action(unnormalize(self.head.sample(feature, sampler, sampler_steps, generator)))
+
+    def _offset(self, chunk: torch.Tensor, observation: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The observed joint positions under the relative part of ``chunk`` ([B, T, A] or [B, K, T, A])."""
+        offset = torch.zeros(chunk.shape[0], chunk.shape[-1])
+        offset[:, :self.relative_dim] = observation["state"][:, :self.relative_dim]
+        return offset.view(chunk.shape[0], *([1] * (chunk.dim() - 2)), chunk.shape[-1])
+
+    def _to_relative(self, action: torch.Tensor, observation: dict[str, torch.Tensor]) -> torch.Tensor:
+        return action - self._offset(action, observation) if self.relative_dim else action
+
+    def _to_absolute(self, chunk: torch.Tensor, observation: dict[str, torch.Tensor]) -> torch.Tensor:
+        return chunk + self._offset(chunk, observation) if self.relative_dim else chunk
 
     def normalized_mse(self, chunk: torch.Tensor, action: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """[B] MSE between raw chunks, measured in normalised action units (comparable across dimensions)."""

@@ -196,3 +196,20 @@ def test_augmentations_act_in_training_only_and_simulation_inputs_need_the_privi
     assert tiny_config("bc", encoder={"state_keys": ["observation.scene.plate"], "privileged": True}).encoder.privileged
     with pytest.raises(ValueError, match="one stride a layer"):
         tiny_config("bc", encoder={"conv_channels": [8, 8], "conv_strides": [2]})
+
+
+def test_relative_actions_are_learned_as_offsets_from_the_observed_joints_and_served_absolute():
+    from policy_service.dataset import relative_chunks
+
+    state = np.array([[0.0, 1.0], [0.5, 1.5], [1.0, 2.0]])
+    action = np.array([[0.1, 1.1], [0.6, 1.6], [1.1, 2.1]])
+    chunks = relative_chunks(state, action, horizon=2).reshape(3, 2, 2)
+    assert np.allclose(chunks[0], [[0.1, 0.1], [0.6, 0.6]]) and np.allclose(chunks[2], [[0.1, 0.1], [0.1, 0.1]])
+    config = tiny_config("bc", relative_actions=True)
+    network = PolicyNetwork(config, 2, 2, relative_dim=2).eval()
+    observation = {"state": torch.tensor([[10.0, -10.0]])}
+    absolute = network.act(observation).chunk
+    offsets = network.action_normalizer.unnormalize(network.head(network.encode(observation)))
+    assert torch.allclose(absolute, offsets + torch.tensor([10.0, -10.0]))  # the offset is added back
+    with pytest.raises(ValueError, match="relative_actions"):
+        tiny_config("bc", relative_actions=True, encoder={"state_keys": ["observation.imu.orientation"]})

@@ -14,7 +14,7 @@ encoder:
   auxiliary_keys: [observation.scene.plate]
   auxiliary_weight: 1.0
 train:
-  epochs: 6
+  epochs: 4
   batch_size: 64
   lr: 5.0e-4
   warmup_steps: 200

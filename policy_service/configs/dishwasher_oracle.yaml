@@ -7,7 +7,7 @@ encoder:
   privileged: true
   state_noise: 0.01
 train:
-  epochs: 60
+  epochs: 30
   batch_size: 128
   lr: 3.0e-4
   warmup_steps: 200

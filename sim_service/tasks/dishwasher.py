@@ -156,6 +156,8 @@ class DishwasherTask(Task):
     def _reset_progress(self) -> None:
         self.start_episode()
         self.pickup_hand: str | None = None
+        self.overhang_m = -np.inf  # the furthest the plate's near rim got past the table edge
+        self.lift_m = 0.0  # the highest the plate's lowest point got above the table top
 
     # -- episode ------------------------------------------------------------------------------------------
 
@@ -228,7 +230,14 @@ class DishwasherTask(Task):
             return {"slot": slot, "tilt_deg": round(float(np.degrees(np.arccos(min(1.0, abs(normal[1]))))), 2)}
         return None
 
+    def outcome(self) -> dict[str, float]:
+        """How far the slide and the lift got (m): finer than the stages for a policy that fails them."""
+        return {"overhang_m": float(self.overhang_m), "lift_m": float(self.lift_m)}
+
     def update(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[StageEvent]:
+        centre = data.xpos[self.plate_body]
+        self.overhang_m = max(self.overhang_m, TABLE_EDGE_X - (float(centre[0]) - PLATE_RADIUS))
+        self.lift_m = max(self.lift_m, self.plate_lowest_z(data) - TABLE_TOP_Z)
         dropped = data.xpos[self.plate_body][2] < DROPPED_Z
         return self.sequence_stages(model, data, (self._pickup, self._handover, self._insertion), dict,
                                     "plate on the floor" if dropped else None)
