@@ -7,6 +7,7 @@ import numpy as np
 
 from episodes.inprocess import DriverTick, policy_command
 from policy_service.chunking import ActionChunker
+from policy_service.derived import VELOCITY_KEY, StateHistory
 from policy_service.policy import Policy
 from schemas.messages import BaseCommand, PolicyCommand
 from schemas.robot_spec import RobotSpec
@@ -35,13 +36,14 @@ class PolicyDriver:
         self.done = False
         self.phase = "policy"
         self.seen: dict[str, np.ndarray] = {}
+        self.history = StateHistory(20.0) if VELOCITY_KEY in policy.meta.state_dims else None
         self.chosen: list[tuple[int, int]] = []  # (time ns, executed proposal) per prediction
 
     def __call__(self, tick: DriverTick) -> PolicyCommand:
-        self.seen = tick.arrays
+        self.seen = tick.arrays if self.history is None else self.history.add(tick.arrays)
 
         def predict() -> np.ndarray:
-            prediction = self.policy.predict(tick.arrays)
+            prediction = self.policy.predict(self.seen)
             if prediction.index is not None:
                 self.chosen.append((tick.time_ns, prediction.index))
             return prediction.chunk

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from policy_service.config import PolicyConfig
+from policy_service.derived import DERIVED_KEYS, STATE_KEY, VELOCITY_KEY, state_velocity
 from policy_service.encoders import depth_in_metres, image_key
 from services.recording.episodes import DatasetError, DatasetReader, EpisodeMeta, episode_dir_name
 from services.recording.sampler import PAD_KEY, WindowSampler
@@ -65,9 +66,21 @@ class PolicyData:
         held_out = min(held_out, len(episodes) - 1)
         self.val_episodes, self.train_episodes = sorted(episodes[:held_out]), sorted(episodes[held_out:])
         keys, actions = training_keys(config), config.action_keys
-        self.train = WindowSampler(self.reader, config.horizon, keys, actions, self.train_episodes)
+        self.train = self._sampler(keys, self.train_episodes)
         self.train_windows = moving_windows(self.train, config)
-        self.val = WindowSampler(self.reader, config.horizon, keys, actions, self.val_episodes) if held_out else None
+        self.val = self._sampler(keys, self.val_episodes) if held_out else None
+
+    def _sampler(self, keys: list[str], episodes: list[int]) -> WindowSampler:
+        """Windows over the recorded keys, with the derived ones (policy_service/derived.py) added to each
+        episode in memory."""
+        derived = [k for k in keys if k in DERIVED_KEYS]
+        recorded = [k for k in keys if k not in DERIVED_KEYS] + ([STATE_KEY] if derived and STATE_KEY not in keys else [])
+        sampler = WindowSampler(self.reader, self.config.horizon, recorded, self.config.action_keys, episodes)
+        for episode in sampler.episodes:
+            if VELOCITY_KEY in derived:
+                episode.arrays[VELOCITY_KEY] = state_velocity(episode.arrays[STATE_KEY], episode.meta.rate_hz)
+        sampler.observation_keys = keys
+        return sampler
 
     @property
     def state_dim(self) -> int:
@@ -87,7 +100,8 @@ class PolicyData:
             directory = self.root / episode_dir_name(index)
             dims: dict[str, int] = {}
             for key in config.encoder.state_keys:
-                dims[key] = _check_array(meta, directory, key, "a proprioception vector per step", FLOAT_DTYPES, 1)[0]
+                recorded = STATE_KEY if key in DERIVED_KEYS else key  # a derived key has the width of its source
+                dims[key] = _check_array(meta, directory, recorded, "a proprioception vector per step", FLOAT_DTYPES, 1)[0]
             for key in config.action_keys:
                 dims[key] = _check_array(meta, directory, key, "an action vector per step", FLOAT_DTYPES, 1)[0]
             for key in config.encoder.auxiliary_keys:

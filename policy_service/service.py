@@ -19,6 +19,7 @@ from policy_service.choice import SELECTIONS
 from policy_service.encoders import image_key
 from policy_service.policy import Policy
 from policy_service.config import SIMULATION_ONLY_PREFIX
+from policy_service.derived import VELOCITY_KEY, StateHistory
 from schemas.messages import BaseCommand, CameraFrame, PolicyCommand, RobotState, SceneState, TaskEvent
 from services.logs import log_event
 from services.rate_loop import Tick
@@ -86,6 +87,8 @@ class PolicyService(Service):
         # An oracle (privileged) policy reads the simulator's object poses: only a simulator publishes them.
         self.scene_keys = [k for k in meta.state_dims if k.startswith(SIMULATION_ONLY_PREFIX)]
         self.scene = self.bus.subscriber(self.topics.sim_scene, SceneState) if self.scene_keys else None
+        # A policy that reads the joints' velocity gets it from the previous tick (the loop runs at 20 Hz).
+        self.history = StateHistory(self.rates["loop"]) if VELOCITY_KEY in meta.state_dims else None
         self.events = self.bus.subscriber(self.topics.task_events, TaskEvent, depth=64)
         self.publisher = None if params.shadow else self.bus.publisher(
             self.topics.policy_command(self.policy_name, self.version), PolicyCommand)
@@ -131,12 +134,18 @@ class PolicyService(Service):
         while (event := self.events.get(timeout=0)) is not None:
             if event.message.kind == "episode_start":  # a new episode: no step of the old plan survives
                 self.chunker.reset()
+                if self.history is not None:
+                    self.history.reset()
                 self.counts["episodes"] += 1
         observation = self._observation()
         if observation is None:
             self.counts["skipped_stale"] += 1
             self.chunker.reset()  # act on fresh inputs only once they return
+            if self.history is not None:
+                self.history.reset()
             return
+        if self.history is not None:
+            observation = self.history.add(observation)
         action = self.chunker.next(lambda: self._predict(observation))
         upper_body = np.clip(action[self.slices["action"]], self.lower, self.upper)
         base = None

@@ -68,7 +68,8 @@ def test_in_process_demonstrations_have_the_recorders_arrays_the_scene_and_the_c
 def test_a_trained_policy_drives_the_controller_in_process_and_bad_evals_are_refused(short_demos, tmp_path):
     out, _ = short_demos
     config = tiny_config("choice", cameras={"head_rgb": "rgb"},
-                         encoder={"trunk": "conv", "image_size": 32, "conv_channels": [8, 8], "conv_strides": [2, 1],
+                         encoder={"state_keys": ["observation.state", "observation.state_velocity"],
+                                  "trunk": "conv", "image_size": 32, "conv_channels": [8, 8], "conv_strides": [2, 1],
                                   "shift_px": 2, "state_noise": 0.02, "auxiliary_keys": ["observation.scene.plate"]},
                          train={"epochs": 1, "val_fraction": 0.5})
     result = train(out, tmp_path / "run", config, log=lambda _: None, progress=False)

@@ -213,3 +213,15 @@ def test_relative_actions_are_learned_as_offsets_from_the_observed_joints_and_se
     assert torch.allclose(absolute, offsets + torch.tensor([10.0, -10.0]))  # the offset is added back
     with pytest.raises(ValueError, match="relative_actions"):
         tiny_config("bc", relative_actions=True, encoder={"state_keys": ["observation.imu.orientation"]})
+
+
+def test_the_joint_velocity_is_derived_the_same_way_in_training_and_in_serving():
+    from policy_service.derived import VELOCITY_KEY, StateHistory, state_velocity
+
+    states = np.array([[0.0, 1.0], [0.1, 1.0], [0.3, 0.9]], dtype=np.float32)
+    offline = state_velocity(states, 20.0)
+    history = StateHistory(20.0)
+    online = [history.add({"observation.state": s})[VELOCITY_KEY] for s in states]
+    assert np.allclose(offline, online) and np.allclose(offline[2], [4.0, -2.0]) and not offline[0].any()
+    history.reset()
+    assert not history.add({"observation.state": states[2]})[VELOCITY_KEY].any()  # a new episode starts still
