@@ -5,6 +5,7 @@
 # training-only auxiliary target of the camera features (never an input); every 3rd window an epoch.
 encoder:
   cameras: {head_rgb: rgb, left_wrist_rgb: rgb, right_wrist_rgb: rgb}
+  state_keys: [observation.state, observation.state_velocity]
   trunk: conv
   image_size: 64
   conv_channels: [32, 32, 64, 64]
@@ -14,7 +15,7 @@ encoder:
   auxiliary_keys: [observation.scene.plate]
   auxiliary_weight: 1.0
 train:
-  epochs: 4
+  epochs: 5
   batch_size: 64
   lr: 5.0e-4
   warmup_steps: 200

@@ -3,11 +3,11 @@
 # pick the plate up, the problem is not vision. Cheap enough to train for many epochs on 2 cores.
 encoder:
   cameras: {}
-  state_keys: [observation.state, observation.scene.plate]
+  state_keys: [observation.state, observation.state_velocity, observation.scene.plate]
   privileged: true
   state_noise: 0.01
 train:
-  epochs: 30
+  epochs: 20
   batch_size: 128
   lr: 3.0e-4
   warmup_steps: 200
