@@ -119,6 +119,36 @@ def modes(
     console.print(table)
 
 
+@policy_app.command("looks")
+def looks(
+    run: Annotated[Path, typer.Argument(help="a run directory or an exported policy")],
+    data: Annotated[Path, typer.Option(help="an episode dataset with the inputs the policy reads")],
+    pairs: Annotated[int, typer.Option(min=1, help="pairs of consecutive episodes to swap inputs between")] = 8,
+    steps: Annotated[int, typer.Option(min=1, help="evenly spaced frames of each pair")] = 8,
+    json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
+) -> None:
+    """How far the executed chunk moves when the images (or the proprioception) come from another episode."""
+    from policy_service.checkpoint import CheckpointError
+    from policy_service.looks import input_sensitivity
+    from services.recording.episodes import DatasetError
+
+    try:
+        result = input_sensitivity(run, data, pairs, steps)
+    except (CheckpointError, DatasetError, ValueError) as error:
+        typer.echo(f"error: {error}", err=True)
+        raise typer.Exit(1)
+    if json_output:
+        print(json.dumps(result))
+        return
+    table = Table(title=f"{run}: change of the executed chunk (rad) with inputs from another episode")
+    for column in ("swapped", "mean", "max"):
+        table.add_column(column)
+    for name in ("images", "state"):
+        if f"{name}_mean_rad" in result:
+            table.add_row(name, f"{result[f'{name}_mean_rad']:.4f}", f"{result[f'{name}_max_rad']:.4f}")
+    console.print(table)
+
+
 @policy_app.command("export")
 def export(
     run: Annotated[Path, typer.Argument(help="a run directory (chorus train --out)")],

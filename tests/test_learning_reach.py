@@ -19,6 +19,7 @@ import pytest
 
 from episodes.batch import DemoConfig, EvalConfig, evaluate_policy_episode, record_demonstration
 from episodes.noise import NoiseConfig
+from policy_service.looks import input_sensitivity
 from policy_service.policy import Policy
 from policy_service.train import train
 from services.recording.episodes import DatasetReader
@@ -62,12 +63,13 @@ def test_a_camera_policy_trained_on_reach_demonstrations_touches_held_out_target
 def test_the_trained_policy_looks_swapping_the_image_changes_the_chunk(trained):
     reader = DatasetReader(trained / "data")
     first, second = (reader.load(i) for i in reader.episode_indices()[:2])
+    targets = [np.asarray(e.arrays["observation.scene.target"][0, :2]) for e in (first, second)]
+    assert np.linalg.norm(targets[0] - targets[1]) > 0.03  # the two episodes' targets differ
     policy = Policy.load(trained / "run")
     step = 10  # half a second in: the hand is on its way
     observation = {"observation.state": np.asarray(first.arrays["observation.state"][step]),
                    "observation.images.head_rgb": np.asarray(first.arrays["observation.images.head_rgb"][step])}
     swapped = {**observation, "observation.images.head_rgb": np.asarray(second.arrays["observation.images.head_rgb"][step])}
-    own, other = policy.predict(observation).chunk, policy.predict(swapped).chunk
-    targets = [np.asarray(e.arrays["observation.scene.target"][0, :2]) for e in (first, second)]
-    assert np.linalg.norm(targets[0] - targets[1]) > 0.03  # the two episodes' targets differ
-    assert np.abs(own - other).max() > 0.05  # rad: the images, not only the joints, choose the motion
+    assert np.abs(policy.predict(observation).chunk - policy.predict(swapped).chunk).max() > 0.05  # rad
+    # The same over many frames, as `chorus policy looks` measures it.
+    assert input_sensitivity(trained / "run", trained / "data", pairs=4, steps=4)["images_mean_rad"] > 0.01

@@ -13,30 +13,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
+from episodes.inprocess import stack
+from robots import default_spec
 from sim_service.tasks import TASKS
 from sim_service.tasks import reach as rc
 from sim_service.tasks import scene_utils as su
-from episodes.inprocess import stack
 from teleop_service.scripted.harness import default_episode_s, run_episode
+from tests.test_sim_tasks import build, new_episode
 
 SPEC = default_spec()
 SEEDS = range(50)
-
-
-def build():
-    task = TASKS["reach"](SPEC)
-    scene = mujoco.MjSpec.from_file(str(variant_path(DEFAULT_SPEC_PATH, SPEC, task.variant)))
-    task.add_to_scene(scene)
-    model = scene.compile()
-    data = mujoco.MjData(model)
-    task.bind(model, data)
-    return task, model, data
-
-
-def new_episode(task, model, data, seed: int) -> dict:
-    su.apply_default_pose(model, data, SPEC)
-    return task.reset(model, data, np.random.default_rng(seed))
 
 
 def place_target(task, model, data, xy, z: float = rc.TARGET_Z) -> None:
@@ -56,7 +42,7 @@ def test_registered_with_a_short_episode():
 def test_scene_compiles_and_rests():
     """At the default pose, held for 0.5 s, the robot touches nothing on the table and the target stays
     where it was put; it meets the hands only."""
-    task, model, data = build()
+    task, model, data = build("reach")
     assert model.neq == 0 and model.camera("third_person").id >= 0
     assert model.body_mocapid[task.target_body] >= 0
     (geom,) = task.target_geoms
@@ -75,7 +61,7 @@ def test_scene_compiles_and_rests():
 
 
 def test_reset_is_seeded():
-    task, model, data = build()
+    task, model, data = build("reach")
     a = new_episode(task, model, data, seed=7)
     assert new_episode(task, model, data, seed=7) == a
     np.testing.assert_allclose(data.xpos[task.target_body], [a["target_x"], a["target_y"], rc.TARGET_Z])
@@ -95,7 +81,7 @@ def test_reset_is_seeded():
 def test_target_is_in_the_head_view_at_the_start():
     """Whole (centre and rim) and unhidden: as many of its pixels in the head image as with the right
     arm raised out of the way, for 50 seeds and the corners of the range."""
-    task, model, data = build()
+    task, model, data = build("reach")
     renderer = mujoco.Renderer(model, 128, 128)
     renderer.enable_segmentation_rendering()
     (geom,) = task.target_geoms
@@ -137,7 +123,7 @@ def right_hand_lowest(model, data) -> tuple[int, np.ndarray]:
 
 
 def test_touch_fires_on_contact_and_not_on_a_near_miss():
-    task, model, data = build()
+    task, model, data = build("reach")
     new_episode(task, model, data, seed=0)
     assert task.update(model, data) == []
     # The target raised under the resting right hand's lowest fingertip: 3 mm below it, nothing; 1 mm

@@ -1,8 +1,9 @@
 # The dishwasher recipe for 2 CPU cores: the paper's inputs (head RGB and both wrist cameras, 29-d
 # proprioception) at 64 px through a plain conv trunk that leaves a 16x16 map for the spatial softmax
-# (ResNet-18's 3x3 map at 96 px gave keypoints stuck at the corners); random shifts; proprioception
-# noise against the next-target-equals-current-position shortcut; the simulator's plate pose as a
-# training-only auxiliary target of the camera features (never an input); every 3rd window an epoch.
+# (ResNet-18's 3x3 map at 96 px gave keypoints stuck at the corners); the joints' velocity (one frame of
+# positions cannot tell a stroke from the way back); random shifts; proprioception noise against the
+# next-target-equals-current-position shortcut; the simulator's plate pose as a training-only auxiliary
+# target of the camera features (never an input); every 3rd window an epoch.
 encoder:
   cameras: {head_rgb: rgb, left_wrist_rgb: rgb, right_wrist_rgb: rgb}
   state_keys: [observation.state, observation.state_velocity]

@@ -1,4 +1,4 @@
-# The oracle row of the dishwasher table: joint state plus the simulator's plate pose (privileged: a
+# The oracle row of the dishwasher table: joint state and velocity plus the simulator's plate pose (privileged: a
 # simulator's ground truth, never a default or shipped policy). The pipeline's upper bound: if this cannot
 # pick the plate up, the problem is not vision. Cheap enough to train for many epochs on 2 cores.
 encoder:
