@@ -126,6 +126,8 @@ class EvalConfig:
     out_of_distribution: bool = False
     ood_kind: str | None = None
     threads: int = 1
+    execute_steps: int | None = None  # None: the policy's own
+    temporal_ensemble: float | None = None
 
 
 _POLICIES: dict[tuple, object] = {}
@@ -147,7 +149,7 @@ def evaluate_policy_episode(config: EvalConfig, seed: int) -> Outcome:
     drivers: list[PolicyDriver] = []
 
     def make_driver(spec, info) -> PolicyDriver:
-        drivers.append(PolicyDriver(policy, spec))
+        drivers.append(PolicyDriver(policy, spec, config.execute_steps, config.temporal_ensemble))
         return drivers[-1]
 
     recording = Recording(None, list(encoder.cameras), encoder.image_size, scene=True)

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from policy_service.checkpoint import PolicyMeta, build_network
-from policy_service.config import PolicyConfig
+from policy_service.config import SIMULATION_ONLY_PREFIX, PolicyConfig
 from policy_service.encoders import image_key
 from policy_service.policy import Policy
 from policy_service.synthetic import expected_action, write_two_mode_dataset
@@ -25,9 +25,16 @@ CASES = (("Choice", "choice", {}), ("BC", "bc", {}), ("DP-DDPM100", "diffusion",
          ("DP-DDIM10", "diffusion", {"sampler": "ddim", "sampler_steps": 10}))
 
 
+def _state_widths(config: PolicyConfig, spec: RobotSpec) -> dict[str, int]:
+    """Each proprioception key's width: joint vectors (positions, velocity) have the upper body's, a
+    simulator's object pose 7 (position and quaternion)."""
+    return {key: 7 if key.startswith(SIMULATION_ONLY_PREFIX) else spec.num_upper_body for key in config.encoder.state_keys}
+
+
 def _meta(config: PolicyConfig, spec: RobotSpec) -> PolicyMeta:
     width = spec.num_upper_body
-    return PolicyMeta(config=config, state_dim=width, state_dims={"observation.state": width},
+    widths = _state_widths(config, spec)
+    return PolicyMeta(config=config, state_dim=sum(widths.values()), state_dims=widths,
                       action_dims={"action": width}, robot_spec_hash=spec.hash, robot_name=spec.name,
                       dataset="(benchmark: untrained weights)", epoch=0, step=0)
 
@@ -35,7 +42,8 @@ def _meta(config: PolicyConfig, spec: RobotSpec) -> PolicyMeta:
 def observation(config: PolicyConfig, spec: RobotSpec, rng: np.random.Generator) -> dict[str, np.ndarray]:
     """One observation as the bus delivers it: every configured camera at the spec's resolution."""
     sizes = {camera.name: (camera.height, camera.width) for camera in spec.cameras}
-    out: dict[str, np.ndarray] = {"observation.state": rng.uniform(-0.5, 0.5, spec.num_upper_body).astype(np.float32)}
+    out: dict[str, np.ndarray] = {key: rng.uniform(-0.5, 0.5, width).astype(np.float32)
+                                  for key, width in _state_widths(config, spec).items()}
     for name, kind in config.encoder.cameras.items():
         height, width = sizes.get(name, (128, 128))
         out[image_key(name)] = (rng.integers(0, 256, (height, width, 3), dtype=np.uint8) if kind == "rgb"
@@ -59,7 +67,7 @@ def latency(spec: RobotSpec, config: PolicyConfig | None = None, iterations: int
         calls[label] = (lambda p, x: lambda: p.predict(x))(policy, inputs)
     encoder = Policy(build_network(_meta(base, spec)), _meta(base, spec)).network
     batch = {k: torch.from_numpy(np.asarray(v)[None]) for k, v in observation(base, spec, rng).items()}
-    batch["state"] = batch.pop("observation.state")
+    batch["state"] = torch.cat([batch.pop(key) for key in base.encoder.state_keys], dim=-1)
 
     def encode() -> None:
         with torch.no_grad():

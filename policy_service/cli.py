@@ -210,16 +210,21 @@ def evaluate(
     workers: Annotated[int, typer.Option(min=1, help="--in-process: episodes run in this many processes")] = 1,
     ood: Annotated[Optional[str], typer.Option(help="--in-process: out of distribution, 'colour' (a green plate) "
                                                     "or 'position' (just outside the training range)")] = None,
+    execute_steps: Annotated[Optional[int], typer.Option(min=1, help="--in-process: N executed steps of each chunk "
+                                                                     "(default: the policy's)")] = None,
+    temporal_ensemble: Annotated[Optional[float], typer.Option(min=0, help="--in-process: ensemble every tick's "
+                                                                           "chunk with weights exp(-m i)")] = None,
 ) -> None:
     """Closed loop: the policy drives the simulated robot through the whole stack in lockstep (or in
     process); success and the stages reached per episode."""
     import tempfile
 
     if in_process:
-        _evaluate_in_process(run, task, episodes, seed, max_episode_s, selection, head, workers, ood, report)
+        _evaluate_in_process(run, task, episodes, seed, max_episode_s, selection, head, workers, ood, report,
+                             execute_steps, temporal_ensemble)
         return
-    if workers > 1 or ood:
-        typer.echo("error: --workers and --ood need --in-process", err=True)
+    if workers > 1 or ood or execute_steps or temporal_ensemble is not None:
+        typer.echo("error: --workers, --ood, --execute-steps and --temporal-ensemble need --in-process", err=True)
         raise typer.Exit(2)
 
     from pydantic import ValidationError
@@ -271,7 +276,8 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 def _evaluate_in_process(run: Path, task: str, episodes: int, seed: int, max_episode_s: float, selection: str,
-                         head: int, workers: int, ood: str | None, report: Optional[Path]) -> None:
+                         head: int, workers: int, ood: str | None, report: Optional[Path],
+                         execute_steps: int | None = None, temporal_ensemble: float | None = None) -> None:
     from functools import partial
 
     from episodes.batch import EvalConfig, evaluate_policy_episode, run_pool, summarize, timed
@@ -288,8 +294,11 @@ def _evaluate_in_process(run: Path, task: str, episodes: int, seed: int, max_epi
         policy = Policy.load(run, selection=selection, head=head)
     except (CheckpointError, OSError, ValueError) as error:
         fail(f"{run}: {error}")
+    if execute_steps is not None and execute_steps > policy.config.horizon:
+        fail(f"--execute-steps {execute_steps} exceeds the policy's horizon {policy.config.horizon}")
     config = EvalConfig(task=task, policy=run, selection=selection, head=head, max_episode_s=max_episode_s,
-                        out_of_distribution=ood is not None, ood_kind=ood)
+                        out_of_distribution=ood is not None, ood_kind=ood, execute_steps=execute_steps,
+                        temporal_ensemble=temporal_ensemble)
     console.print(f"chorus policy eval --in-process: {run} ({policy.config.policy}, epoch {policy.meta.epoch}"
                   f"{', PRIVILEGED inputs' if policy.config.encoder.privileged else ''}) on {episodes} {task} episodes "
                   f"from seed {seed}, selection {selection}, {workers} workers", highlight=False)
@@ -298,7 +307,8 @@ def _evaluate_in_process(run: Path, task: str, episodes: int, seed: int, max_epi
     summary = summarize(outcomes, TASKS[task].stages, wall_s)
     summary.update(task=task, seed=seed, policy=str(run), kind=policy.config.policy, epoch=policy.meta.epoch,
                    selection=selection, head=head, ood=ood or "none", privileged=policy.config.encoder.privileged,
-                   engine="in-process")
+                   engine="in-process", execute_steps=execute_steps or policy.config.execute_steps,
+                   temporal_ensemble=temporal_ensemble, max_episode_s=max_episode_s)
     table = Table(title=f"{run}: {episodes} {task} episodes from seed {seed} ({selection}; "
                         f"{summary['episodes_per_hour']:.0f} episodes/hour)")
     for column in ("stage", "reached", "rate", "95 % interval"):
@@ -339,8 +349,10 @@ def bench_policy(
         return
     cameras = ", ".join(f"{n} ({k})" for n, k in settings.encoder.cameras.items()) or "none"
     encoder = settings.encoder
+    trunk = (f"conv trunk {'-'.join(map(str, encoder.conv_channels))} (strides {'-'.join(map(str, encoder.conv_strides))})"
+             if encoder.trunk == "conv" else f"ResNet-18-GN width {encoder.resnet_width}")
     table = Table(title=f"policy inference, batch 1, {threads} torch threads; cameras {cameras} at "
-                        f"{encoder.image_size}px, trunk width {encoder.resnet_width}; T={settings.horizon}, "
+                        f"{encoder.image_size}px, {trunk}; T={settings.horizon}, "
                         f"K={settings.choice.num_proposals} (goal: Choice <= 1.2x BC and <= 1/30 of DP-DDPM100)")
     for column in ("case", "p50 ms", "p90 ms", "x BC", "/ DP-DDPM100", "runs"):
         table.add_column(column)
