@@ -71,6 +71,7 @@ class Outcome:
     last_phase: str
     failure: str
     committed: bool = False
+    scene: dict = field(default_factory=dict)  # what the reset drew (the plate's place and colour, ...)
     measures: dict[str, float] = field(default_factory=dict)  # the task's continuous measure (Task.outcome)
     chosen: list[int] = field(default_factory=list)  # Choice: the executed proposal at each prediction
 
@@ -78,7 +79,7 @@ class Outcome:
     def of(cls, seed: int, result: EpisodeResult, **extra) -> Outcome:
         return cls(seed=seed, success=result.success, stages=result.stages, sim_s=result.steps * 0.01,
                    wall_s=result.wall_s, strategy=result.strategy, last_phase=result.last_phase,
-                   failure=result.failure, measures=result.outcome, **extra)
+                   failure=result.failure, measures=result.outcome, scene=result.episode, **extra)
 
     def line(self) -> str:
         stages = ", ".join(f"{k} {v:.1f} s" for k, v in self.stages.items()) or "no stage"

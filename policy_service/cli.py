@@ -180,14 +180,16 @@ def _largest_action_difference(reference: Any, candidate: Any, data: Path, frame
     import numpy as np
 
     from policy_service.dataset import observation_keys
+    from policy_service.derived import episode_inputs
     from services.recording.episodes import DatasetReader
 
     reader = DatasetReader(data)
     episode = reader.load(reader.episode_indices()[0])
     keys = observation_keys(reference.config)
+    arrays = episode_inputs(episode, keys)
     largest = 0.0
     for step in np.linspace(0, len(episode) - 1, frames).astype(int):
-        observation = {key: np.asarray(episode.arrays[key][step]) for key in keys}
+        observation = {key: np.asarray(arrays[key][step]) for key in keys}
         a, b = reference.predict(observation).chunk, candidate.predict(observation).chunk
         largest = max(largest, float(np.abs(a - b).max()))
     return largest

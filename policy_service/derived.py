@@ -22,6 +22,14 @@ def state_velocity(states: np.ndarray, rate_hz: float) -> np.ndarray:
     return velocity
 
 
+def episode_inputs(episode, keys: list[str]) -> dict[str, np.ndarray]:
+    """An episode's arrays for ``keys`` (services.recording.episodes.Episode), the derived ones computed."""
+    arrays = {k: episode.arrays[k] for k in keys if k not in DERIVED_KEYS}
+    if VELOCITY_KEY in keys:
+        arrays[VELOCITY_KEY] = state_velocity(episode.arrays[STATE_KEY], episode.meta.rate_hz)
+    return arrays
+
+
 class StateHistory:
     """The previous tick's joint positions, for the velocity of the current one; ``reset`` at an
     episode's start (or after stale inputs), when the velocity is zero again."""

@@ -10,17 +10,10 @@ from pathlib import Path
 import numpy as np
 
 from policy_service.dataset import observation_keys
-from policy_service.derived import DERIVED_KEYS, STATE_KEY, VELOCITY_KEY, state_velocity
+from policy_service.derived import DERIVED_KEYS, STATE_KEY, episode_inputs
 from policy_service.encoders import IMAGE_PREFIX
 from policy_service.policy import Policy
 from services.recording.episodes import DatasetReader
-
-
-def _frames(episode, keys: list[str]) -> dict[str, np.ndarray]:
-    arrays = {k: episode.arrays[k] for k in keys if k not in DERIVED_KEYS}
-    if VELOCITY_KEY in keys:
-        arrays[VELOCITY_KEY] = state_velocity(episode.arrays[STATE_KEY], episode.meta.rate_hz)
-    return arrays
 
 
 def input_sensitivity(run: str | Path, data: str | Path, pairs: int = 8, steps: int = 8) -> dict[str, float]:
@@ -40,7 +33,7 @@ def input_sensitivity(run: str | Path, data: str | Path, pairs: int = 8, steps: 
         raise ValueError(f"{data}: episodes have no {missing}, which the policy reads")
     changes: dict[str, list[float]] = {"images": [], "state": []}
     for first, second in list(zip(indices, indices[1:]))[:pairs]:
-        a, b = (_frames(reader.load(i), keys) for i in (first, second))
+        a, b = (episode_inputs(reader.load(i), keys) for i in (first, second))
         length = min(len(a[keys[0]]), len(b[keys[0]]))
         for step in np.linspace(0, length - 1, steps).astype(int):
             own = {k: np.asarray(a[k][step]) for k in keys}
