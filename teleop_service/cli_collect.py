@@ -94,8 +94,10 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
     from pydantic import ValidationError
 
     from episodes.batch import DemoConfig, code_commit, record_demonstration, run_pool, summarize, timed
+    from episodes.inprocess import camera_specs
     from episodes.noise import NoiseConfig
     from robots import default_spec
+    from services.recording.episodes import DatasetError, DatasetWriter
     from sim_service.tasks import TASKS
 
     if episodes < 1:
@@ -104,7 +106,9 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
         config = DemoConfig(task=task, out=out, resolution=resolution, hand_eye=hand_eye, keep_failures=keep_failures,
                             max_episode_s=max_episode_s, noise=NoiseConfig(sigma_rad=noise, tau_s=noise_tau),
                             cameras=cameras.split(",") if cameras else [c.name for c in default_spec().cameras])
-    except (ValueError, ValidationError) as error:
+        camera_specs(default_spec(), config.cameras, resolution)
+        DatasetWriter(out, default_spec())  # creates the dataset, or checks that it is one of this robot
+    except (ValueError, ValidationError, DatasetError) as error:
         fail(str(error).replace("\n", "; "))
     console.print(f"chorus collect --in-process: {episodes} {task} episodes → {out} ({workers} workers, "
                   f"noise {noise:g} rad)", highlight=False)

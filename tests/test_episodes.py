@@ -86,3 +86,8 @@ def test_a_trained_policy_drives_the_controller_in_process_and_bad_evals_are_ref
     assert refused.returncode != 0 and "--ood 'sideways'" in refused.stdout + refused.stderr
     noisy_bus = chorus("collect", "--noise", "0.01", "--out", str(tmp_path / "x"))
     assert noisy_bus.returncode != 0 and "--in-process" in noisy_bus.stdout + noisy_bus.stderr
+    (tmp_path / "not_a_dataset").mkdir()
+    (tmp_path / "not_a_dataset" / "notes.txt").write_text("mine")
+    taken = chorus("collect", "--in-process", "--task", "reach", "--out", str(tmp_path / "not_a_dataset"))
+    assert taken.returncode != 0 and "is not a dataset" in taken.stdout + taken.stderr
+    assert [p.name for p in (tmp_path / "not_a_dataset").iterdir()] == ["notes.txt"]  # nothing written there
