@@ -5,6 +5,7 @@ between workers changes no result; each worker builds its own simulator once."""
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import subprocess
 import time
@@ -25,8 +26,10 @@ from teleop_service.scripted.harness import OPERATORS, default_episode_s
 SIMULATION_ONLY = "observation.scene.*"
 
 
+@functools.cache
 def code_commit() -> str:
-    """The commit the code runs at (``+dirty`` with uncommitted changes), recorded with the data."""
+    """The commit of the code this process loaded (``+dirty`` with uncommitted changes), recorded with the
+    data; read once, when the process first asks."""
     root = Path(__file__).resolve().parent.parent
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
@@ -77,7 +80,7 @@ class Outcome:
 
     @classmethod
     def of(cls, seed: int, result: EpisodeResult, **extra) -> Outcome:
-        return cls(seed=seed, success=result.success, stages=result.stages, sim_s=result.steps * 0.01,
+        return cls(seed=seed, success=result.success, stages=result.stages, sim_s=result.sim_s,
                    wall_s=result.wall_s, strategy=result.strategy, last_phase=result.last_phase,
                    failure=result.failure, measures=result.outcome, scene=result.episode, **extra)
 

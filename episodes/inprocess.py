@@ -25,7 +25,7 @@ from locomotion_service.legs import LegController, LegInputs
 from locomotion_service.policy import load_policy
 from locomotion_service.service import resolve_policy
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
-from schemas.messages import SCHEMA_VERSION, BaseCommand, Header, PolicyCommand, TeleopCommand
+from schemas.messages import SCHEMA_VERSION, Header, PolicyCommand, TeleopCommand
 from schemas.robot_spec import CameraSpec, RobotSpec
 from services.recording.assembler import STAND, base_array
 from services.recording.episodes import EpisodeEvent, EpisodeWriter
@@ -52,6 +52,7 @@ class EpisodeResult:
     stages: dict[str, float]  # stage (or "failure") -> sim time it was reached
     strategy: dict
     steps: int
+    sim_s: float = 0.0  # simulated seconds the episode lasted
     episode: dict = field(default_factory=dict)
     wall_s: float = 0.0
     last_phase: str = ""
@@ -250,12 +251,6 @@ def play(task: str, seed: int, make_driver: Callable[[RobotSpec, dict], Driver],
     if writer is not None:
         writer.add_event(EpisodeEvent(stamp_ns=sim.time_ns, kind="episode_end", success="success" in stages))
     return EpisodeResult(success="success" in stages, stages=stages, strategy=driver.strategy, steps=steps,
-                         episode=episode, wall_s=time.perf_counter() - started, last_phase=driver.phase,
-                         outcome=sim.task.outcome(), failure=failure)
+                         sim_s=steps * sim.control_dt, episode=episode, wall_s=time.perf_counter() - started,
+                         last_phase=driver.phase, outcome=sim.task.outcome(), failure=failure)
 
-
-def policy_command(upper_body: np.ndarray, base: BaseCommand | None, name: str, version: str, spec_hash: str,
-                   seq: int, stamp_ns: int) -> PolicyCommand:
-    return PolicyCommand(header=Header(seq=seq, stamp_ns=stamp_ns, producer="policy", schema_version=SCHEMA_VERSION),
-                         robot_spec_hash=spec_hash, policy=name, version=version,
-                         upper_body=np.asarray(upper_body, dtype=np.float64), base=base)

@@ -1,58 +1,46 @@
-"""A trained policy as the driver of an in-process episode (inprocess.Driver), through the same chunking,
-clipping and command path as the policy service."""
+"""A trained policy as the driver of an in-process episode (inprocess.Driver), through the policy
+service's own tick (policy_service/executor.py): the same derived inputs, chunking and clipping."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from episodes.inprocess import DriverTick, policy_command
-from policy_service.chunking import ActionChunker
-from policy_service.derived import VELOCITY_KEY, StateHistory
+from episodes.inprocess import DriverTick
+from policy_service.executor import PolicyExecutor
 from policy_service.policy import Policy
-from schemas.messages import BaseCommand, PolicyCommand
+from schemas.messages import SCHEMA_VERSION, Header, PolicyCommand
 from schemas.robot_spec import RobotSpec
 from wbc_service.mux import policy_source
 
 POLICY_NAME, POLICY_VERSION = "policy", "eval"
+RATE_HZ = 20.0
 
 
 class PolicyDriver:
-    """A policy at 20 Hz: predict a chunk, execute its first N steps (or ensemble), clip to the joint
-    limits; records which proposal was executed at each prediction (Choice)."""
+    """A policy at 20 Hz; records which proposal was executed at each prediction (Choice)."""
 
     def __init__(self, policy: Policy, spec: RobotSpec, execute_steps: int | None = None,
                  temporal_ensemble: float | None = None) -> None:
-        config = policy.config
         self.policy, self.spec = policy, spec
-        self.chunker = ActionChunker(config.horizon, execute_steps or config.execute_steps,
-                                     temporal_ensemble if temporal_ensemble is not None else config.temporal_ensemble)
-        self.slices = policy.action_slices()
-        if "action" not in self.slices:
-            raise ValueError(f"the policy predicts {list(self.slices)}; it needs 'action' (upper body)")
-        lower, upper = spec.limits()
-        self.lower, self.upper = lower[spec.upper_body_indices], upper[spec.upper_body_indices]
+        self.executor = PolicyExecutor(policy, spec, RATE_HZ, execute_steps, temporal_ensemble)
         self.source = policy_source(POLICY_NAME, POLICY_VERSION)
-        self.strategy: dict = {"driver": f"policy:{config.policy}", "selection": policy.selection}
+        self.strategy: dict = {"driver": f"policy:{policy.config.policy}", "selection": policy.selection}
         self.done = False
         self.phase = "policy"
         self.seen: dict[str, np.ndarray] = {}
-        self.history = StateHistory(20.0) if VELOCITY_KEY in policy.meta.state_dims else None
         self.chosen: list[tuple[int, int]] = []  # (time ns, executed proposal) per prediction
 
     def __call__(self, tick: DriverTick) -> PolicyCommand:
-        self.seen = tick.arrays if self.history is None else self.history.add(tick.arrays)
+        self.seen = tick.arrays
 
-        def predict() -> np.ndarray:
-            prediction = self.policy.predict(self.seen)
+        def predict(inputs: dict[str, np.ndarray]) -> np.ndarray:
+            prediction = self.policy.predict(inputs)
             if prediction.index is not None:
                 self.chosen.append((tick.time_ns, prediction.index))
             return prediction.chunk
 
-        action = self.chunker.next(predict)
-        upper_body = np.clip(action[self.slices["action"]], self.lower, self.upper)
-        base = None
-        if "action.base" in self.slices:
-            vx, vy, yaw_rate, move = (float(v) for v in action[self.slices["action.base"]])
-            base = BaseCommand(vx=float(np.clip(vx, -5, 5)), vy=float(np.clip(vy, -5, 5)),
-                               yaw_rate=float(np.clip(yaw_rate, -5, 5)), move=move > 0.5)
-        return policy_command(upper_body, base, POLICY_NAME, POLICY_VERSION, self.spec.hash, tick.seq, tick.time_ns)
+        upper_body, base = self.executor.step(tick.arrays, predict)
+        return PolicyCommand(header=Header(seq=tick.seq, stamp_ns=tick.time_ns, producer="policy",
+                                           schema_version=SCHEMA_VERSION),
+                             robot_spec_hash=self.spec.hash, policy=POLICY_NAME, version=POLICY_VERSION,
+                             upper_body=upper_body.astype(np.float64), base=base)

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from policy_service.config import PolicyConfig
-from policy_service.derived import DERIVED_KEYS, STATE_KEY, VELOCITY_KEY, state_velocity
+from policy_service.derived import DERIVED_KEYS, STATE_KEY, episode_inputs
 from policy_service.encoders import depth_in_metres, image_key
 from services.recording.episodes import DatasetError, DatasetReader, EpisodeMeta, episode_dir_name
 from services.recording.sampler import PAD_KEY, WindowSampler
@@ -77,8 +77,7 @@ class PolicyData:
         recorded = [k for k in keys if k not in DERIVED_KEYS] + ([STATE_KEY] if derived and STATE_KEY not in keys else [])
         sampler = WindowSampler(self.reader, self.config.horizon, recorded, self.config.action_keys, episodes)
         for episode in sampler.episodes:
-            if VELOCITY_KEY in derived:
-                episode.arrays[VELOCITY_KEY] = state_velocity(episode.arrays[STATE_KEY], episode.meta.rate_hz)
+            episode.arrays.update(episode_inputs(episode, derived))
         sampler.observation_keys = keys
         return sampler
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from services.recording.episodes import Episode
+
 STATE_KEY = "observation.state"
 VELOCITY_KEY = "observation.state_velocity"
 DERIVED_KEYS = (VELOCITY_KEY,)
@@ -22,8 +24,8 @@ def state_velocity(states: np.ndarray, rate_hz: float) -> np.ndarray:
     return velocity
 
 
-def episode_inputs(episode, keys: list[str]) -> dict[str, np.ndarray]:
-    """An episode's arrays for ``keys`` (services.recording.episodes.Episode), the derived ones computed."""
+def episode_inputs(episode: Episode, keys: list[str]) -> dict[str, np.ndarray]:
+    """An episode's arrays for ``keys``, the derived ones computed."""
     arrays = {k: episode.arrays[k] for k in keys if k not in DERIVED_KEYS}
     if VELOCITY_KEY in keys:
         arrays[VELOCITY_KEY] = state_velocity(episode.arrays[STATE_KEY], episode.meta.rate_hz)

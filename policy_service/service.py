@@ -14,13 +14,12 @@ import time
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from policy_service.chunking import ActionChunker
 from policy_service.choice import SELECTIONS
 from policy_service.encoders import image_key
 from policy_service.policy import Policy
 from policy_service.config import SIMULATION_ONLY_PREFIX
-from policy_service.derived import VELOCITY_KEY, StateHistory
-from schemas.messages import BaseCommand, CameraFrame, PolicyCommand, RobotState, SceneState, TaskEvent
+from policy_service.executor import PolicyExecutor
+from schemas.messages import CameraFrame, PolicyCommand, RobotState, SceneState, TaskEvent
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.recording.assembler import state_arrays
@@ -74,21 +73,16 @@ class PolicyService(Service):
         config = meta.config
         self.policy_name = params.name or config.policy
         self.version = self.context.version
-        self.chunker = ActionChunker(config.horizon, params.execute_steps or config.execute_steps,
-                                     params.temporal_ensemble if params.temporal_ensemble is not None
-                                     else config.temporal_ensemble)
-        self.slices = self.policy.action_slices()
-        if "action" not in self.slices:
-            raise ValueError(f"{params.checkpoint}: the policy predicts {list(self.slices)}; it needs 'action' (upper body)")
-        lower, upper = self.spec.limits()
-        self.lower, self.upper = lower[self.spec.upper_body_indices], upper[self.spec.upper_body_indices]
+        try:
+            self.executor = PolicyExecutor(self.policy, self.spec, self.rates["loop"], params.execute_steps,
+                                           params.temporal_ensemble)
+        except ValueError as error:
+            raise ValueError(f"{params.checkpoint}: {error}") from error
         self.state = self.bus.subscriber(self.topics.state, RobotState, spec=self.spec)
         self.cameras = {name: self.bus.subscriber(self.topics.camera(name), CameraFrame) for name in self.policy.cameras}
         # An oracle (privileged) policy reads the simulator's object poses: only a simulator publishes them.
         self.scene_keys = [k for k in meta.state_dims if k.startswith(SIMULATION_ONLY_PREFIX)]
         self.scene = self.bus.subscriber(self.topics.sim_scene, SceneState) if self.scene_keys else None
-        # A policy that reads the joints' velocity gets it from the previous tick (the loop runs at 20 Hz).
-        self.history = StateHistory(self.rates["loop"]) if VELOCITY_KEY in meta.state_dims else None
         self.events = self.bus.subscriber(self.topics.task_events, TaskEvent, depth=64)
         self.publisher = None if params.shadow else self.bus.publisher(
             self.topics.policy_command(self.policy_name, self.version), PolicyCommand)
@@ -133,26 +127,14 @@ class PolicyService(Service):
     def step(self, tick: Tick) -> None:
         while (event := self.events.get(timeout=0)) is not None:
             if event.message.kind == "episode_start":  # a new episode: no step of the old plan survives
-                self.chunker.reset()
-                if self.history is not None:
-                    self.history.reset()
+                self.executor.reset()
                 self.counts["episodes"] += 1
         observation = self._observation()
         if observation is None:
             self.counts["skipped_stale"] += 1
-            self.chunker.reset()  # act on fresh inputs only once they return
-            if self.history is not None:
-                self.history.reset()
+            self.executor.reset()  # act on fresh inputs only once they return
             return
-        if self.history is not None:
-            observation = self.history.add(observation)
-        action = self.chunker.next(lambda: self._predict(observation))
-        upper_body = np.clip(action[self.slices["action"]], self.lower, self.upper)
-        base = None
-        if "action.base" in self.slices:
-            vx, vy, yaw_rate, move = (float(v) for v in action[self.slices["action.base"]])
-            clip = lambda v: float(np.clip(v, -5.0, 5.0))  # noqa: E731  (BaseCommand's bounds)
-            base = BaseCommand(vx=clip(vx), vy=clip(vy), yaw_rate=clip(yaw_rate), move=move > 0.5)
+        upper_body, base = self.executor.step(observation, self._predict)
         if self.active is not None:
             self._compare(upper_body)
         if self.publisher is not None:
@@ -173,7 +155,7 @@ class PolicyService(Service):
     def custom_stats(self) -> dict[str, float | int | str | bool]:
         stats: dict[str, float | int | str | bool] = {
             "policy": self.policy_name, "version": self.version, "kind": self.policy.config.policy,
-            "shadow": self.params.shadow, "predictions": self.chunker.predictions, **self.counts}
+            "shadow": self.params.shadow, "predictions": self.executor.chunker.predictions, **self.counts}
         if self.inference_ms:
             stats.update({"inference_ms_mean": float(np.mean(self.inference_ms)),
                           "inference_ms_max": float(np.max(self.inference_ms))})

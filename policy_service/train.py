@@ -135,7 +135,10 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
         log(f"resuming {out} after epoch {first_epoch} (step {step})")
     stride = config.train.window_stride
     windows = data.train_windows
-    per_epoch = len(range(0, len(windows), stride))
+    if len(windows) < stride:
+        raise ValueError(f"train.window_stride {stride} exceeds the {len(windows)} training windows of {data_dir}")
+    # Every offset's share of the windows is cut to the shortest, so that no epoch runs out of batches.
+    per_epoch = len(windows) // stride
     batches = math.ceil(per_epoch / config.train.batch_size)
     total_steps = batches * config.train.epochs
     out.mkdir(parents=True, exist_ok=True)
@@ -149,7 +152,7 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
         for epoch in range(first_epoch, config.train.epochs):
             rng = np.random.default_rng(epoch_seed(config.train.seed, epoch))
             generator = torch.Generator().manual_seed(epoch_seed(config.train.seed, epoch))
-            order = rng.permutation(windows[epoch % stride::stride])
+            order = rng.permutation(windows[epoch % stride::stride])[:per_epoch]
             network.train()
             task = bar.add_task(f"epoch {epoch + 1}/{config.train.epochs}", total=batches)
             started, loss_sum, auxiliary_sum = time.perf_counter(), 0.0, 0.0
