@@ -51,6 +51,7 @@ class DemoConfig:
     hand_eye: bool = True
     keep_failures: bool = False
     max_episode_s: float | None = None  # None: the task's usual length
+    strategy: dict = field(default_factory=dict)  # pinned strategy values (the rest are drawn per episode)
 
     def __post_init__(self) -> None:
         if self.task not in OPERATORS:
@@ -61,6 +62,24 @@ class DemoConfig:
             raise ValueError(f"max episode length must be in (0, 3600] s, got {self.max_episode_s}")
         if not 16 <= self.resolution <= 512:
             raise ValueError(f"resolution must be in [16, 512] pixels, got {self.resolution}")
+        drawn = OPERATORS[self.task](default_spec(), 0, None, DEFAULT_SPEC_PATH).strategy
+        unknown = sorted(set(self.strategy) - set(drawn))
+        if unknown:
+            raise ValueError(f"the {self.task} operator draws no strategy {', '.join(unknown)}; it draws: "
+                             f"{', '.join(drawn)}")
+        self.strategy = {key: _as_type_of(drawn[key], key, value) for key, value in self.strategy.items()}
+
+
+def _as_type_of(drawn: object, key: str, value: object) -> object:
+    """``value`` (from the command line: often a string) as the type the operator draws for ``key``."""
+    try:
+        if isinstance(drawn, bool):
+            if str(value).lower() not in ("true", "false"):
+                raise ValueError
+            return str(value).lower() == "true"
+        return type(drawn)(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"strategy {key}={value!r}: must be of type {type(drawn).__name__} (drawn e.g. {drawn!r})") from None
 
 
 @dataclass
@@ -100,14 +119,15 @@ def record_demonstration(config: DemoConfig, seed: int) -> Outcome:
     if key not in _WRITERS:
         _WRITERS[key] = DatasetWriter(config.out, spec)
     make_operator = OPERATORS[config.task]
-    strategy = {**make_operator(spec, seed, None, DEFAULT_SPEC_PATH).strategy, "hand_eye": config.hand_eye}
+    pinned = config.strategy or None
+    strategy = {**make_operator(spec, seed, pinned, DEFAULT_SPEC_PATH).strategy, "hand_eye": config.hand_eye}
     source = {"engine": "in-process", "seed": seed, "commit": code_commit(), "noise_sigma_rad": config.noise.sigma_rad,
               "noise_tau_s": config.noise.tau_s, "noise_groups": ",".join(config.noise.groups),
               "simulation_only": SIMULATION_ONLY, "resolution": config.resolution}
     writer = _WRITERS[key].begin_episode(config.task, 20.0, strategy, source)
     try:
         result = play(config.task, seed,
-                      lambda spec_, info: ScriptedDriver(make_operator(spec_, seed, None, DEFAULT_SPEC_PATH), config.hand_eye),
+                      lambda spec_, info: ScriptedDriver(make_operator(spec_, seed, pinned, DEFAULT_SPEC_PATH), config.hand_eye),
                       config.max_episode_s, Recording(writer, config.cameras, config.resolution), config.noise)
         keep = result.success or config.keep_failures
         if keep and writer.num_steps:

@@ -25,7 +25,7 @@ import zenoh
 from robots import default_spec
 from schemas.codec import decode, encode
 from schemas.messages import SCHEMA_VERSION, CameraFrame, Header, Imu, Intrinsics, Pose, RobotState
-from services.bus import Bus, BusConfig
+from services.bus import Bus, BusConfig, open_router
 
 KEY = "chorus/bench/bus"
 STAMP = struct.Struct("<qq")  # (send time ns, index) at the front of a raw payload
@@ -191,7 +191,7 @@ def run_benchmark(quick: bool = False, endpoint: str = "tcp/127.0.0.1:7460") -> 
     for payload, rate, burst in (("state", 500.0, 20000), ("image", 200.0, 3000)):
         for typed in (False, True):
             cases.append(Case(payload, typed, max(20, int(1000 * scale)), rate, max(50, int(burst * scale))))
-    with Bus(BusConfig(mode="router", listen=[endpoint]), producer="bench-router"):
+    with open_router(BusConfig(mode="router", listen=[endpoint]), "bench-router", "--endpoint"):
         return [run_case(case, endpoint) for case in cases]
 
 

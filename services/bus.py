@@ -2,13 +2,16 @@
 
 Subscribers decode in Zenoh's callback thread and only ever append to a bounded buffer there, so a slow
 or stuck consumer cannot stall the session or any other subscriber. Every rejected message is counted
-by topic and reason and logged at most once a second per (topic, reason).
+by topic and reason and logged at most once a second per (topic, reason). A subscriber takes only
+samples published on a key it declared (see ``admitted``).
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
+import socket
 import threading
 import time
 from collections import deque
@@ -171,6 +174,20 @@ def visible(received: Received, horizon: dict[tuple[str, str], int]) -> bool:
     return header.seq <= horizon.get((received.key, header.producer), header.seq)
 
 
+def admitted(declared: zenoh.KeyExpr, key: str) -> bool:
+    """Whether a sample published on ``key`` may reach a subscriber declared on ``declared``.
+
+    Zenoh delivers every sample whose key *intersects* the declaration, so a put on ``chorus/**`` or
+    ``**`` reaches the subscriber of ``chorus/sim0/cmd/upper`` too, past an access-control rule written
+    for ``chorus/*/cmd/**`` (which does not include those keys). Only a concrete key (no ``*``, ``**`` or
+    ``$*``: every wildcard has a ``*``) that the declaration includes is admitted: the declared key
+    itself, or one of the keys a wildcard declaration names. Nothing in Chorus publishes on a wildcard."""
+    return "*" not in key and declared.includes(key)
+
+
+WRONG_KEY = "wrong_key"  # the rejection reason of a sample whose key is not one the subscriber declared
+
+
 class Subscriber(Generic[M]):
     """Receives one message type on a key expression (wildcards allowed).
 
@@ -183,6 +200,7 @@ class Subscriber(Generic[M]):
         if depth < 1:
             raise ValueError(f"subscriber depth must be >= 1, got {depth}")
         self.key = key
+        self._declared = zenoh.KeyExpr(key)
         self.cls = cls
         self._spec = spec
         self._stats = bus.stats
@@ -200,6 +218,13 @@ class Subscriber(Generic[M]):
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
+        if not admitted(self._declared, key):
+            # Counted under the declared key, not the sender's: the sender picks that one, so counters
+            # and log lines keyed by it could grow without bound; undecoded, as nothing of it is used.
+            self._stats.count_rejected(self.key, WRONG_KEY)
+            self._rejections.log((self.key, WRONG_KEY), logging.WARNING, "message.rejected", topic=self.key,
+                                 reason=WRONG_KEY, detail=f"published on {key}"[:200])
+            return
         try:
             message = decode(sample.payload.to_bytes(), self.cls, self._spec)
             if self._check is not None:
@@ -399,6 +424,54 @@ class Bus:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+class EndpointInUse(RuntimeError):
+    """A router cannot start: another process already listens on one of its endpoints."""
+
+
+def tcp_address(endpoint: str) -> tuple[str, int] | None:
+    """(host, port) of a TCP-based endpoint (``tcp/`` or ``tls/``), without Zenoh's ``?config`` or
+    ``#metadata``; None for other protocols or an endpoint without a port."""
+    protocol, _, address = endpoint.partition("/")
+    host, colon, port = address.split("#", 1)[0].split("?", 1)[0].rpartition(":")
+    if protocol not in ("tcp", "tls") or not colon or not port.isdigit():
+        return None
+    return host.strip("[]"), int(port)
+
+
+def endpoint_in_use(endpoint: str) -> bool:
+    """Whether another socket already listens on a TCP endpoint's port, found by binding it as a
+    listener would (SO_REUSEADDR: a port that closed connections left in TIME_WAIT is free)."""
+    address = tcp_address(endpoint)
+    if address is None or address[1] == 0:
+        return False
+    try:
+        family, kind, _, _, sockaddr = socket.getaddrinfo(*address, type=socket.SOCK_STREAM)[0]
+    except socket.gaierror:  # a name that does not resolve: Zenoh's own error says so
+        return False
+    with socket.socket(family, kind) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind(sockaddr)
+        except OSError as error:
+            return error.errno == errno.EADDRINUSE
+    return False
+
+
+def open_router(config: BusConfig, producer: str, option: str) -> Bus:
+    """The router of a command that starts its own. A port already taken (two commands with the same
+    default port, say) is an EndpointInUse naming the port and ``option``, the way to choose another,
+    instead of Zenoh's error, which names its own Rust source files. The port is probed only after Zenoh
+    failed, so a probe can never refuse a port that Zenoh would have taken."""
+    try:
+        return Bus(config, producer)
+    except zenoh.ZError:
+        taken = next((endpoint for endpoint in config.listen if endpoint_in_use(endpoint)), None)
+        if taken is None:
+            raise
+        raise EndpointInUse(f"port {tcp_address(taken)[1]} is already in use ({taken}), by another chorus "
+                            f"command's router perhaps: choose another with {option}") from None
 
 
 def message_class(encoding: str) -> type[Message] | None:

@@ -19,7 +19,7 @@ from schemas.codec import DecodeError, decode
 from schemas.config_files import ConfigError
 from schemas.service_info import ServiceInfo, ServiceStats
 from schemas.topics import SERVICES, message_type_of, parse_service_token, service_query
-from services.bus import Bus, BusConfig, message_class
+from services.bus import Bus, BusConfig, EndpointInUse, message_class, open_router
 from services.cli_common import ConnectOption, JsonOption, RobotOption, console, fail, interrupt, tool_bus
 from services.inspect import RateMeter, summarize
 from services.logs import setup_logging
@@ -55,8 +55,11 @@ def up(
     except KeyError as error:
         fail(error.args[0])
     try:
-        router = Bus(loaded.router_config(host_name), producer=f"router-{host_name}")
-    except Exception as error:  # zenoh's ZError says why (address in use, bad endpoint)
+        router = open_router(loaded.router_config(host_name), f"router-{host_name}",
+                             f"the manifest's hosts.{host_name}.zenoh.listen ({manifest})")
+    except EndpointInUse as error:
+        fail(str(error))
+    except Exception as error:  # zenoh's ZError says why (a bad endpoint, say)
         fail(f"cannot start the router of host {host_name} on {loaded.hosts[host_name].zenoh.listen}: {error}")
     try:
         supervisor = Supervisor(loaded, host_name, only.split(",") if only else None, log_dir)
@@ -106,7 +109,9 @@ def router(
 ) -> None:
     """Run a Zenoh router (zenohd is not on PyPI): one per host in multi-host set-ups."""
     try:
-        bus = Bus(BusConfig(mode="router", listen=listen, connect=connect), producer="router")
+        bus = open_router(BusConfig(mode="router", listen=listen, connect=connect), "router", "--listen")
+    except EndpointInUse as error:
+        fail(str(error))
     except Exception as error:
         fail(f"cannot start a router listening on {listen}: {error}")
     console.print(f"router listening on {', '.join(listen)}; connecting to {', '.join(connect) or 'nothing'}. Ctrl-C stops it.")
@@ -337,7 +342,10 @@ def bench_bus(
     """Typed messages against raw Zenoh bytes: one-way latency and throughput, 44-joint state and 224x224 RGB."""
     from services import bench_bus as bench
 
-    rows = bench.run_benchmark(quick=quick, endpoint=endpoint)
+    try:
+        rows = bench.run_benchmark(quick=quick, endpoint=endpoint)
+    except EndpointInUse as error:
+        fail(str(error))
     ratio_rows = bench.ratios(rows)
     codec_rows = bench.codec_costs()
     if json_output:

@@ -23,7 +23,7 @@ from robots import default_spec, load_spec
 from schemas.config_files import ConfigError, problems_of
 from schemas.messages import MESSAGE_TYPES, Message
 from schemas.robot_spec import RobotSpec
-from services.bus import BusConfig, Publisher
+from services.bus import BusConfig, EndpointInUse, Publisher
 from services.cli_common import ConnectOption, JsonOption, RobotOption, console, err, fail, interrupt, tool_bus
 from services.logs import setup_logging
 from services.manifest import DEFAULT_ROUTER_ENDPOINT
@@ -344,7 +344,10 @@ def bench_recorder(
     """The recorder against the full sensor load: state at 100 Hz and three 128x128 cameras at 20 Hz."""
     from services.recording.bench import run_recorder_benchmark
 
-    result = run_recorder_benchmark(duration, endpoint)
+    try:
+        result = run_recorder_benchmark(duration, endpoint)
+    except EndpointInUse as error:
+        fail(str(error))
     if json_output:
         print(json.dumps(result))
         return

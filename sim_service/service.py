@@ -14,13 +14,14 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 import sim_service  # noqa: F401  (sets MUJOCO_GL before MuJoCo is imported)
 from robots import DEFAULT_SPEC_PATH
 from schemas.codec import DecodeError
-from schemas.messages import (BaseGroundTruth, BaseVelocity, CameraFrame, Imu, Intrinsics, LegTargets, Pose,
-                              ResetRequest, RobotState, SceneState, TaskEvent, UpperBodyTargets)
+from schemas.messages import (BaseCommand, BaseGroundTruth, BaseVelocity, CameraFrame, Imu, Intrinsics, LegTargets,
+                              Pose, ResetRequest, RobotState, SceneState, TaskEvent, UpperBodyTargets)
 from schemas.robot_spec import CameraSpec
 from services.lockstep import ClockLeader
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.service import Service
+from services.watchdog import Watchdog, WatchdogEvent
 from sim_service.simulation import Simulation
 from sim_service.tasks import TASKS
 
@@ -44,12 +45,26 @@ class SimParams(BaseModel):
                                                        "starts the first episode")
     ground_truth: bool = Field(default=True, description="publish the base's and the task objects' world poses "
                                                           "(simulation only: RobotState.ground_truth, sim/scene)")
+    base_watchdog_s: float = Field(default=0.2, gt=0, le=5, description="a kinematic base stops when no base "
+                                                                        "velocity command has come for this long")
 
     @model_validator(mode="after")
     def _variant_fits_task(self) -> SimParams:
         if self.task != "none" and self.variant is not None and self.variant != TASKS[self.task].variant:
             raise ValueError(f"task {self.task} needs variant {TASKS[self.task].variant!r}, not {self.variant!r}")
         return self
+
+
+def base_velocity(watchdog: Watchdog, command: BaseCommand | None, age_s: float
+                  ) -> tuple[np.ndarray, WatchdogEvent | None]:
+    """(vx, vy, yaw rate) for the kinematic base from the newest base command and its age, and the
+    watchdog's event if this tick changed its verdict. A stale command gives zero: a controller that died
+    mid-walk must not leave the base walking on the last command it sent (the same 200 ms rule as the
+    controller's own watchdog)."""
+    event = watchdog.update(age_s if command is not None else float("inf"))
+    if watchdog.stale or not command.move:
+        return np.zeros(3), event
+    return np.array([command.vx, command.vy, command.yaw_rate]), event
 
 
 class SimService(Service):
@@ -98,6 +113,7 @@ class SimService(Service):
         self.upper_sub = bus.subscriber(topics.cmd_upper, UpperBodyTargets, spec=self.spec)
         self.legs_sub = bus.subscriber(topics.cmd_legs, LegTargets, spec=self.spec)
         self.base_sub = bus.subscriber(topics.cmd_base_velocity, BaseVelocity)
+        self.base_watchdog = Watchdog(params.base_watchdog_s)
         self.reset_requests = bus.requests(topics.sim_reset)
         self.leader = ClockLeader(bus, topics, self.context.lockstep_followers, control_hz,
                                   self.context.lockstep_timeout_s) if self.context.timing == "lockstep" else None
@@ -188,17 +204,25 @@ class SimService(Service):
             world_T_camera=Pose(position=rendered.world_position, orientation=rendered.world_orientation))
 
     def _apply_inputs(self) -> None:
-        """The newest target of each stream; a stream that stops leaves its last target in force."""
+        """The newest target of each stream; a joint-target stream that stops leaves its last target in
+        force (the joints hold)."""
         for name, subscriber, indices in (("upper", self.upper_sub, self.spec.upper_body_indices),
                                           ("legs", self.legs_sub, self.spec.leg_indices)):
             latest = subscriber.latest()
             if latest is not None and self._applied.get(name) is not latest:
                 self.sim.set_targets(indices, latest.message.position)
                 self._applied[name] = latest
+        if self.sim.kinematic_base:  # only a kinematic base follows cmd/base_velocity: no other has one to stop
+            self._apply_base_command()
+
+    def _apply_base_command(self) -> None:
+        """The newest base velocity while it is fresh; once it is stale, zero (the base stops)."""
         base = self.base_sub.latest()
-        if base is not None:
-            command = base.message.command
-            self.sim.base_command = np.array([command.vx, command.vy, command.yaw_rate]) if command.move else np.zeros(3)
+        self.sim.base_command, event = base_velocity(self.base_watchdog, base.message.command if base else None,
+                                                     self.age_s(base))
+        if event is not None:
+            log_event(self.log, logging.WARNING if event == "watchdog.tripped" else logging.INFO, event,
+                      topic=self.topics.cmd_base_velocity)
 
     def advance(self) -> None:
         """Apply the newest targets and run one control tick of physics."""
@@ -237,8 +261,12 @@ class SimService(Service):
             rtf = (k1 - k0) / self.rates["loop"] / (t1 - t0) if t1 > t0 else 0.0
         else:
             rtf = 0.0
-        return {"real_time_factor": rtf, "sim_time_s": self.now_ns() / 1e9, "episode": self.episode,
-                "task": self.task_name, "base_mode": self.sim.base_mode, "timing": self.context.timing}
+        stats: dict[str, float | int | str | bool] = {
+            "real_time_factor": rtf, "sim_time_s": self.now_ns() / 1e9, "episode": self.episode,
+            "task": self.task_name, "base_mode": self.sim.base_mode, "timing": self.context.timing}
+        if self.sim.kinematic_base:
+            stats.update(base_stale=self.base_watchdog.stale, base_watchdog_trips=self.base_watchdog.trips)
+        return stats
 
     def teardown(self) -> None:
         if hasattr(self, "sim"):

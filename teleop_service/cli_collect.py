@@ -30,7 +30,8 @@ def collect_command(
     max_episode_s: Annotated[Optional[float], typer.Option(
         help="simulated seconds before an episode is cut (default: 60 dishwasher, 90 wiping on the kinematic "
              "base, 150 wiping on the walking policy)")] = None,
-    cameras: Annotated[Optional[str], typer.Option(help="comma-separated cameras to record (default: all)")] = None,
+    cameras: Annotated[Optional[str], typer.Option(
+        help="comma-separated cameras to record (default: all; 'none': no images, e.g. for a privileged policy)")] = None,
     resolution: Annotated[int, typer.Option(help="camera images are RESOLUTION x RESOLUTION")] = 128,
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7460,
     log_dir: Annotated[Optional[Path], typer.Option(help="where the manifest and each service's log go")] = None,
@@ -42,6 +43,9 @@ def collect_command(
              "recorded as the action (DART)")] = 0.0,
     noise_tau: Annotated[float, typer.Option(help="correlation time of the execution noise (s)")] = 0.5,
     workers: Annotated[int, typer.Option(min=1, help="--in-process: episodes run in this many processes")] = 1,
+    strategy: Annotated[Optional[list[str]], typer.Option(
+        help="--in-process: KEY=VALUE pins one of the operator's per-episode strategy draws (repeatable), e.g. "
+             "slide_hand=right")] = None,
 ) -> None:
     """Run simulator, whole-body controller, scripted operator and recorder in lockstep; record N episodes."""
     from teleop_service.collect import CollectConfig, collect
@@ -50,10 +54,11 @@ def collect_command(
     setup_logging()
     if in_process:
         _collect_in_process(task, episodes, out, seed, hand_eye, keep_failures, max_episode_s, cameras, resolution,
-                            noise, noise_tau, workers)
+                            noise, noise_tau, workers, strategy or [])
         return
-    if noise or workers > 1:
-        fail("--noise and --workers need --in-process (the lockstep stack records one episode at a time, clean)")
+    if noise or workers > 1 or strategy:
+        fail("--noise, --workers and --strategy need --in-process (the lockstep stack records one episode at a "
+             "time, clean, with drawn strategies)")
     try:
         config = CollectConfig(task=task, episodes=episodes, out=out, seed=seed, hand_eye=hand_eye,
                                keep_failures=keep_failures, kinematic_base=kinematic_base, max_episode_s=max_episode_s,
@@ -88,7 +93,7 @@ def collect_command(
 
 def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye: bool, keep_failures: bool,
                         max_episode_s: float | None, cameras: str | None, resolution: int, noise: float,
-                        noise_tau: float, workers: int) -> None:
+                        noise_tau: float, workers: int, strategy: list[str]) -> None:
     from functools import partial
 
     from pydantic import ValidationError
@@ -102,10 +107,20 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
 
     if episodes < 1:
         fail(f"--episodes must be at least 1, got {episodes}")
+    pinned = {}
+    for item in strategy:
+        key, equals, value = item.partition("=")
+        if not equals or not key:
+            fail(f"--strategy {item!r}: expected KEY=VALUE, e.g. slide_hand=right")
+        pinned[key.strip()] = value.strip()
+    if cameras == "none":
+        names = []
+    else:
+        names = cameras.split(",") if cameras else [c.name for c in default_spec().cameras]
     try:
         config = DemoConfig(task=task, out=out, resolution=resolution, hand_eye=hand_eye, keep_failures=keep_failures,
                             max_episode_s=max_episode_s, noise=NoiseConfig(sigma_rad=noise, tau_s=noise_tau),
-                            cameras=cameras.split(",") if cameras else [c.name for c in default_spec().cameras])
+                            cameras=names, strategy=pinned)
         camera_specs(default_spec(), config.cameras, resolution)
         DatasetWriter(out, default_spec())  # creates the dataset, or checks that it is one of this robot
     except (ValueError, ValidationError, DatasetError) as error:
@@ -117,7 +132,7 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
     summary = summarize(outcomes, TASKS[task].stages, wall_s)
     summary.update(task=task, seed=seed, hand_eye=hand_eye, out=str(out), engine="in-process", commit=code_commit(),
                    noise_sigma_rad=noise, noise_tau_s=noise_tau, committed=sum(o.committed for o in outcomes),
-                   cameras=config.cameras, resolution=resolution)
+                   cameras=config.cameras, resolution=resolution, strategy=config.strategy)
     out.mkdir(parents=True, exist_ok=True)
     (out / f"collect_seed{seed}.json").write_text(json.dumps(summary, indent=2) + "\n")
     console.print(f"success {summary['successes']}/{episodes}; stages "

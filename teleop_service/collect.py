@@ -24,7 +24,7 @@ from schemas.messages import SCHEMA_VERSION, Header, ResetRequest, RobotState, T
 from schemas.robot_spec import RobotSpec
 from schemas.service_info import ServiceStats
 from schemas.topics import SERVICES, Topics, parse_service_token, service_query
-from services.bus import Bus, BusConfig
+from services.bus import Bus, BusConfig, open_router
 from services.manifest import load_manifest
 from services.supervisor import Supervisor
 from sim_service.tasks import TASKS
@@ -297,7 +297,8 @@ def collect(config: CollectConfig, log_dir: Path,
     manifest_path = log_dir / "collect.yaml"
     manifest_path.write_text(yaml.safe_dump(stack_manifest(config), sort_keys=False))
     manifest = load_manifest(manifest_path)
-    router = Bus(manifest.router_config(HOST), producer="collect-router")
+    # Every verb that conducts episodes over a stack (collect, demo, policy eval) names its port --port.
+    router = open_router(manifest.router_config(HOST), "collect-router", "--port")
     report = CollectReport()
     started = time.monotonic()
     supervisor = Supervisor(manifest, HOST, log_dir=log_dir)

@@ -33,6 +33,15 @@ def endpoint() -> str:
 
 
 @pytest.fixture
+def taken_port() -> Iterator[int]:
+    """A loopback port that another program listens on: a plain socket, nothing of Zenoh."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        yield s.getsockname()[1]
+
+
+@pytest.fixture
 def router(endpoint: str) -> Iterator[str]:
     """A Zenoh router in this process; yields its endpoint."""
     bus = Bus(BusConfig(mode="router", listen=[endpoint]), producer="test-router")

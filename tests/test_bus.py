@@ -11,10 +11,12 @@ import pytest
 import zenoh
 
 from robots import default_spec
-from schemas.messages import Heartbeat, RobotState
+from schemas.codec import encode
+from schemas.messages import Heartbeat, RobotState, UpperBodyTargets
 from schemas.service_info import ServiceInfo
 from schemas.topics import Topics
-from tests.conftest import ROOT, client, peer, wait_for
+from services.bus import WRONG_KEY, BusConfig, EndpointInUse, open_router
+from tests.conftest import ROOT, chorus, client, peer, wait_for
 from tests.test_codec import header, robot_state
 
 pytestmark = pytest.mark.integration
@@ -142,3 +144,53 @@ def test_close_is_idempotent_and_a_process_with_callbacks_exits(router, tmp_path
 def test_an_unreachable_router_is_reported_by_zenoh_for_clients():
     with pytest.raises(zenoh.ZError):
         client("tcp/127.0.0.1:1", "nobody")
+
+
+def test_a_put_on_a_wildcard_key_is_counted_and_never_delivered(router):
+    """Zenoh hands a subscriber every sample whose key intersects its own: a valid UpperBodyTargets put on
+    chorus/** or ** reached the simulator's cmd/upper subscriber, past an access-control rule written for
+    chorus/*/cmd/** (issue 23). Each subscriber drops and counts those, under the key it declared."""
+    spec = default_spec()
+    with peer(router, "robot") as robot_bus, client(router, "intruder") as intruder:
+        upper = robot_bus.subscriber(TOPICS.cmd_upper, UpperBodyTargets, spec=spec, depth=100)
+        beats_key = f"{TOPICS.prefix}/heartbeat/*"  # a wildcard declaration takes the concrete keys it names
+        beats = robot_bus.subscriber(beats_key, Heartbeat, depth=100)
+        time.sleep(0.5)
+        targets = encode(UpperBodyTargets(header=header(), robot_spec_hash=spec.hash, source="teleop",
+                                          position=spec.default_positions()[spec.upper_body_indices]))
+        # Each reaches the subscribers whose keys it intersects: upper 4 of them, beats 5.
+        for key in ("**", "chorus/**", f"{TOPICS.prefix}/*/upper", f"{TOPICS.prefix}/cmd/up$*",
+                    f"{TOPICS.prefix}/heartbeat/**", beats_key):
+            intruder.session.put(key, targets)
+        intruder.session.put(TOPICS.cmd_upper, targets)  # the declared keys themselves still arrive
+        intruder.session.put(TOPICS.heartbeat("a"), encode(Heartbeat(header=header(), value=1.0)))
+        wait_for(lambda: upper.latest() and beats.latest(), 5, what="the messages on the declared keys")
+        wait_for(lambda: robot_bus.stats.rejected_total() == 9, 5, what="nine rejections")
+        assert robot_bus.stats.rejected == {TOPICS.cmd_upper: {WRONG_KEY: 4}, beats_key: {WRONG_KEY: 5}}
+        assert [r.key for r in upper.drain()] == [TOPICS.cmd_upper]
+        assert [r.key for r in beats.drain()] == [TOPICS.heartbeat("a")]
+        assert robot_bus.stats.received == {TOPICS.cmd_upper: 1, TOPICS.heartbeat("a"): 1}
+
+
+def test_a_router_on_a_taken_port_is_a_one_line_error_naming_it(taken_port, endpoint):
+    with pytest.raises(EndpointInUse) as refused:
+        open_router(BusConfig(mode="router", listen=[f"tcp/127.0.0.1:{taken_port}"]), "test-router", "--port")
+    message = str(refused.value)
+    assert f"port {taken_port} is already in use" in message and "--port" in message
+    assert "\n" not in message and ".rs" not in message
+    open_router(BusConfig(mode="router", listen=[endpoint]), "test-router", "--port").close()  # a free one opens
+
+
+@pytest.mark.parametrize("command, option", [
+    (["collect", "--episodes", "1", "--port", "{port}", "--out", "{tmp}/out", "--log-dir", "{tmp}/logs"], "--port"),
+    (["bench", "bus", "--quick", "--endpoint", "tcp/127.0.0.1:{port}"], "--endpoint"),
+])
+def test_commands_with_their_own_router_on_a_taken_port_name_it_and_the_option(command, option, taken_port, tmp_path):
+    """Two commands with the same default router port (chorus collect and chorus bench bus both took 7460):
+    the second says which port and how to choose another, without Zenoh's Rust paths, and starts nothing.
+    (demo and policy eval open theirs as collect does.)"""
+    result = chorus(*(arg.format(port=taken_port, tmp=tmp_path) for arg in command))
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert result.stderr.strip() == (f"error: port {taken_port} is already in use (tcp/127.0.0.1:{taken_port}), by "
+                                     f"another chorus command's router perhaps: choose another with {option}")
+    assert not list(tmp_path.glob("logs/*.log"))  # no service was started

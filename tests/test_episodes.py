@@ -91,3 +91,21 @@ def test_a_trained_policy_drives_the_controller_in_process_and_bad_evals_are_ref
     taken = chorus("collect", "--in-process", "--task", "reach", "--out", str(tmp_path / "not_a_dataset"))
     assert taken.returncode != 0 and "is not a dataset" in taken.stdout + taken.stderr
     assert [p.name for p in (tmp_path / "not_a_dataset").iterdir()] == ["notes.txt"]  # nothing written there
+
+
+def test_pinned_strategies_and_camera_less_demonstrations(tmp_path):
+    out = tmp_path / "data"
+    ran = chorus("collect", "--in-process", "--task", "dishwasher", "--episodes", "1", "--seed", "3", "--cameras",
+                 "none", "--max-episode-s", "1", "--keep-failures", "--out", str(out),
+                 "--strategy", "slide_hand=left", "--strategy", "rack_slot=1")
+    assert ran.returncode == 0, ran.stdout + ran.stderr
+    reader = DatasetReader(out)
+    index = reader.episode_indices()[0]
+    assert reader.episode_meta(index).strategy["slide_hand"] == "left"
+    assert reader.episode_meta(index).strategy["rack_slot"] == 1
+    assert not [key for key in reader.load(index).arrays if key.startswith("observation.images.")]
+    for bad, message in ((["--strategy", "grip=1"], "draws no strategy grip"),
+                         (["--strategy", "rack_slot=two"], "rack_slot='two': must be of type int"),
+                         (["--strategy", "rack_slot"], "expected KEY=VALUE")):
+        refused = chorus("collect", "--in-process", "--episodes", "1", "--out", str(tmp_path / "bad"), *bad)
+        assert refused.returncode != 0 and message in refused.stdout + refused.stderr

@@ -10,9 +10,11 @@ import zenoh
 import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
 from robots import DEFAULT_SPEC_PATH, default_spec
 from schemas.codec import encode
-from schemas.messages import CameraFrame, ResetRequest, RobotState, TaskEvent, UpperBodyTargets
+from schemas.messages import BaseCommand, CameraFrame, ResetRequest, RobotState, TaskEvent, UpperBodyTargets
 from schemas.service_info import ServiceStats
 from schemas.topics import Topics
+from services.watchdog import Watchdog
+from sim_service.service import base_velocity
 from sim_service.simulation import KINEMATIC_ACCELERATION, Simulation
 from tests.conftest import client, start_service, stop_service, wait_for, write_manifest
 from tests.test_codec import header
@@ -104,6 +106,25 @@ def test_a_kinematic_base_follows_the_velocity_command_within_its_acceleration()
     # Up to speed in speed / accel seconds, then at speed: no jump to the commanded velocity.
     assert abs(moved[0] - (speed * 1.0 - speed**2 / (2 * accel))) < 0.01 and abs(moved[1]) < 0.01
     sim.close()
+
+
+def test_the_kinematic_base_stops_when_its_commands_go_stale():
+    """A controller that dies mid-walk leaves its last command as the newest: past the controller's own
+    200 ms rule it counts as none, and the base is told to stop; one trip per stale period."""
+    watchdog = Watchdog(0.2)
+    walk = BaseCommand(vx=0.4, vy=-0.1, yaw_rate=0.2, move=True)
+    velocity, event = base_velocity(watchdog, None, float("inf"))
+    assert not velocity.any() and event is None and watchdog.trips == 0  # nothing sent yet: not a trip
+    velocity, event = base_velocity(watchdog, walk, 0.01)
+    assert velocity.tolist() == [0.4, -0.1, 0.2] and event == "watchdog.recovered"
+    assert base_velocity(watchdog, walk, 0.2)[0].tolist() == [0.4, -0.1, 0.2]  # 200 ms old is still fresh
+    outage = [base_velocity(watchdog, walk, age) for age in (0.21, 0.5, 30.0)]
+    assert all(not velocity.any() for velocity, _ in outage)
+    assert [event for _, event in outage] == ["watchdog.tripped", None, None] and watchdog.trips == 1
+    velocity, event = base_velocity(watchdog, walk, 0.0)
+    assert velocity.tolist() == [0.4, -0.1, 0.2] and event == "watchdog.recovered"
+    assert not base_velocity(watchdog, walk.model_copy(update={"move": False}), 0.0)[0].any()  # stand
+    assert base_velocity(watchdog, walk, 0.3)[1] == "watchdog.tripped" and watchdog.trips == 2
 
 
 def test_a_fixed_robot_cannot_have_a_kinematic_base():

@@ -92,6 +92,9 @@ def test_the_clutch_moves_the_target_only_while_held_and_in_the_robot_frame():
     turned = clutch.update(1.0, np.array([9.0, 9.0, 9.2]), matrix_to_quat(rotation_about("x", 0.3)), hand)
     assert np.allclose(turned[:3, 3], [0.3, 0.3, 0.3])
     assert np.allclose(turned[:3, :3], rotation_about("y", 0.3))  # device x axis is robot y
+    clutch.release()  # an input outage: no falling edge is ever seen
+    relatched = clutch.update(1.0, np.array([1.0, 2.0, 3.0]), identity, hand)  # held, wherever it is now
+    assert np.allclose(relatched, turned)
 
 
 # -- mux and safety -----------------------------------------------------------------------------------------
@@ -175,6 +178,23 @@ def test_watchdog_holds_arms_and_stands_after_200_ms(ik):
     stale = controller.step(0.01, teleop(controller_input((0.3, 0, 0), trigger=1.0)), 0.21, None, float("inf"))
     assert controller.stale and stale.base == STAND and "watchdog.tripped" in stale.events
     assert np.allclose(controller.q[SPEC.upper_body_indices], before[SPEC.upper_body_indices], atol=1e-9)
+
+
+def test_after_an_outage_with_the_trigger_held_the_arm_latches_again_instead_of_jumping(ik):
+    """The operator's commands stop arriving (the headset slept, the link broke) while the trigger stays
+    held and the controller moves on: when they come back, the arm does not catch up with that motion."""
+    controller = WholeBodyController(SPEC, ik, ControllerConfig(robot_R_device=np.eye(3)), SPEC.default_positions())
+    run(controller, teleop(controller_input((0, 0, 0), trigger=1.0)), 5)
+    run(controller, teleop(controller_input((0.05, 0, 0), trigger=1.0)), 150)
+    held = ik.forward(controller.q)["left_hand"][:3, 3]
+    away = teleop(controller_input((0.25, 0.15, -0.1), trigger=1.0))  # where the controller went meanwhile
+    out = run(controller, away, 30, age=0.5)
+    assert controller.stale and controller.watchdog_trips == 1 and out.base == STAND
+    run(controller, away, 150)  # fresh again, trigger still held: latched anew, nothing moves
+    assert not controller.stale
+    assert np.allclose(ik.forward(controller.q)["left_hand"][:3, 3], held, atol=1e-3)
+    run(controller, teleop(controller_input((0.25, 0.15, -0.07), trigger=1.0)), 150)  # and it follows from there
+    assert np.allclose(ik.forward(controller.q)["left_hand"][:3, 3] - held, [0.0, 0.0, 0.03], atol=0.005)
 
 
 def test_policy_commands_are_interpolated_and_a_takeover_returns_to_teleop(ik):

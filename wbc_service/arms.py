@@ -1,6 +1,6 @@
 """On-demand activation of an arm (DESIGN §5): while the trigger is held, the controller's motion since
 the trigger was pressed, turned into the robot's frame, moves the hand's target from where it was at
-that moment; on release the target holds."""
+that moment; on release the target holds. A stale input releases it too (``release``)."""
 
 from __future__ import annotations
 
@@ -41,3 +41,8 @@ class ArmClutch:
             target[:3, 3] = self._base_T_hand_0[:3, 3] + delta_p
             self.base_T_target = target
         return self.base_T_target
+
+    def release(self) -> None:
+        """As if the trigger had been let go: the target holds, and the next held trigger latches both
+        poses again, rising edge or not (after an input outage the trigger may never have dropped)."""
+        self.engaged = False

@@ -17,7 +17,7 @@ import yaml
 from schemas.messages import ControllerInput, Pose, TeleopCommand
 from schemas.service_info import ServiceStats
 from schemas.topics import Topics
-from services.bus import Bus, BusConfig
+from services.bus import Bus, BusConfig, open_router
 
 
 def _controller(position: np.ndarray) -> ControllerInput:
@@ -34,7 +34,7 @@ def run_benchmark(seconds: float = 20.0, endpoint: str = "tcp/127.0.0.1:7462") -
                 {"name": "sim", "kind": "sim", "host": "local", "params": {"task": "none", "cameras": []}},
                 {"name": "wbc", "kind": "wbc", "host": "local", "params": {"device_frame": "robot"}},
             ]}))
-        with Bus(BusConfig(mode="router", listen=[endpoint]), producer="bench-router"):
+        with open_router(BusConfig(mode="router", listen=[endpoint]), "bench-router", "--endpoint"):
             processes = [subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), name],
                                           stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT) for name in ("sim", "wbc")]
             try:

@@ -13,14 +13,20 @@ from rich.table import Table
 def bench_wbc(
     samples: Annotated[int, typer.Option(help="IK ticks per case")] = 500,
     seconds: Annotated[float, typer.Option(help="how long the controller loop runs against the simulator")] = 20.0,
+    endpoint: Annotated[str, typer.Option(help="where the loop benchmark's own router listens")] = "tcp/127.0.0.1:7462",
     json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
 ) -> None:
     """IK time per tick for both arms (p50/p99), and the controller loop's period error, tracking moving targets."""
+    from services.bus import EndpointInUse
+    from services.cli_common import fail
     from wbc_service.bench_ik import run_benchmark as bench_ik
     from wbc_service.bench_loop import run_benchmark as bench_loop
 
     ik_rows = bench_ik(samples=samples)
-    loop = bench_loop(seconds=seconds)
+    try:
+        loop = bench_loop(seconds=seconds, endpoint=endpoint)
+    except EndpointInUse as error:
+        fail(str(error))
     if json_output:
         print(json.dumps({"ik": ik_rows, "loop": loop}))
         return

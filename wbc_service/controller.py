@@ -10,6 +10,7 @@ import numpy as np
 
 from schemas.messages import BaseCommand, PolicyCommand, TeleopCommand
 from schemas.robot_spec import RobotSpec
+from services.watchdog import Watchdog
 from wbc_service.arms import ArmClutch
 from wbc_service.hands import STAND, JoystickMode, WalkLimits, hand_targets, walk_command
 from wbc_service.head import HeadTracker
@@ -92,8 +93,7 @@ class WholeBodyController:
         head = self.idx["head"]
         self.head = HeadTracker(lower[head], upper[head], config.head_max_speed, self.q[head])
         self.joystick = JoystickMode()
-        self.stale = True
-        self.watchdog_trips = 0
+        self.watchdog = Watchdog(config.watchdog_s)
         self._buttons = {"head_track_left": False, "head_track_right": False, "head_track_off": False, "takeover": False}
         self._policy_from: np.ndarray | None = None
         self._policy_to: np.ndarray | None = None
@@ -113,6 +113,15 @@ class WholeBodyController:
     def active_policy(self) -> tuple[str, str] | None:
         return parse_source(self.mux.active)
 
+    @property
+    def stale(self) -> bool:
+        """No fresh command from the active source: the arms hold and the base stands."""
+        return self.watchdog.stale
+
+    @property
+    def watchdog_trips(self) -> int:
+        return self.watchdog.trips
+
     # -- one tick -----------------------------------------------------------------------------------------
 
     def step(self, dt: float, teleop: TeleopCommand | None, teleop_age_s: float,
@@ -123,15 +132,18 @@ class WholeBodyController:
                 events.append("source.takeover")
         from_teleop = self.mux.active == TELEOP
         command, age = (teleop, teleop_age_s) if from_teleop else (policy, policy_age_s)
-        stale = command is None or age > self.config.watchdog_s
-        if stale != self.stale:
-            if stale:
-                self.watchdog_trips += 1
-            events.append("watchdog.tripped" if stale else "watchdog.recovered")
-            self.stale = stale
+        event = self.watchdog.update(age if command is not None else float("inf"))
+        if event is not None:
+            events.append(event)
         base = STAND
-        if not stale:
+        if not self.stale:
             base = self._follow_teleop(teleop, dt, events) if from_teleop else self._follow_policy(policy, dt)
+        if self.stale or not from_teleop:
+            # The operator's controllers are not followed on this tick, so whatever they do now must not
+            # move the arms later: with the trigger still held when they are followed again, the clutch
+            # latches anew there, instead of adding all the motion made meanwhile in one jump.
+            for clutch in self.clutches.values():
+                clutch.release()
         wanted = self.mux.blend(self.q[self.upper_idx], dt)
         upper = self.limiter(wanted, dt)
         self.q[self.upper_idx] = upper

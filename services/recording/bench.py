@@ -30,7 +30,7 @@ import psutil
 from robots import default_spec
 from schemas.messages import CameraFrame, Imu, Intrinsics, Pose, RobotState
 from schemas.topics import Topics
-from services.bus import Bus, BusConfig
+from services.bus import Bus, BusConfig, open_router
 from services.rate_loop import RateLoop
 from services.recording.episodes import DatasetReader, DatasetWriter
 from services.recording.mcap_log import RecordingReader
@@ -87,7 +87,7 @@ def _source(endpoint: str, duration_s: float) -> dict[str, int]:
 
 def run_recorder_benchmark(duration_s: float, endpoint: str) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="chorus-bench-") as directory, \
-            Bus(BusConfig(mode="router", listen=[endpoint]), producer="bench-router") as router:
+            open_router(BusConfig(mode="router", listen=[endpoint]), "bench-router", "--endpoint") as router:
         out = Path(directory) / "bench.mcap"
         recorder = subprocess.Popen([sys.executable, "-m", "services.cli", "record", str(out), "--connect", endpoint,
                                      "--json"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
