@@ -1,8 +1,9 @@
 """Choice Policy: K proposed action chunks and a score per proposal from one feature, in one forward pass.
 
 Training: every proposal's MSE to the demonstration; the best proposal alone learns from it (winner takes
-all), and each score regresses its proposal's detached MSE. Inference: the proposal with the lowest
-score. Hard winner-takes-all can leave heads that never win and so never learn. Two remedies, both off
+all), and each score regresses its proposal's detached MSE (or, with ``score_target: log_mse``, its
+logarithm: a regression on the MSE itself hardly notices a wrong ranking of two small errors, such as
+which arm starts the task). Inference: the proposal with the lowest score. Hard winner-takes-all can leave heads that never win and so never learn. Two remedies, both off
 by default: ``wta_epsilon`` > 0 is the relaxed form, where the losers share that weight of the action
 loss, which pulls them towards the data; ``min_win_share`` keeps heads that (almost) never won in the last
 training epoch out of the selection at inference.
@@ -39,9 +40,13 @@ class ChoiceLoss:
     winner: torch.Tensor  # [B] index of the best proposal
 
 
+LOG_FLOOR = 1e-6  # log_mse scores regress log(MSE + this): a perfect proposal's target stays finite
+
+
 def choice_loss(proposals: torch.Tensor, scores: torch.Tensor, target: torch.Tensor, valid: torch.Tensor,
-                wta_epsilon: float = 0.0) -> ChoiceLoss:
-    """proposals [B, K, T, A], scores [B, K], target [B, T, A], valid [B, T] (False on padded steps)."""
+                wta_epsilon: float = 0.0, log_scores: bool = False, score_weight: float = 1.0) -> ChoiceLoss:
+    """proposals [B, K, T, A], scores [B, K] (``log_scores``: of log(MSE + LOG_FLOOR)), target [B, T, A],
+    valid [B, T] (False on padded steps)."""
     errors = masked_mse(proposals, target.unsqueeze(1), valid)  # [B, K]
     winner = errors.detach().argmin(dim=1)
     rows = torch.arange(errors.shape[0], device=errors.device)
@@ -52,8 +57,9 @@ def choice_loss(proposals: torch.Tensor, scores: torch.Tensor, target: torch.Ten
         action = (weights * errors).sum(dim=1).mean()
     else:
         action = errors[rows, winner].mean()
-    score = ((scores - errors.detach()) ** 2).mean()
-    return ChoiceLoss(action + score, action, score, errors.detach(), winner)
+    wanted = torch.log(errors.detach() + LOG_FLOOR) if log_scores else errors.detach()
+    score = ((scores - wanted) ** 2).mean()
+    return ChoiceLoss(action + score_weight * score, action, score, errors.detach(), winner)
 
 
 class ChoiceHead(nn.Module):
@@ -66,6 +72,8 @@ class ChoiceHead(nn.Module):
         self.scores = nn.Sequential(nn.Linear(features, config.hidden), nn.ReLU(),
                                     nn.Linear(config.hidden, config.num_proposals))
         self.min_win_share = config.min_win_share
+        self.log_scores = config.score_target == "log_mse"
+        self.score_weight = config.score_weight
         # Share of the last training epoch's samples each proposal won; saved with the weights.
         self.register_buffer("win_share", torch.full((config.num_proposals,), 1.0 / config.num_proposals))
 
@@ -78,11 +86,13 @@ class ChoiceHead(nn.Module):
 
     def forward(self, feature: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Proposals [B, K, T, A] and scores [B, K] (predicted MSE: lower is better)."""
-        return self.proposals(feature).view(-1, *self.shape), self.scores(feature)
+        scores = self.scores(feature)
+        return self.proposals(feature).view(-1, *self.shape), scores.exp() - LOG_FLOOR if self.log_scores else scores
 
     def loss(self, feature: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> ChoiceLoss:
-        proposals, scores = self(feature)
-        return choice_loss(proposals, scores, target, valid, self.epsilon)
+        proposals = self.proposals(feature).view(-1, *self.shape)
+        return choice_loss(proposals, self.scores(feature), target, valid, self.epsilon, self.log_scores,
+                           self.score_weight)
 
 
 def select(proposals: torch.Tensor, scores: torch.Tensor, selection: str = "score", head: int = 0,

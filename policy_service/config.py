@@ -95,6 +95,11 @@ class ChoiceConfig(_Strict):
         default=0.0, ge=0.0, lt=1.0,
         description="at inference, proposals that won less than this share of the last training epoch's samples "
                     "are never selected (heads that never win never learn; 0: every head may be selected)")
+    score_target: Literal["mse", "log_mse"] = Field(
+        default="mse",
+        description="what the scores regress: each proposal's MSE (the paper), or its logarithm, which weighs a "
+                    "choice between two small errors (which arm starts, say) as much as one between large ones")
+    score_weight: float = Field(default=1.0, gt=0.0, description="weight of the score loss beside the action loss")
 
 
 class BCConfig(_Strict):

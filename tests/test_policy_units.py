@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from policy_service.chunking import ActionChunker
-from policy_service.choice import ChoiceHead, choice_loss, masked_mse, select
+from policy_service.choice import LOG_FLOOR, ChoiceHead, choice_loss, masked_mse, select
 from policy_service.config import ChoiceConfig
 from policy_service.diffusion.schedule import NoiseSchedule, squared_cosine_betas
 from policy_service.diffusion.unet import ConditionalUnet1D
@@ -34,6 +34,21 @@ def test_choice_loss_matches_a_hand_computed_case():
     assert proposals.grad[0, 0, 0].tolist() == pytest.approx([0.0, -1.0])
     # Scores regress the *detached* MSE: d/ds = 2 (s - mse) / K.
     assert scores.grad[0].tolist() == pytest.approx([-0.3, -0.6])
+
+
+def test_log_mse_scores_regress_the_log_and_still_report_a_predicted_mse():
+    proposals = torch.tensor([[[[1.0, 0.0]], [[0.0, 0.0]]]])
+    target = torch.tensor([[[1.0, 1.0]]])
+    valid = torch.ones(1, 1, dtype=torch.bool)
+    raw = torch.log(torch.tensor([[0.5, 1.0]]) + LOG_FLOOR)  # exactly the logs of the two MSEs
+    exact = choice_loss(proposals, raw, target, valid, log_scores=True, score_weight=0.01)
+    assert exact.score.item() == pytest.approx(0.0, abs=1e-9) and exact.total.item() == pytest.approx(0.5)
+    off = choice_loss(proposals, raw + 1.0, target, valid, log_scores=True, score_weight=0.01)
+    assert off.score.item() == pytest.approx(1.0) and off.total.item() == pytest.approx(0.5 + 0.01)
+    head = ChoiceHead(4, 1, 2, ChoiceConfig(num_proposals=2, hidden=8, score_target="log_mse"))
+    feature = torch.randn(3, 4)
+    _, scores = head(feature)
+    assert torch.allclose(scores, head.scores(feature).exp() - LOG_FLOOR)  # selection reads a predicted MSE
 
 
 def test_relaxed_wta_gives_the_losers_epsilon_and_padding_is_ignored():
