@@ -195,10 +195,15 @@ def run_pool(job: Callable[[int], Outcome], seeds: Iterable[int], workers: int,
     else:
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = {pool.submit(job, seed): seed for seed in seeds}
-            for future in as_completed(futures):
-                outcome = future.result()
-                outcomes[outcome.seed] = outcome
-                on_outcome(outcome)
+            try:
+                for future in as_completed(futures):
+                    outcome = future.result()
+                    outcomes[outcome.seed] = outcome
+                    on_outcome(outcome)
+            except KeyboardInterrupt:
+                # The episodes under way finish (each commits or aborts whole); the queued ones never start.
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
     return [outcomes[s] for s in seeds]
 
 

@@ -51,7 +51,8 @@ def _write_atomically(tensors: dict[str, torch.Tensor], meta: dict[str, Any], di
     directory.mkdir(parents=True, exist_ok=True)
     tensor_path, json_path = directory / f"{stem}.safetensors", directory / f"{stem}.json"
     tmp_tensors, tmp_json = tensor_path.with_name(f".{tensor_path.name}.tmp"), json_path.with_name(f".{json_path.name}.tmp")
-    save_file({k: v.detach().contiguous().clone() for k, v in tensors.items()}, tmp_tensors)
+    # CPU copies, whatever device trained: a checkpoint loads on a machine without a GPU.
+    save_file({k: v.detach().to("cpu", copy=True).contiguous() for k, v in tensors.items()}, tmp_tensors)
     tmp_json.write_text(json.dumps(meta, indent=1))
     for path in (tmp_tensors, tmp_json):
         with open(path, "rb") as file:

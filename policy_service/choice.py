@@ -106,7 +106,7 @@ def select(proposals: torch.Tensor, scores: torch.Tensor, selection: str = "scor
     if selection == "score":
         index = (scores if allowed is None else scores.masked_fill(~allowed, float("inf"))).argmin(dim=1)
     elif selection == "random":
-        index = torch.randint(0, count, (batch,), generator=generator).to(proposals.device)
+        index = torch.randint(0, count, (batch,), generator=generator, device=proposals.device)
     elif selection == "mean":
         return proposals.mean(dim=1), torch.full((batch,), -1, dtype=torch.long, device=proposals.device)
     elif selection == "head":

@@ -25,6 +25,8 @@ def train_command(
     resume: Annotated[bool, typer.Option(help="continue the run in --out from its last checkpoint")] = False,
     threads: Annotated[Optional[int], typer.Option(help="torch threads")] = None,
     progress: Annotated[bool, typer.Option(help="progress bars")] = True,
+    device: Annotated[str, typer.Option(help="cpu, cuda, cuda:N, or auto (cuda where torch sees a GPU, else cpu); "
+                                             "checkpoints load on any machine")] = "cpu",
 ) -> None:
     """Train a policy; validates on held-out episodes after each epoch and checkpoints every epoch."""
     from policy_service.config import PolicyConfig
@@ -48,7 +50,7 @@ def train_command(
         raise typer.BadParameter("--resume continues with the run's own config and seed")
     try:
         result = train(data, out, None if resume else settings, resume=resume, epochs=epochs, log=typer.echo,
-                       progress=progress)
+                       progress=progress, device=device)
     except (DatasetError, FileExistsError, FileNotFoundError, ValueError) as error:
         typer.echo(f"error: {error}", err=True)
         raise typer.Exit(1)

@@ -133,6 +133,12 @@ class TrainConfig(_Strict):
                     "within this of the first action (a demonstrator's reaction time before the first move). A "
                     "policy cannot tell the first still moment from the last, so such windows teach it to wait "
                     "forever; none: keep every window")
+    start_windows: int = Field(
+        default=0, ge=0,
+        description="each episode's first this many windows (from its first move) are visited start_repeat times "
+                    "an epoch: in them alone the policy decides what the rest of the episode follows (which hand "
+                    "starts, say), and they are a small share of all windows")
+    start_repeat: int = Field(default=1, ge=1, le=100, description="visits of each start window an epoch")
     val_fraction: float = Field(default=0.1, ge=0, lt=1, description="share of episodes held out (at least one)")
     max_val_samples: int = Field(default=512, ge=1)
     seed: int = Field(default=0, ge=0)

@@ -137,10 +137,11 @@ class PolicyData:
         state = np.concatenate(states) if states else np.zeros((1, 0))
         return state, np.concatenate(actions), np.concatenate(auxiliary) if auxiliary else np.zeros((1, 0))
 
-    def batch(self, sampler: WindowSampler, indices: np.ndarray) -> dict[str, Any]:
-        """observation (state and images as the encoder takes them), action [B, T, A] and valid [B, T]."""
+    def batch(self, sampler: WindowSampler, indices: np.ndarray, device: torch.device | str = "cpu") -> dict[str, Any]:
+        """observation (state and images as the encoder takes them), action [B, T, A] and valid [B, T], on
+        ``device``."""
         raw = sampler.batch(indices)
-        return to_tensors(raw, self.config)
+        return to_tensors(raw, self.config, device)
 
 
 def relative_chunks(state: np.ndarray, action: np.ndarray, horizon: int) -> np.ndarray:
@@ -156,38 +157,45 @@ def relative_chunks(state: np.ndarray, action: np.ndarray, horizon: int) -> np.n
 def moving_windows(sampler: WindowSampler, config: PolicyConfig) -> np.ndarray:
     """Flat indices of the training windows to visit: all but, with ``train.idle_rad``, each episode's
     still start (the windows before its first move, whose executed steps all stay at the first action).
-    An episode that never moves keeps every window."""
-    if config.train.idle_rad is None:
-        return np.arange(len(sampler))
-    kept = []
+    An episode that never moves keeps every window. With ``train.start_windows``, each episode's first
+    windows (from its first move) come ``train.start_repeat`` times."""
+    train = config.train
+    visits = []
     for episode in sampler.episodes:
         action = np.concatenate([np.asarray(episode.arrays[k]) for k in config.action_keys], axis=-1)
-        moved = np.abs(action - action[0]).max(axis=-1) > config.train.idle_rad
-        first_move = int(np.argmax(moved)) if moved.any() else len(action)
-        start = max(0, first_move - config.execute_steps + 1) if moved.any() else 0
-        keep = np.zeros(len(action), bool)
-        keep[start:] = True
-        kept.append(keep)
-    return np.flatnonzero(np.concatenate(kept))
+        start = 0
+        if train.idle_rad is not None:
+            moved = np.abs(action - action[0]).max(axis=-1) > train.idle_rad
+            start = max(0, int(np.argmax(moved)) - config.execute_steps + 1) if moved.any() else 0
+        count = np.zeros(len(action), np.int64)
+        count[start:] = 1
+        count[start:start + train.start_windows] = train.start_repeat
+        visits.append(count)
+    return np.repeat(np.arange(len(sampler)), np.concatenate(visits))
 
 
-def to_tensors(raw: dict[str, np.ndarray], config: PolicyConfig) -> dict[str, Any]:
-    """Sampler arrays as network inputs: {observation: {...}, action, valid} (the last two when present)."""
+def to_tensors(raw: dict[str, np.ndarray], config: PolicyConfig, device: torch.device | str = "cpu") -> dict[str, Any]:
+    """Sampler arrays as network inputs on ``device``: {observation: {...}, action, valid} (the last two when
+    present). RGB travels as uint8 (a quarter of the bytes); the encoder makes it float on the device."""
+
+    def tensor(array: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(array).to(device)  # on the CPU, the array's own memory: no copy
+
     observation: dict[str, torch.Tensor] = {}
     if config.encoder.state_keys:
         state = np.concatenate([raw[k] for k in config.encoder.state_keys], axis=-1).astype(np.float32)
-        observation["state"] = torch.from_numpy(state)
+        observation["state"] = tensor(state)
     for camera, kind in config.encoder.cameras.items():
         frames = raw[image_key(camera)]
         # torch wants writable memory: memory-mapped frames are copied, the sampler's own batches are not.
         frames = np.require(frames if kind == "rgb" else depth_in_metres(frames), requirements=["C", "W"])
-        observation[image_key(camera)] = torch.from_numpy(frames)
+        observation[image_key(camera)] = tensor(frames)
     out: dict[str, Any] = {"observation": observation}
     if config.encoder.auxiliary_keys and all(k in raw for k in config.encoder.auxiliary_keys):
-        out["auxiliary"] = torch.from_numpy(np.concatenate([raw[k] for k in config.encoder.auxiliary_keys],
-                                                           axis=-1).astype(np.float32))
+        out["auxiliary"] = tensor(np.concatenate([raw[k] for k in config.encoder.auxiliary_keys],
+                                                 axis=-1).astype(np.float32))
     if PAD_KEY in raw:
         action = np.concatenate([raw[k] for k in config.action_keys], axis=-1).astype(np.float32)
-        out["action"] = torch.from_numpy(action)
-        out["valid"] = torch.from_numpy(~raw[PAD_KEY])
+        out["action"] = tensor(action)
+        out["valid"] = tensor(~raw[PAD_KEY])
     return out

@@ -15,6 +15,8 @@ Diffusion Policy's crops do): the policy cannot key on exact pixel positions and
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -100,10 +102,11 @@ def random_shift(images: torch.Tensor, pixels: int, generator: torch.Generator |
     """Each image [B, C, H, W] moved by up to ``pixels`` in x and y (edge-padded, cropped back)."""
     batch, _, height, width = images.shape
     padded = F.pad(images, (pixels, pixels, pixels, pixels), mode="replicate")
-    dx, dy = (torch.randint(0, 2 * pixels + 1, (2, batch), generator=generator)).unbind(0)
-    rows = torch.arange(height).view(1, height, 1) + dy.view(batch, 1, 1)
-    cols = torch.arange(width).view(1, 1, width) + dx.view(batch, 1, 1)
-    index = torch.arange(batch).view(batch, 1, 1)
+    device = images.device
+    dx, dy = torch.randint(0, 2 * pixels + 1, (2, batch), generator=generator, device=device).unbind(0)
+    rows = torch.arange(height, device=device).view(1, height, 1) + dy.view(batch, 1, 1)
+    cols = torch.arange(width, device=device).view(1, 1, width) + dx.view(batch, 1, 1)
+    index = torch.arange(batch, device=device).view(batch, 1, 1)
     return padded.permute(0, 2, 3, 1)[index, rows, cols].permute(0, 3, 1, 2)
 
 
@@ -182,6 +185,11 @@ class DinoV3Encoder(nn.Module):
         self.head = nn.Sequential(nn.Linear(backbone.config.hidden_size, config.camera_features), nn.ReLU())
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def _apply(self, fn: Callable[[torch.Tensor], torch.Tensor], recurse: bool = True) -> DinoV3Encoder:
+        # The backbone is no submodule, so .to(device) would leave it behind: move it along.
+        self.backbone._apply(fn, recurse)
+        return super()._apply(fn, recurse)
 
     def forward(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         images = (_resize(frames.permute(0, 3, 1, 2).float() / 255.0, self.size) - self.mean) / self.std

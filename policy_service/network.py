@@ -57,16 +57,21 @@ class PolicyNetwork(nn.Module):
         else:
             self.head = DiffusionHead(features, horizon, action_dim, config.diffusion)
 
+    @property
+    def device(self) -> torch.device:
+        """Where the network's weights are (every batch must be there too)."""
+        return self.action_normalizer.center.device
+
     def encode(self, observation: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:
         inputs = dict(observation)
         if "state" in inputs:
             state = inputs["state"]
             config = self.config.encoder
             if self.training and config.state_noise:
-                state = state + config.state_noise * torch.randn(state.shape, generator=generator)
+                state = state + config.state_noise * torch.randn(state.shape, generator=generator, device=state.device)
             state = self.state_normalizer(state)
             if self.training and config.state_dropout:
-                kept = torch.rand(len(state), 1, generator=generator) >= config.state_dropout
+                kept = torch.rand(len(state), 1, generator=generator, device=state.device) >= config.state_dropout
                 state = state * kept  # a dropped sample reads the training mean
             inputs["state"] = state
         return self.encoder(inputs, generator)
@@ -108,7 +113,7 @@ class PolicyNetwork(nn.Module):
 
     def _offset(self, chunk: torch.Tensor, observation: dict[str, torch.Tensor]) -> torch.Tensor:
         """The observed joint positions under the relative part of ``chunk`` ([B, T, A] or [B, K, T, A])."""
-        offset = torch.zeros(chunk.shape[0], chunk.shape[-1])
+        offset = torch.zeros(chunk.shape[0], chunk.shape[-1], device=chunk.device)
         offset[:, :self.relative_dim] = observation["state"][:, :self.relative_dim]
         return offset.view(chunk.shape[0], *([1] * (chunk.dim() - 2)), chunk.shape[-1])
 

@@ -14,6 +14,7 @@ import torch
 from policy_service.checkpoint import PolicyMeta, load_policy
 from policy_service.choice import SELECTIONS
 from policy_service.dataset import to_tensors
+from policy_service.device import resolve_device
 from policy_service.encoders import image_key
 from policy_service.network import PolicyNetwork
 
@@ -28,19 +29,23 @@ class Prediction:
 
 class Policy:
     def __init__(self, network: PolicyNetwork, meta: PolicyMeta, selection: str = "score", head: int = 0,
-                 sampler: str | None = None, sampler_steps: int | None = None, seed: int = 0) -> None:
+                 sampler: str | None = None, sampler_steps: int | None = None, seed: int = 0,
+                 device: str | torch.device = "cpu") -> None:
+        """``device`` (cpu, cuda, cuda:N, auto): where the network runs; observations go in and chunks come out
+        as numpy on the CPU either way."""
         if selection not in SELECTIONS:
             raise ValueError(f"unknown selection {selection!r}; choose from {SELECTIONS}")
         if selection != "score" and meta.config.policy != "choice":
             raise ValueError(f"selection {selection!r} is an ablation of the Choice Policy; this is {meta.config.policy}")
         if selection == "head" and not 0 <= head < meta.config.choice.num_proposals:
             raise ValueError(f"head {head} out of range: the policy has {meta.config.choice.num_proposals} proposals")
-        self.network = network.eval()
+        device = resolve_device(device)
+        self.network = network.to(device).eval()
         self.meta = meta
         self.config = meta.config
         self.selection, self.head = selection, head
         self.sampler, self.sampler_steps = sampler, sampler_steps
-        self.generator = torch.Generator().manual_seed(seed)
+        self.generator = torch.Generator(device=device).manual_seed(seed)  # draws only on its own device
 
     @classmethod
     def load(cls, path: str | Path, **options: object) -> Policy:
@@ -77,12 +82,12 @@ class Policy:
 
     def predict(self, observation: Mapping[str, np.ndarray]) -> Prediction:
         self.check(observation)
-        batch = to_tensors({k: np.asarray(v)[None] for k, v in observation.items()}, self.config)
+        batch = to_tensors({k: np.asarray(v)[None] for k, v in observation.items()}, self.config, self.network.device)
         action = self.network.act(batch["observation"], self.selection, self.head, self.sampler, self.sampler_steps,
                                   self.generator)
-        prediction = Prediction(action.chunk[0].numpy())
+        prediction = Prediction(action.chunk[0].cpu().numpy())
         if action.proposals is not None:
-            prediction.proposals = action.proposals[0].numpy()
-            prediction.scores = action.scores[0].numpy()
+            prediction.proposals = action.proposals[0].cpu().numpy()
+            prediction.scores = action.scores[0].cpu().numpy()
             prediction.index = int(action.index[0])
         return prediction

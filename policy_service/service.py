@@ -44,6 +44,7 @@ class PolicyParams(BaseModel):
     threads: int = Field(default=1, ge=1, description="torch threads: 1 where other services share the cores (two "
                                                      "threads on busy cores spin-wait for each other, many times slower)")
     seed: int = Field(default=0, ge=0, description="random selection and diffusion noise")
+    device: str = Field(default="cpu", description="where the network runs: cpu, cuda, cuda:N or auto")
 
     @field_validator("compare_with")
     @classmethod
@@ -65,7 +66,8 @@ class PolicyService(Service):
         params = self.params
         torch.set_num_threads(params.threads)
         self.policy = Policy.load(params.checkpoint, selection=params.selection, head=params.head,
-                                  sampler=params.sampler, sampler_steps=params.sampler_steps, seed=params.seed)
+                                  sampler=params.sampler, sampler_steps=params.sampler_steps, seed=params.seed,
+                                  device=params.device)
         meta = self.policy.meta
         if meta.robot_spec_hash != self.spec.hash:
             raise ValueError(f"{params.checkpoint}: trained for robot spec {meta.robot_name} {meta.robot_spec_hash}; "

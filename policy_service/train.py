@@ -23,6 +23,7 @@ from policy_service.checkpoint import (PolicyMeta, build_network, load_training,
 from policy_service.choice import masked_mse
 from policy_service.config import PolicyConfig
 from policy_service.dataset import PolicyData
+from policy_service.device import device_record, resolve_device
 from policy_service.ema import EMA
 from policy_service.network import PolicyNetwork
 
@@ -58,11 +59,12 @@ def validate(network: PolicyNetwork, data: PolicyData, batch_size: int = 64) -> 
         return {}
     count = min(len(sampler), data.config.train.max_val_samples)
     indices = np.unique(np.linspace(0, len(sampler) - 1, count).astype(np.int64))
-    generator = torch.Generator().manual_seed(0)
+    device = network.device
+    generator = torch.Generator(device=device).manual_seed(0)  # a generator draws only on its own device
     sums: dict[str, float] = {"loss": 0.0, "mse": 0.0}
     errors, scores, means = [], [], []
     for start in range(0, len(indices), batch_size):
-        batch = data.batch(sampler, indices[start:start + batch_size])
+        batch = data.batch(sampler, indices[start:start + batch_size], device)
         observation, action, valid = batch["observation"], batch["action"], batch["valid"]
         rows = len(action)
         sums["loss"] += float(network.loss(observation, action, valid, generator).total) * rows
@@ -93,9 +95,12 @@ def validate(network: PolicyNetwork, data: PolicyData, batch_size: int = 64) -> 
 
 
 def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = None, resume: bool = False,
-          epochs: int | None = None, log: Callable[[str], None] = print, progress: bool = True) -> TrainResult:
+          epochs: int | None = None, log: Callable[[str], None] = print, progress: bool = True,
+          device: str | torch.device = "cpu") -> TrainResult:
     """Train a new run in ``out`` (with ``config``) or, with ``resume``, continue the run there from its
-    last checkpoint (with its own config; ``epochs`` may extend it)."""
+    last checkpoint (with its own config; ``epochs`` may extend it). ``device`` (cpu, cuda, cuda:N, auto)
+    is where the network and every batch live; it is no part of the config, so a run may resume on another."""
+    device = resolve_device(device)  # before anything is read: a missing GPU fails at once
     out = Path(out)
     has_run = (out / "checkpoint.json").exists()
     if resume and not has_run:
@@ -124,6 +129,7 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
     network.action_normalizer.fit(actions)
     if network.auxiliary_normalizer is not None:
         network.auxiliary_normalizer.fit(auxiliary)
+    network.to(device)  # built and initialised on the CPU: the same initial weights on every device
     ema = EMA(network, config.train.ema_decay)
     optimizer = torch.optim.AdamW([p for p in network.parameters() if p.requires_grad], lr=config.train.lr,
                                   weight_decay=config.train.weight_decay)
@@ -142,23 +148,25 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
     batches = math.ceil(per_epoch / config.train.batch_size)
     total_steps = batches * config.train.epochs
     out.mkdir(parents=True, exist_ok=True)
-    log(f"{config.policy}: {len(data.train_episodes)} training episodes ({len(windows)} of {len(data.train)} windows "
-        f"move), "
+    repeats = f", {len(windows)} visits an epoch with the starts repeated" if config.train.start_repeat > 1 else ""
+    log(f"{config.policy}: {len(data.train_episodes)} training episodes ({len(np.unique(windows))} of {len(data.train)} "
+        f"windows move{repeats}), "
         f"{len(data.val_episodes)} held out; {sum(p.numel() for p in network.parameters()):,} parameters; "
-        f"{batches} batches an epoch")
+        f"{batches} batches an epoch on {device}")
     result = TrainResult(out, first_epoch)
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     with Progress(*columns, disable=not progress, transient=True) as bar:
         for epoch in range(first_epoch, config.train.epochs):
             rng = np.random.default_rng(epoch_seed(config.train.seed, epoch))
-            generator = torch.Generator().manual_seed(epoch_seed(config.train.seed, epoch))
+            generator = torch.Generator(device=device).manual_seed(epoch_seed(config.train.seed, epoch))
             order = rng.permutation(windows[epoch % stride::stride])[:per_epoch]
             network.train()
             task = bar.add_task(f"epoch {epoch + 1}/{config.train.epochs}", total=batches)
             started, loss_sum, auxiliary_sum = time.perf_counter(), 0.0, 0.0
-            wins = torch.zeros(config.choice.num_proposals)
+            wins = torch.zeros(config.choice.num_proposals, device=device)
             for index in range(batches):
-                batch = data.batch(data.train, order[index * config.train.batch_size:(index + 1) * config.train.batch_size])
+                indices = order[index * config.train.batch_size:(index + 1) * config.train.batch_size]
+                batch = data.batch(data.train, indices, device)
                 for group in optimizer.param_groups:
                     group["lr"] = learning_rate(step, total_steps, config)
                 terms = network.loss(batch["observation"], batch["action"], batch["valid"], generator,
@@ -182,7 +190,7 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
                 for model in (network, ema.model):
                     model.head.win_share.copy_(wins / wins.sum())
             row = {"epoch": epoch + 1, "step": step, "train_loss": loss_sum / batches, "train_seconds": seconds,
-                   "train_windows": len(order),
+                   "train_windows": len(order), **device_record(device),
                    **({"train_auxiliary_loss": auxiliary_sum / batches} if config.encoder.auxiliary_keys else {}),
                    **({"train_win_share": (wins / wins.sum()).tolist()} if config.policy == "choice" else {}),
                    **validate(ema.model, data)}

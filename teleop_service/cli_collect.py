@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import tempfile
 from pathlib import Path
 from typing import Annotated, Optional
@@ -11,7 +12,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from services.cli_common import console, fail
+from services.cli_common import console, fail, interrupt
 from services.logs import setup_logging
 
 SUMMARY_FILE = "collect.json"
@@ -127,8 +128,12 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
         fail(str(error).replace("\n", "; "))
     console.print(f"chorus collect --in-process: {episodes} {task} episodes → {out} ({workers} workers, "
                   f"noise {noise:g} rad)", highlight=False)
-    outcomes, wall_s = timed(lambda: run_pool(partial(record_demonstration, config), range(seed, seed + episodes),
-                                              workers, lambda o: console.print(o.line(), highlight=False)))
+    signal.signal(signal.SIGTERM, interrupt)  # kill stops it the way Ctrl-C does
+    try:
+        outcomes, wall_s = timed(lambda: run_pool(partial(record_demonstration, config), range(seed, seed + episodes),
+                                                  workers, lambda o: console.print(o.line(), highlight=False)))
+    except KeyboardInterrupt:
+        fail(f"interrupted; every episode committed to {out} so far is intact", code=130)
     summary = summarize(outcomes, TASKS[task].stages, wall_s)
     summary.update(task=task, seed=seed, hand_eye=hand_eye, out=str(out), engine="in-process", commit=code_commit(),
                    noise_sigma_rad=noise, noise_tau_s=noise_tau, committed=sum(o.committed for o in outcomes),

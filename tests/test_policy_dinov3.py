@@ -47,3 +47,14 @@ def test_dinov3_encodes_rgb_frozen_and_stays_out_of_the_checkpoint(dinov3_dir):
 def test_dinov3_without_a_path_is_refused():
     with pytest.raises(ValueError, match="dinov3 needs dinov3_path"):
         PolicyConfig.model_validate({"encoder": {"rgb_encoder": "dinov3"}})
+
+
+def test_moving_the_network_moves_the_backbone_that_is_no_submodule(dinov3_dir):
+    config = PolicyConfig.model_validate({
+        "policy": "bc", "horizon": 4, "execute_steps": 2, "bc": {"hidden": 32},
+        "encoder": {"cameras": {"head_rgb": "rgb"}, "rgb_encoder": "dinov3", "dinov3_path": str(dinov3_dir),
+                    "image_size": 64, "state_hidden": 16, "state_features": 8, "camera_features": 8}})
+    network = PolicyNetwork(config, state_dim=29, action_dim=29).to("meta")  # as .to("cuda") would
+    backbone = network.encoder.cameras["head_rgb"].backbone
+    assert {p.device.type for p in backbone.parameters()} == {"meta"}
+    assert not any(k.startswith("encoder.cameras.head_rgb.backbone") for k in network.state_dict())

@@ -9,6 +9,7 @@ import torch
 from policy_service.chunking import ActionChunker
 from policy_service.choice import LOG_FLOOR, ChoiceHead, choice_loss, masked_mse, select
 from policy_service.config import ChoiceConfig
+from policy_service.dataset import moving_windows
 from policy_service.diffusion.schedule import NoiseSchedule, squared_cosine_betas
 from policy_service.diffusion.unet import ConditionalUnet1D
 from policy_service.ema import EMA
@@ -240,3 +241,25 @@ def test_the_joint_velocity_is_derived_the_same_way_in_training_and_in_serving()
     assert np.allclose(offline, online) and np.allclose(offline[2], [4.0, -2.0]) and not offline[0].any()
     history.reset()
     assert not history.add({"observation.state": states[2]})[VELOCITY_KEY].any()  # a new episode starts still
+
+
+class _Episodes:
+    """The two things moving_windows reads of a sampler: its episodes' arrays and its length."""
+
+    def __init__(self, *actions: np.ndarray) -> None:
+        self.episodes = [type("E", (), {"arrays": {"action": a}})() for a in actions]
+
+    def __len__(self) -> int:
+        return sum(len(e.arrays["action"]) for e in self.episodes)
+
+
+def test_training_skips_the_still_start_and_can_repeat_the_first_windows():
+    still_then_moving = np.concatenate([np.zeros((5, 1)), np.linspace(0.1, 1.0, 5)[:, None]])  # moves at step 5
+    moving = np.linspace(0.0, 1.0, 4)[:, None]
+    sampler = _Episodes(still_then_moving, moving)
+    plain = moving_windows(sampler, tiny_config(execute_steps=2))
+    assert plain.tolist() == [4, 5, 6, 7, 8, 9, 10, 11, 12, 13]  # from one window before the first move
+    repeated = moving_windows(sampler, tiny_config(execute_steps=2, train={"start_windows": 2, "start_repeat": 3}))
+    assert repeated.tolist() == [4, 4, 4, 5, 5, 5, 6, 7, 8, 9, 10, 10, 10, 11, 11, 11, 12, 13]
+    everything = moving_windows(sampler, tiny_config(train={"idle_rad": None}))
+    assert everything.tolist() == list(range(14))

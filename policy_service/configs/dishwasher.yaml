@@ -3,7 +3,8 @@
 # (ResNet-18's 3x3 map at 96 px gave keypoints stuck at the corners); the joints' velocity (one frame of
 # positions cannot tell a stroke from the way back); random shifts; proprioception noise against the
 # next-target-equals-current-position shortcut; the simulator's plate pose as a training-only auxiliary
-# target of the camera features (never an input); every 3rd window an epoch.
+# target of the camera features (never an input); every 3rd window an epoch; each episode's first 10 windows
+# (where the policy decides which hand starts the slide) 20 times an epoch.
 encoder:
   cameras: {head_rgb: rgb, left_wrist_rgb: rgb, right_wrist_rgb: rgb}
   state_keys: [observation.state, observation.state_velocity]
@@ -24,3 +25,5 @@ train:
   window_stride: 3
   threads: 1
   seed: 0
+  start_windows: 10
+  start_repeat: 20

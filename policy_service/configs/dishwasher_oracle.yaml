@@ -14,3 +14,5 @@ train:
   ema_decay: 0.995
   threads: 1
   seed: 0
+  start_windows: 10
+  start_repeat: 20
