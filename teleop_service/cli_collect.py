@@ -47,6 +47,9 @@ def collect_command(
     strategy: Annotated[Optional[list[str]], typer.Option(
         help="--in-process: KEY=VALUE pins one of the operator's per-episode strategy draws (repeatable), e.g. "
              "slide_hand=right")] = None,
+    strategy_file: Annotated[Optional[Path], typer.Option(
+        help="--in-process: a YAML mapping of strategy draws to pin (--strategy overrides it), e.g. "
+             "teleop_service/scripted/dishwasher_pinned.yaml")] = None,
 ) -> None:
     """Run simulator, whole-body controller, scripted operator and recorder in lockstep; record N episodes."""
     from teleop_service.collect import CollectConfig, collect
@@ -55,9 +58,9 @@ def collect_command(
     setup_logging()
     if in_process:
         _collect_in_process(task, episodes, out, seed, hand_eye, keep_failures, max_episode_s, cameras, resolution,
-                            noise, noise_tau, workers, strategy or [])
+                            noise, noise_tau, workers, strategy or [], strategy_file)
         return
-    if noise or workers > 1 or strategy:
+    if noise or workers > 1 or strategy or strategy_file:
         fail("--noise, --workers and --strategy need --in-process (the lockstep stack records one episode at a "
              "time, clean, with drawn strategies)")
     try:
@@ -94,7 +97,7 @@ def collect_command(
 
 def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye: bool, keep_failures: bool,
                         max_episode_s: float | None, cameras: str | None, resolution: int, noise: float,
-                        noise_tau: float, workers: int, strategy: list[str]) -> None:
+                        noise_tau: float, workers: int, strategy: list[str], strategy_file: Path | None) -> None:
     from functools import partial
 
     from pydantic import ValidationError
@@ -108,7 +111,7 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
 
     if episodes < 1:
         fail(f"--episodes must be at least 1, got {episodes}")
-    pinned = {}
+    pinned = _strategy_file(strategy_file) if strategy_file else {}
     for item in strategy:
         key, equals, value = item.partition("=")
         if not equals or not key:
@@ -144,6 +147,19 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
                   + ", ".join(f"{k} {v}" for k, v in summary["stages"].items())
                   + f"; {summary['committed']} committed; {summary['episodes_per_hour']:.0f} episodes/hour",
                   highlight=False)
+
+
+def _strategy_file(path: Path) -> dict:
+    """The pinned strategy draws of a YAML file: a mapping of names to values."""
+    import yaml
+
+    try:
+        loaded = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as error:
+        fail(f"--strategy-file {path}: {str(error).splitlines()[0]}")
+    if not isinstance(loaded, dict) or not all(isinstance(k, str) for k in loaded):
+        fail(f"--strategy-file {path}: expected a mapping of strategy names to values, got {type(loaded).__name__}")
+    return loaded
 
 
 def summary_table(summary: dict) -> Table:

@@ -104,7 +104,19 @@ def test_pinned_strategies_and_camera_less_demonstrations(tmp_path):
     assert reader.episode_meta(index).strategy["slide_hand"] == "left"
     assert reader.episode_meta(index).strategy["rack_slot"] == 1
     assert not [key for key in reader.load(index).arrays if key.startswith("observation.images.")]
-    for bad, message in ((["--strategy", "grip=1"], "draws no strategy grip"),
+    pinned = tmp_path / "pinned.yaml"
+    pinned.write_text("rack_slot: 2\nslide_hand: right\n")
+    out_file = tmp_path / "from_file"
+    ran = chorus("collect", "--in-process", "--episodes", "1", "--seed", "3", "--cameras", "none", "--max-episode-s",
+                 "0.5", "--keep-failures", "--out", str(out_file), "--strategy-file", str(pinned),
+                 "--strategy", "rack_slot=0")
+    assert ran.returncode == 0, ran.stdout + ran.stderr
+    reader = DatasetReader(out_file)
+    drawn = reader.episode_meta(reader.episode_indices()[0]).strategy
+    assert drawn["slide_hand"] == "right" and drawn["rack_slot"] == 0  # --strategy overrides the file
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    for bad, message in ((["--strategy-file", str(tmp_path / "list.yaml")], "expected a mapping"),
+                         (["--strategy", "grip=1"], "draws no strategy grip"),
                          (["--strategy", "rack_slot=two"], "rack_slot='two': must be of type int"),
                          (["--strategy", "rack_slot"], "expected KEY=VALUE")):
         refused = chorus("collect", "--in-process", "--episodes", "1", "--out", str(tmp_path / "bad"), *bad)
