@@ -99,11 +99,17 @@ def load_policy(path: str | Path) -> tuple[PolicyNetwork, PolicyMeta]:
     return network.eval(), meta
 
 
-def export_policy(run: str | Path, out: str | Path, half: bool = False, dataset: str | None = None) -> PolicyMeta:
+def export_policy(run: str | Path, out: str | Path, half: bool = False, dataset: str | None = None,
+                  execute_steps: int | None = None) -> PolicyMeta:
     """Copy a run's served policy to ``out`` for shipping: ``half`` stores the learned weights as float16
     (half the bytes; they are widened back to float32 on load) and keeps buffers such as the normalisation
-    statistics in float32; ``dataset`` replaces the run's absolute dataset path with a portable name."""
+    statistics in float32; ``dataset`` replaces the run's absolute dataset path with a portable name;
+    ``execute_steps`` the steps of each chunk the copy executes (a serving choice, measured in closed loop)."""
     network, meta = load_policy(run)
+    if execute_steps is not None:
+        if not 1 <= execute_steps <= meta.config.horizon:
+            raise CheckpointError(f"execute_steps must be in [1, horizon={meta.config.horizon}], got {execute_steps}")
+        meta = meta.model_copy(update={"config": meta.config.model_copy(update={"execute_steps": execute_steps})})
     learned = {name for name, _ in network.named_parameters()}
     tensors = {name: value.half() if half and name in learned else value
                for name, value in network.state_dict().items()}

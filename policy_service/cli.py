@@ -160,13 +160,15 @@ def export(
                                                         "policy.json instead of the run's absolute path")] = None,
     check_data: Annotated[Optional[Path], typer.Option(help="dataset whose first episode the export is compared "
                                                             "on (largest action difference, robot units)")] = None,
+    execute_steps: Annotated[Optional[int], typer.Option(help="steps of each chunk the copy executes (default: "
+                                                                 "the run's)")] = None,
 ) -> None:
     """Copy a run's policy for shipping, optionally in float16, and say how far the copy's actions move."""
     from policy_service.checkpoint import CheckpointError, export_policy
     from policy_service.policy import Policy
 
     try:
-        export_policy(run, out, half=half, dataset=dataset)
+        export_policy(run, out, half=half, dataset=dataset, execute_steps=execute_steps)
     except CheckpointError as error:
         typer.echo(f"error: {error}", err=True)
         raise typer.Exit(1)

@@ -139,6 +139,12 @@ class Publisher(Generic[M]):
         """Sequence number of the last message built here; -1 before the first."""
         return self._seq - 1
 
+    @property
+    def has_subscribers(self) -> bool:
+        """Whether Zenoh knows a subscriber whose key matches this publisher's, here or across the network
+        (a route exists: what is published now can arrive)."""
+        return bool(self._publisher.matching_status.matching)
+
     def header(self, stamp_ns: int | None = None) -> Header:
         with self._lock:
             seq = self._seq

@@ -27,10 +27,12 @@ def test_typed_messages_arrive_decoded_with_sequence_and_stamp(router):
     with peer(router, "pub") as pub_bus, peer(router, "sub") as sub_bus:
         subscriber = sub_bus.subscriber(TOPICS.heartbeat("a"), Heartbeat, depth=100)
         publisher = pub_bus.publisher(TOPICS.heartbeat("a"), Heartbeat)
-        time.sleep(0.5)
+        # Waiting for the route, not a fixed time: on loaded cores the declaration can take over a second.
+        wait_for(lambda: publisher.has_subscribers, 10, what="the subscriber's declaration to reach the publisher")
+        time.sleep(0.2)  # matching is known to the publisher's session; give the router's route a moment too
         for i in range(20):
             publisher.publish(value=float(i))
-        wait_for(lambda: sub_bus.stats.received.get(TOPICS.heartbeat("a"), 0) == 20, 5, what="20 messages")
+        wait_for(lambda: sub_bus.stats.received.get(TOPICS.heartbeat("a"), 0) == 20, 15, what="20 messages")
         got = subscriber.drain()
         assert [r.message.value for r in got] == [float(i) for i in range(20)]
         assert [r.message.header.seq for r in got] == list(range(20))

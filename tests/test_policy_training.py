@@ -177,6 +177,10 @@ def test_a_half_precision_export_is_half_the_size_keeps_the_statistics_and_acts_
                     timeout=240)
     assert result.returncode == 0, result.stderr
     assert "float16 weights" in result.stdout and "largest difference of an executed action" in result.stdout
+    export_policy(run, tmp_path / "longer", execute_steps=3)  # a serving choice: the weights are the same
+    assert Policy.load(tmp_path / "longer").config.execute_steps == 3
+    with pytest.raises(CheckpointError, match="execute_steps must be in"):
+        export_policy(run, tmp_path / "too_long", execute_steps=99)
 
 
 def test_proposals_by_strategy_count_each_modes_winners_and_executed_proposals(small, tmp_path):
