@@ -15,10 +15,14 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
+import torch
 
-from episodes.inprocess import EpisodeResult, Recording, ScriptedDriver, play
-from episodes.policy_driver import PolicyDriver
+from episodes.inprocess import Driver, EpisodeResult, Recording, ScriptedDriver, play
 from episodes.noise import NoiseConfig
+from episodes.policy_driver import PolicyDriver
+from episodes.takeover import TakeoverDriver, draw_takeover_s
+from policy_service.policy import Policy
+from schemas.robot_spec import RobotSpec
 from robots import DEFAULT_SPEC_PATH, default_spec
 from services.recording.episodes import DatasetWriter
 from teleop_service.scripted.harness import OPERATORS, default_episode_s
@@ -52,10 +56,17 @@ class DemoConfig:
     keep_failures: bool = False
     max_episode_s: float | None = None  # None: the task's usual length
     strategy: dict = field(default_factory=dict)  # pinned strategy values (the rest are drawn per episode)
+    # A policy (run directory or export) that drives each episode until the operator takes over at a time
+    # drawn from takeover_window_s (episodes/takeover.py); None: the operator drives from the start.
+    takeover_from: Path | None = None
+    takeover_window_s: tuple[float, float] = (2.0, 18.0)
 
     def __post_init__(self) -> None:
         if self.task not in OPERATORS:
             raise ValueError(f"no scripted operator for task {self.task!r}; there are: {', '.join(OPERATORS)}")
+        low, high = self.takeover_window_s
+        if not 0.0 <= low <= high:
+            raise ValueError(f"takeover window must be 0 <= start <= end seconds, got {low:g}:{high:g}")
         if self.max_episode_s is None:
             self.max_episode_s = default_episode_s(self.task)
         if not 0 < self.max_episode_s <= 3600:
@@ -113,7 +124,9 @@ _WRITERS: dict[str, DatasetWriter] = {}
 
 
 def record_demonstration(config: DemoConfig, seed: int) -> Outcome:
-    """One scripted episode, committed to the dataset if it succeeded (or failures are kept)."""
+    """One scripted episode, committed to the dataset if it succeeded (or failures are kept). With
+    ``config.takeover_from``, a policy drives first and only the operator's part is recorded; an episode
+    in which the policy reached a stage before the takeover is not kept (the plan starts from the table)."""
     spec = default_spec()
     key = str(config.out.resolve())
     if key not in _WRITERS:
@@ -124,12 +137,27 @@ def record_demonstration(config: DemoConfig, seed: int) -> Outcome:
     source = {"engine": "in-process", "seed": seed, "commit": code_commit(), "noise_sigma_rad": config.noise.sigma_rad,
               "noise_tau_s": config.noise.tau_s, "noise_groups": ",".join(config.noise.groups),
               "simulation_only": SIMULATION_ONLY, "resolution": config.resolution}
+    takeover_s = None
+    if config.takeover_from is not None:
+        takeover_s = draw_takeover_s(seed, config.takeover_window_s)
+        source.update(takeover_s=takeover_s, takeover_from=str(config.takeover_from))
+        strategy["takeover_s"] = takeover_s
+
+    def make_driver(spec_: RobotSpec, info: dict) -> Driver:
+        operator = ScriptedDriver(make_operator(spec_, seed, pinned, DEFAULT_SPEC_PATH), config.hand_eye)
+        if takeover_s is None:
+            return operator
+        torch.set_num_threads(1)  # one worker, one core
+        policy = _policy(config.takeover_from)
+        policy.generator.manual_seed(seed)
+        return TakeoverDriver(PolicyDriver(policy, spec_), operator, takeover_s)
+
     writer = _WRITERS[key].begin_episode(config.task, 20.0, strategy, source)
     try:
-        result = play(config.task, seed,
-                      lambda spec_, info: ScriptedDriver(make_operator(spec_, seed, pinned, DEFAULT_SPEC_PATH), config.hand_eye),
-                      config.max_episode_s, Recording(writer, config.cameras, config.resolution), config.noise)
-        keep = result.success or config.keep_failures
+        result = play(config.task, seed, make_driver, config.max_episode_s,
+                      Recording(writer, config.cameras, config.resolution), config.noise)
+        before = takeover_s is not None and any(t < takeover_s for t in result.stages.values())
+        keep = (result.success or config.keep_failures) and not before
         if keep and writer.num_steps:
             writer.commit(result.success)
         else:
@@ -154,20 +182,21 @@ class EvalConfig:
     temporal_ensemble: float | None = None
 
 
-_POLICIES: dict[tuple, object] = {}
+_POLICIES: dict[tuple, Policy] = {}
+
+
+def _policy(run: Path, selection: str = "score", head: int = 0) -> Policy:
+    """The policy at ``run``, loaded once per process."""
+    key = (str(run), selection, head)
+    if key not in _POLICIES:
+        _POLICIES[key] = Policy.load(run, selection=selection, head=head, seed=0)
+    return _POLICIES[key]
 
 
 def evaluate_policy_episode(config: EvalConfig, seed: int) -> Outcome:
     """One closed-loop episode of a trained policy (its cameras at its own image size)."""
-    import torch
-
-    from policy_service.policy import Policy
-
     torch.set_num_threads(config.threads)
-    key = (str(config.policy), config.selection, config.head)
-    if key not in _POLICIES:
-        _POLICIES[key] = Policy.load(config.policy, selection=config.selection, head=config.head, seed=0)
-    policy = _POLICIES[key]
+    policy = _policy(config.policy, config.selection, config.head)
     policy.generator.manual_seed(seed)
     encoder = policy.config.encoder
     drivers: list[PolicyDriver] = []

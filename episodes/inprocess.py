@@ -102,6 +102,7 @@ class Driver(Protocol):
     done: bool  # nothing more to do this episode (the scripted plan ended)
     phase: str
     seen: object  # what it saw at its last tick (for traces)
+    records: bool  # what the robot does now goes into the episode's recording
 
     def __call__(self, tick: "DriverTick") -> TeleopCommand | PolicyCommand | None: ...
 
@@ -125,6 +126,7 @@ class ScriptedDriver:
         self.source = TELEOP
         self.strategy = operator.strategy if hand_eye else {**operator.strategy, "hand_eye": False}
         self.seen: Observation | None = None
+        self.records = True
 
     @property
     def done(self) -> bool:
@@ -226,7 +228,7 @@ def play(task: str, seed: int, make_driver: Callable[[RobotSpec, dict], Driver],
             if trace is not None:
                 trace.append((tick.time_ns / 1e9, driver.phase, driver.seen))
         out = controller.step(sim.control_dt, teleop, 0.0, policy, 0.0 if policy is not None else float("inf"))
-        if driver_tick and writer is not None:
+        if driver_tick and writer is not None and driver.records:
             writer.append(sim.time_ns, {**arrays, "action": out.upper_body.astype(np.float32),
                                         "action.base": base_array(out.base) if out.base is not None else STAND})
         sim.set_targets(upper, execution(out.upper_body))

@@ -27,6 +27,7 @@ class PolicyDriver:
         self.strategy: dict = {"driver": f"policy:{policy.config.policy}", "selection": policy.selection}
         self.done = False
         self.phase = "policy"
+        self.records = True
         self.seen: dict[str, np.ndarray] = {}
         self.chosen: list[tuple[int, int]] = []  # (time ns, executed proposal) per prediction
 

@@ -69,7 +69,7 @@ def eval_command(
 @locomotion_app.command()
 def plot(
     run: Annotated[Path, typer.Argument(help="a run directory (its progress.jsonl)")],
-    out: Annotated[Path, typer.Option(help="the PNG to write")] = Path("docs/images/locomotion_learning_curve.png"),
+    out: Annotated[Optional[Path], typer.Option(help="the PNG to write (default: learning_curve.png in the run)")] = None,
 ) -> None:
     """The learning curve of a run (episode length and velocity tracking against training time and
     samples) as a PNG, and the run's throughput."""
@@ -77,7 +77,7 @@ def plot(
 
     from locomotion_service.training.report import plot_learning_curve
 
-    rows = plot_learning_curve(run / "progress.jsonl", out)
+    rows = plot_learning_curve(run / "progress.jsonl", out or run / "learning_curve.png")
     rate = np.array([r["samples_per_s"] for r in rows])
     last = rows[-1]
     typer.echo(f"{last['iteration']} iterations, {last['samples'] / 1e6:.2f} M samples in {last['time_s'] / 60:.1f} min "

@@ -8,11 +8,11 @@ from pathlib import Path
 from typing import Annotated, Any, Optional
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
+from services.cli_common import console
+
 policy_app = typer.Typer(help="Trained policies: their validation metrics.", no_args_is_help=True)
-console = Console()
 
 
 def train_command(
@@ -149,6 +149,39 @@ def looks(
         if f"{name}_mean_rad" in result:
             table.add_row(name, f"{result[f'{name}_mean_rad']:.4f}", f"{result[f'{name}_max_rad']:.4f}")
     console.print(table)
+
+
+@policy_app.command("fit")
+def fit(
+    run: Annotated[Path, typer.Argument(help="a run directory or an exported policy")],
+    data: Annotated[Path, typer.Option(help="an episode dataset with the inputs the policy reads")],
+    episodes: Annotated[int, typer.Option(min=1, help="the dataset's first this many episodes")] = 20,
+    stride: Annotated[int, typer.Option(min=1, help="every this many steps of an episode, one chunk")] = 10,
+    json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
+) -> None:
+    """Open loop, in metres: how far the predicted hands are from the demonstrated ones at each step of a
+    chunk, and whether each episode's first chunk moves the demonstrated hand furthest."""
+    from policy_service.checkpoint import CheckpointError
+    from policy_service.fit import hand_fit
+    from services.cli_common import fail
+    from services.recording.episodes import DatasetError
+
+    try:
+        result = hand_fit(run, data, episodes, stride)
+    except (CheckpointError, DatasetError, ValueError) as error:
+        fail(f"{run} on {data}: {error}")
+    if json_output:
+        print(json.dumps(result))
+        return
+    table = Table(title=f"{run} on {data}: hand position error by chunk step ({result['windows']} chunks of "
+                        f"{result['episodes']} episodes, both hands)")
+    for column in ("chunk step", "median (cm)", "90th percentile (cm)"):
+        table.add_column(column)
+    for step in sorted({0, result["execute_steps"] - 1, result["horizon"] - 1}):
+        table.add_row(str(step + 1), f"{100 * result['median_m'][step]:.2f}", f"{100 * result['p90_m'][step]:.2f}")
+    console.print(table)
+    console.print(f"the first chunk moves the demonstrated hand furthest in {result['first_move_agrees']}/"
+                  f"{result['episodes']} episodes", highlight=False)
 
 
 @policy_app.command("export")

@@ -158,7 +158,8 @@ def moving_windows(sampler: WindowSampler, config: PolicyConfig) -> np.ndarray:
     """Flat indices of the training windows to visit: all but, with ``train.idle_rad``, each episode's
     still start (the windows before its first move, whose executed steps all stay at the first action).
     An episode that never moves keeps every window. With ``train.start_windows``, each episode's first
-    windows (from its first move) come ``train.start_repeat`` times."""
+    windows (from its first move) come ``train.start_repeat`` times; not those of an episode recorded from
+    a takeover (episodes/takeover.py), which starts wherever a policy handed over, not at the task's start."""
     train = config.train
     visits = []
     for episode in sampler.episodes:
@@ -169,7 +170,8 @@ def moving_windows(sampler: WindowSampler, config: PolicyConfig) -> np.ndarray:
             start = max(0, int(np.argmax(moved)) - config.execute_steps + 1) if moved.any() else 0
         count = np.zeros(len(action), np.int64)
         count[start:] = 1
-        count[start:start + train.start_windows] = train.start_repeat
+        if "takeover_s" not in episode.meta.source:
+            count[start:start + train.start_windows] = train.start_repeat
         visits.append(count)
     return np.repeat(np.arange(len(sampler)), np.concatenate(visits))
 

@@ -20,7 +20,7 @@ from schemas.config_files import ConfigError
 from schemas.service_info import ServiceInfo, ServiceStats
 from schemas.topics import SERVICES, message_type_of, parse_service_token, service_query
 from services.bus import Bus, BusConfig, EndpointInUse, message_class, open_router
-from services.cli_common import ConnectOption, JsonOption, RobotOption, console, fail, interrupt, tool_bus
+from services.cli_common import ConnectOption, JsonOption, RobotOption, TimeoutOption, console, fail, interrupt, tool_bus
 from services.inspect import RateMeter, summarize
 from services.logs import setup_logging
 from services.manifest import DEFAULT_ROUTER_ENDPOINT, load_manifest
@@ -28,6 +28,20 @@ from services.status import poll_stats, status_table
 from services.supervisor import Supervisor
 
 app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
+
+
+def _version(shown: bool) -> None:
+    if shown:
+        from importlib.metadata import version
+
+        typer.echo(f"chorus {version('chorus')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(version: Annotated[Optional[bool], typer.Option(
+        "--version", callback=_version, is_eager=True, help="print the version and exit")] = None) -> None:
+    pass
 
 
 def absolute_key(key: str, robot: str) -> str:
@@ -43,10 +57,12 @@ def up(
     only: Annotated[Optional[str], typer.Option(help="comma-separated service names to start")] = None,
     duration: Annotated[Optional[float], typer.Option(help="stop after this many seconds")] = None,
     log_dir: Annotated[Optional[Path], typer.Option(help="where each service's log goes")] = None,
-    table: Annotated[bool, typer.Option(help="live status table (default when on a terminal)")] = sys.stdout.isatty(),
+    table: Annotated[Optional[bool], typer.Option(
+        "--table/--no-table", help="live status table (on by default when stdout is a terminal)", show_default=False)] = None,
 ) -> None:
     """Start this host's Zenoh router and services, supervise them, and show their status."""
     setup_logging()
+    table = sys.stdout.isatty() if table is None else table
     try:
         loaded = load_manifest(manifest)
         host_name = loaded.local_host(host)
@@ -147,7 +163,7 @@ def _services(bus: Bus, timeout: float) -> list[dict[str, Any]]:
 
 @app.command("list")
 def list_services(connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False,
-                  timeout: float = 1.0) -> None:
+                  timeout: TimeoutOption = 1.0) -> None:
     """The live services: name, version, host, pid, uptime, loop rate, schema hash."""
     with tool_bus(connect) as bus:
         rows = _services(bus, timeout)
@@ -170,7 +186,7 @@ def list_services(connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output:
 @app.command()
 def info(
     service: Annotated[str, typer.Argument(help="service name, or HOST/NAME")],
-    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False, timeout: float = 1.0,
+    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False, timeout: TimeoutOption = 1.0,
 ) -> None:
     """A service's info, stats and config, through its queryable."""
     host, _, name = service.rpartition("/")
@@ -193,7 +209,7 @@ def swap(
     source: Annotated[Optional[str], typer.Argument(help="teleop, or policy:NAME@VERSION")] = None,
     to: Annotated[Optional[str], typer.Option("--to", help="policy NAME@VERSION (same as policy:NAME@VERSION)")] = None,
     service: Annotated[str, typer.Option(help="the whole-body controller: NAME or HOST/NAME")] = "wbc",
-    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False, timeout: float = 2.0,
+    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False, timeout: TimeoutOption = 2.0,
 ) -> None:
     """Switch the robot's command source at run time; the controller blends from the current targets."""
     from pydantic import ValidationError

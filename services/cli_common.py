@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from typing import Annotated, Any
 
 import typer
@@ -9,12 +11,20 @@ from rich.console import Console
 
 from services.bus import Bus, BusConfig
 
-console = Console()
+
+def _width() -> int | None:
+    """Off a terminal (a pipe, a log file, CI) rich assumes 80 columns and cuts keys and table headers:
+    200 there, unless COLUMNS says otherwise; a terminal's own width on one."""
+    return None if sys.stdout.isatty() or "COLUMNS" in os.environ else 200
+
+
+console = Console(width=_width())
 err = Console(stderr=True, soft_wrap=True)
 
 ConnectOption = Annotated[str, typer.Option(
     "--connect", envvar="CHORUS_CONNECT", help="Zenoh endpoint of a router to reach (e.g. on another machine)")]
 JsonOption = Annotated[bool, typer.Option("--json", help="machine-readable output")]
+TimeoutOption = Annotated[float, typer.Option(min=0.0, help="seconds to wait for the services' replies")]
 RobotOption = Annotated[str, typer.Option("--robot", help="robot id for keys given relative to chorus/<robot>/")]
 
 

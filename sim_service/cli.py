@@ -34,11 +34,11 @@ def render(
     out: Annotated[Path, typer.Argument(help="a .png picture, or a .mp4 video with --seconds")],
     task: Annotated[str, typer.Option(help="dishwasher, wiping or none")] = "dishwasher",
     camera: Annotated[str, typer.Option(help="overview, third_person, head_camera, left_wrist_camera, ...")] = "overview",
-    width: int = 640,
-    height: int = 480,
-    seed: int = 0,
+    width: Annotated[int, typer.Option(help="image width (pixels, 16-4096)")] = 640,
+    height: Annotated[int, typer.Option(help="image height (pixels, 16-4096)")] = 480,
+    seed: Annotated[int, typer.Option(help="the scene's seed (where the plate, eraser or ink are)")] = 0,
     seconds: Annotated[float, typer.Option(help="simulate this long (the robot holds its default pose)")] = 0.0,
-    fps: int = 20,
+    fps: Annotated[int, typer.Option(min=1, max=120, help="--seconds: video frames per second")] = 20,
     ood: Annotated[bool, typer.Option(help="out-of-distribution scene variation")] = False,
 ) -> None:
     """Write a picture or a video of a scene from any camera."""
@@ -73,7 +73,8 @@ def render(
 
 
 @sim_app.command()
-def view(task: str = "dishwasher", seed: int = 0) -> None:
+def view(task: Annotated[str, typer.Option(help="dishwasher, wiping or none")] = "dishwasher",
+         seed: Annotated[int, typer.Option(help="the scene's seed")] = 0) -> None:
     """MuJoCo's interactive viewer on a scene (needs a display)."""
     if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         typer.echo("error: no display (DISPLAY is unset); use `chorus sim render` for pictures and videos", err=True)
@@ -91,9 +92,9 @@ def bench_sim(
     """Real-time factor of physics alone, with state publishing, and with the cameras (128x128, 20 Hz)."""
     import json
 
-    from rich.console import Console
     from rich.table import Table
 
+    from services.cli_common import console
     from sim_service.bench import run_benchmark
 
     rows = run_benchmark(seconds)
@@ -107,7 +108,7 @@ def bench_sim(
             "cameras": "+ head RGB-D and 2 wrist RGB, 128x128 at 20 Hz"}
     for row in rows:
         table.add_row(row["task"], what[row["mode"]], f"{row['real_time_factor']:.2f}")
-    Console().print(table)
+    console.print(table)
 
 
 def register(app: typer.Typer, bench_app: typer.Typer) -> None:

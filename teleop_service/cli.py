@@ -58,7 +58,7 @@ def cert(
 @teleop_app.command("scripted-eval")
 def scripted_eval(
     task: Annotated[str, typer.Option(help="a task with a scripted operator")] = "dishwasher",
-    episodes: Annotated[int, typer.Option(min=1)] = 50,
+    episodes: Annotated[int, typer.Option(min=1, help="episodes to play")] = 50,
     seed: Annotated[int, typer.Option(help="the first episode's seed; the others follow")] = 0,
     max_seconds: Annotated[float, typer.Option(help="simulated seconds an episode may last")] = 90.0,
     workers: Annotated[int, typer.Option(min=1, help="episodes run in this many processes")] = 1,

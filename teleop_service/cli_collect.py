@@ -50,6 +50,11 @@ def collect_command(
     strategy_file: Annotated[Optional[Path], typer.Option(
         help="--in-process: a YAML mapping of strategy draws to pin (--strategy overrides it), e.g. "
              "teleop_service/scripted/dishwasher_pinned.yaml")] = None,
+    takeover_from: Annotated[Optional[Path], typer.Option(
+        help="--in-process: a policy (run directory or export) drives each episode first; the operator takes over "
+             "at a time drawn from --takeover-window and only its part is recorded (corrections, DAgger-style)")] = None,
+    takeover_window: Annotated[str, typer.Option(
+        help="--takeover-from: START:END, the simulated seconds the takeover time is drawn from")] = "2:18",
 ) -> None:
     """Run simulator, whole-body controller, scripted operator and recorder in lockstep; record N episodes."""
     from teleop_service.collect import CollectConfig, collect
@@ -58,11 +63,12 @@ def collect_command(
     setup_logging()
     if in_process:
         _collect_in_process(task, episodes, out, seed, hand_eye, keep_failures, max_episode_s, cameras, resolution,
-                            noise, noise_tau, workers, strategy or [], strategy_file)
+                            noise, noise_tau, workers, strategy or [], strategy_file, takeover_from,
+                            _seconds_window(takeover_window))
         return
-    if noise or workers > 1 or strategy or strategy_file:
-        fail("--noise, --workers and --strategy need --in-process (the lockstep stack records one episode at a "
-             "time, clean, with drawn strategies)")
+    if noise or workers > 1 or strategy or strategy_file or takeover_from:
+        fail("--noise, --workers, --strategy and --takeover-from need --in-process (the lockstep stack records one "
+             "episode at a time, clean, with drawn strategies, from the operator alone)")
     try:
         config = CollectConfig(task=task, episodes=episodes, out=out, seed=seed, hand_eye=hand_eye,
                                keep_failures=keep_failures, kinematic_base=kinematic_base, max_episode_s=max_episode_s,
@@ -97,7 +103,8 @@ def collect_command(
 
 def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye: bool, keep_failures: bool,
                         max_episode_s: float | None, cameras: str | None, resolution: int, noise: float,
-                        noise_tau: float, workers: int, strategy: list[str], strategy_file: Path | None) -> None:
+                        noise_tau: float, workers: int, strategy: list[str], strategy_file: Path | None,
+                        takeover_from: Path | None, takeover_window: tuple[float, float]) -> None:
     from functools import partial
 
     from pydantic import ValidationError
@@ -124,13 +131,18 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
     try:
         config = DemoConfig(task=task, out=out, resolution=resolution, hand_eye=hand_eye, keep_failures=keep_failures,
                             max_episode_s=max_episode_s, noise=NoiseConfig(sigma_rad=noise, tau_s=noise_tau),
-                            cameras=names, strategy=pinned)
+                            cameras=names, strategy=pinned, takeover_from=takeover_from,
+                            takeover_window_s=takeover_window)
         camera_specs(default_spec(), config.cameras, resolution)
+        if takeover_from is not None:
+            _check_takeover_policy(takeover_from, config.cameras, resolution)
         DatasetWriter(out, default_spec())  # creates the dataset, or checks that it is one of this robot
     except (ValueError, ValidationError, DatasetError) as error:
         fail(str(error).replace("\n", "; "))
+    takeover = (f", {takeover_from} drives until the takeover at {takeover_window[0]:g}-{takeover_window[1]:g} s"
+                if takeover_from else "")
     console.print(f"chorus collect --in-process: {episodes} {task} episodes → {out} ({workers} workers, "
-                  f"noise {noise:g} rad)", highlight=False)
+                  f"noise {noise:g} rad{takeover})", highlight=False)
     signal.signal(signal.SIGTERM, interrupt)  # kill stops it the way Ctrl-C does
     try:
         outcomes, wall_s = timed(lambda: run_pool(partial(record_demonstration, config), range(seed, seed + episodes),
@@ -140,13 +152,43 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
     summary = summarize(outcomes, TASKS[task].stages, wall_s)
     summary.update(task=task, seed=seed, hand_eye=hand_eye, out=str(out), engine="in-process", commit=code_commit(),
                    noise_sigma_rad=noise, noise_tau_s=noise_tau, committed=sum(o.committed for o in outcomes),
-                   cameras=config.cameras, resolution=resolution, strategy=config.strategy)
+                   cameras=config.cameras, resolution=resolution, strategy=config.strategy,
+                   takeover_from=str(takeover_from) if takeover_from else None,
+                   takeover_window_s=list(takeover_window) if takeover_from else None)
     out.mkdir(parents=True, exist_ok=True)
     (out / f"collect_seed{seed}.json").write_text(json.dumps(summary, indent=2) + "\n")
     console.print(f"success {summary['successes']}/{episodes}; stages "
                   + ", ".join(f"{k} {v}" for k, v in summary["stages"].items())
                   + f"; {summary['committed']} committed; {summary['episodes_per_hour']:.0f} episodes/hour",
                   highlight=False)
+
+
+def _seconds_window(text: str) -> tuple[float, float]:
+    """--takeover-window START:END as two floats."""
+    start, colon, end = text.partition(":")
+    try:
+        if not colon:
+            raise ValueError
+        return float(start), float(end)
+    except ValueError:
+        fail(f"--takeover-window {text!r}: expected START:END in seconds, e.g. 2:18")
+
+
+def _check_takeover_policy(run: Path, cameras: list[str], resolution: int) -> None:
+    """The policy that drives before the takeover sees what is recorded: its cameras at its image size."""
+    from policy_service.checkpoint import CheckpointError
+    from policy_service.policy import Policy
+
+    try:
+        encoder = Policy.load(run).config.encoder
+    except (CheckpointError, OSError, ValueError) as error:
+        fail(f"--takeover-from {run}: {error}")
+    missing = sorted(set(encoder.cameras) - set(cameras))
+    if missing:
+        fail(f"--takeover-from {run}: the policy sees cameras {missing} that are not recorded; add them to --cameras")
+    if encoder.cameras and encoder.image_size != resolution:
+        fail(f"--takeover-from {run}: the policy's images are {encoder.image_size} px; record with --resolution "
+             f"{encoder.image_size}")
 
 
 def _strategy_file(path: Path) -> dict:

@@ -65,24 +65,32 @@ def test_in_process_demonstrations_have_the_recorders_arrays_the_scene_and_the_c
     assert gap > 0.01
 
 
-def test_a_trained_policy_drives_the_controller_in_process_and_bad_evals_are_refused(short_demos, tmp_path):
+@pytest.fixture(scope="module")
+def tiny_run(short_demos, tmp_path_factory):
+    """A one-epoch Choice Policy on the short demonstrations: head camera at 32 px, state, velocity."""
     out, _ = short_demos
     config = tiny_config("choice", cameras={"head_rgb": "rgb"},
                          encoder={"state_keys": ["observation.state", "observation.state_velocity"],
                                   "trunk": "conv", "image_size": 32, "conv_channels": [8, 8], "conv_strides": [2, 1],
                                   "shift_px": 2, "state_noise": 0.02, "auxiliary_keys": ["observation.scene.plate"]},
                          train={"epochs": 1, "val_fraction": 0.5})
-    result = train(out, tmp_path / "run", config, log=lambda _: None, progress=False)
+    run = tmp_path_factory.mktemp("tiny") / "run"
+    result = train(out, run, config, log=lambda _: None, progress=False)
     assert "train_auxiliary_loss" in result.metrics[-1]
-    outcome = evaluate_policy_episode(EvalConfig(task="dishwasher", policy=tmp_path / "run", max_episode_s=1.0), 9)
+    return run
+
+
+def test_a_trained_policy_drives_the_controller_in_process_and_bad_evals_are_refused(tiny_run, tmp_path):
+    run = tiny_run
+    outcome = evaluate_policy_episode(EvalConfig(task="dishwasher", policy=run, max_episode_s=1.0), 9)
     assert outcome.sim_s == pytest.approx(1.0) and not outcome.success
     assert len(outcome.chosen) == 10  # one Choice prediction every execute_steps (2) of 20 driver ticks
     report = tmp_path / "eval.json"
-    ran = chorus("policy", "eval", str(tmp_path / "run"), "--in-process", "--episodes", "1", "--seed", "9",
+    ran = chorus("policy", "eval", str(run), "--in-process", "--episodes", "1", "--seed", "9",
                  "--max-episode-s", "0.5", "--report", str(report))
     assert ran.returncode == 0, ran.stderr
     assert json.loads(report.read_text())["outcomes"][0]["seed"] == 9
-    refused = chorus("policy", "eval", str(tmp_path / "run"), "--in-process", "--ood", "sideways")
+    refused = chorus("policy", "eval", str(run), "--in-process", "--ood", "sideways")
     assert refused.returncode != 0 and "--ood 'sideways'" in refused.stdout + refused.stderr
     noisy_bus = chorus("collect", "--noise", "0.01", "--out", str(tmp_path / "x"))
     assert noisy_bus.returncode != 0 and "--in-process" in noisy_bus.stdout + noisy_bus.stderr
@@ -91,6 +99,54 @@ def test_a_trained_policy_drives_the_controller_in_process_and_bad_evals_are_ref
     taken = chorus("collect", "--in-process", "--task", "reach", "--out", str(tmp_path / "not_a_dataset"))
     assert taken.returncode != 0 and "is not a dataset" in taken.stdout + taken.stderr
     assert [p.name for p in (tmp_path / "not_a_dataset").iterdir()] == ["notes.txt"]  # nothing written there
+
+
+def test_policy_fit_measures_hand_errors_in_metres_by_chunk_step(tiny_run, short_demos, tmp_path):
+    out, _ = short_demos
+    ran = chorus("policy", "fit", str(tiny_run), "--data", str(out), "--stride", "20", "--json")
+    assert ran.returncode == 0, ran.stderr
+    fit = json.loads(ran.stdout)
+    horizon = fit["horizon"]
+    assert fit["episodes"] == 2 and fit["windows"] == 6  # 60 steps, every 20th, two episodes
+    assert len(fit["median_m"]) == len(fit["p90_m"]) == horizon
+    # One epoch of training on two 3 s episodes: centimetres off, not metres, and never negative.
+    assert all(0.0 <= m <= p < 0.5 for m, p in zip(fit["median_m"], fit["p90_m"]))
+    assert 0 <= fit["first_move_agrees"] <= 2
+    blind = tmp_path / "blind"
+    made = chorus("collect", "--in-process", "--episodes", "1", "--cameras", "none", "--max-episode-s", "0.5",
+                  "--keep-failures", "--out", str(blind))
+    assert made.returncode == 0, made.stderr
+    refused = chorus("policy", "fit", str(tiny_run), "--data", str(blind))
+    assert refused.returncode != 0 and "observation.images.head_rgb" in refused.stdout + refused.stderr
+
+
+def test_the_operator_takes_over_from_a_policy_and_only_its_part_is_recorded(tiny_run, tmp_path):
+    out = tmp_path / "corrections"
+    config = DemoConfig(task="dishwasher", out=out, cameras=CAMERAS, resolution=32, keep_failures=True,
+                        max_episode_s=2.5, takeover_from=tiny_run, takeover_window_s=(1.0, 1.0))
+    outcome = record_demonstration(config, 11)
+    assert outcome.committed and outcome.strategy["takeover_s"] == 1.0
+    reader = DatasetReader(out)
+    index = reader.episode_indices()[0]
+    meta, arrays = reader.episode_meta(index), reader.load(index).arrays
+    assert meta.source["takeover_s"] == 1.0 and meta.source["takeover_from"] == str(tiny_run)
+    assert len(arrays["action"]) == 30  # 1.0-2.5 s at 20 Hz: the policy's second is not kept
+    assert (arrays["timestamp_ns"][0] - meta.events[0].stamp_ns) / 1e9 == pytest.approx(1.0)
+    # The operator drives after the takeover (the button switched the controller's source): past the
+    # 0.5 s blend its arm moves toward the plate, where a policy left without commands would hold.
+    arms = [list(SPEC.upper_body_indices).index(i) for i in SPEC.indices(("left_arm", "right_arm"))]
+    assert np.abs(arrays["action"][-1, arms] - arrays["action"][12, arms]).max() > 0.02
+    for bad, message in ((["--takeover-window", "5"], "expected START:END"),
+                         (["--takeover-window", "9:3"], "takeover window must be"),
+                         (["--cameras", "none"], "not recorded; add them to --cameras"),
+                         (["--cameras", "head_rgb", "--resolution", "64"], "record with --resolution 32")):
+        refused = chorus("collect", "--in-process", "--episodes", "1", "--out", str(tmp_path / "bad"),
+                         "--takeover-from", str(tiny_run), *bad)
+        assert refused.returncode != 0 and message in refused.stdout + refused.stderr
+    missing = chorus("collect", "--in-process", "--out", str(tmp_path / "bad"), "--takeover-from", str(tmp_path / "no"))
+    assert missing.returncode != 0 and "--takeover-from" in missing.stdout + missing.stderr
+    on_bus = chorus("collect", "--takeover-from", str(tiny_run), "--out", str(tmp_path / "bad"))
+    assert on_bus.returncode != 0 and "--in-process" in on_bus.stdout + on_bus.stderr
 
 
 def test_pinned_strategies_and_camera_less_demonstrations(tmp_path):

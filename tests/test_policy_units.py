@@ -244,10 +244,12 @@ def test_the_joint_velocity_is_derived_the_same_way_in_training_and_in_serving()
 
 
 class _Episodes:
-    """The two things moving_windows reads of a sampler: its episodes' arrays and its length."""
+    """What moving_windows reads of a sampler: its episodes' arrays and sources, and its length."""
 
-    def __init__(self, *actions: np.ndarray) -> None:
-        self.episodes = [type("E", (), {"arrays": {"action": a}})() for a in actions]
+    def __init__(self, *actions: np.ndarray, sources: tuple[dict, ...] = ()) -> None:
+        sources = sources or tuple({} for _ in actions)
+        self.episodes = [type("E", (), {"arrays": {"action": a}, "meta": type("M", (), {"source": source})()})()
+                         for a, source in zip(actions, sources)]
 
     def __len__(self) -> int:
         return sum(len(e.arrays["action"]) for e in self.episodes)
@@ -263,3 +265,7 @@ def test_training_skips_the_still_start_and_can_repeat_the_first_windows():
     assert repeated.tolist() == [4, 4, 4, 5, 5, 5, 6, 7, 8, 9, 10, 10, 10, 11, 11, 11, 12, 13]
     everything = moving_windows(sampler, tiny_config(train={"idle_rad": None}))
     assert everything.tolist() == list(range(14))
+    # An episode recorded from a takeover starts mid-task: its first windows are not the task's start.
+    taken_over = _Episodes(still_then_moving, moving, sources=({}, {"takeover_s": 3.0}))
+    repeated = moving_windows(taken_over, tiny_config(execute_steps=2, train={"start_windows": 2, "start_repeat": 3}))
+    assert repeated.tolist() == [4, 4, 4, 5, 5, 5, 6, 7, 8, 9, 10, 11, 12, 13]

@@ -6,7 +6,6 @@ import json
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
 
@@ -18,7 +17,7 @@ def bench_wbc(
 ) -> None:
     """IK time per tick for both arms (p50/p99), and the controller loop's period error, tracking moving targets."""
     from services.bus import EndpointInUse
-    from services.cli_common import fail
+    from services.cli_common import console, fail
     from wbc_service.bench_ik import run_benchmark as bench_ik
     from wbc_service.bench_loop import run_benchmark as bench_loop
 
@@ -30,7 +29,6 @@ def bench_wbc(
     if json_output:
         print(json.dumps({"ik": ik_rows, "loop": loop}))
         return
-    console = Console()
     table = Table(title=f"IK per control tick, both arms, {samples} ticks a case (goal: p99 < 2 ms)")
     for column in ("case", "p50 ms", "p99 ms", "max ms", "mean pink steps"):
         table.add_column(column)

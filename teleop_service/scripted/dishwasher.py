@@ -144,7 +144,7 @@ class DishwasherPlan:
     def run(self) -> Iterator[None]:
         op = self.op
         yield  # the first observation
-        self.rest = {side: op.obs.hands[side].copy() for side in ("left", "right")}
+        self.rest = {side: (op.home_hands or op.obs.hands)[side].copy() for side in ("left", "right")}
         for _ in range(ATTEMPTS):  # a plate that slips back onto the table is slid and taken again
             op.phase = "slide"
             yield from self.slide()

@@ -95,6 +95,10 @@ class ScriptedOperator:
         self.obs: Observation | None = None
         self.phase = "start"
         self.done = False
+        # base_T_hand of each hand where the episode began, for a plan that starts mid-episode (a takeover
+        # from a policy): its hands park there rather than wherever they were handed over. None: the plan's
+        # first observation is the episode's start.
+        self.home_hands: dict[str, np.ndarray] | None = None
         self._buttons: dict[str, int] = {}
         self._plan = plan(self)
 
