@@ -15,7 +15,6 @@ from schemas.robot_spec import RobotSpec
 
 M = TypeVar("M", bound=Message)
 
-MAX_PAYLOAD_BYTES = 64 * 1024 * 1024
 ENCODING_PREFIX = "application/msgpack;chorus."
 
 _REASON_OF_ERROR_TYPE = {
@@ -53,8 +52,8 @@ def type_name_from_encoding(encoding: str) -> str | None:
 
 
 def decode(payload: bytes, cls: type[M], spec: RobotSpec | None = None) -> M:
-    if len(payload) > MAX_PAYLOAD_BYTES:
-        raise DecodeError("too_large", f"{len(payload)} bytes exceeds {MAX_PAYLOAD_BYTES}")
+    if len(payload) > cls.max_payload_bytes:
+        raise DecodeError("too_large", f"{len(payload)} bytes exceeds {cls.max_payload_bytes} for {cls.type_name()}")
     try:
         data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except Exception as error:  # msgpack raises several unrelated types for garbage input

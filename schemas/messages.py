@@ -37,6 +37,9 @@ class Message(Model):
     header: Header
     # Set on message classes whose joint vectors follow the robot spec (checked against a receiver's spec).
     joint_vectors: ClassVar[dict[str, str]] = {}
+    # The largest payload a receiver decodes; larger ones are rejected unread (too_large), so one huge
+    # message cannot stall a service's callback thread. Hundreds of times the largest real message.
+    max_payload_bytes: ClassVar[int] = 1024 * 1024
 
     @classmethod
     def type_name(cls) -> str:
@@ -117,6 +120,8 @@ IMAGE_LAYOUT = {  # encoding -> (dtype, channels or None for single-channel 2-d)
 
 
 class CameraFrame(Message):
+    max_payload_bytes: ClassVar[int] = 64 * 1024 * 1024  # a 4K RGB-D frame is about 33 MB
+
     camera: str = Identifier
     encoding: Literal["rgb8", "depth32f", "depth16mm"]
     image: array_field("uint8", "float32", "uint16")

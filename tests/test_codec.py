@@ -130,6 +130,18 @@ def test_bad_messages_are_rejected_with_a_reason(payload, reason, words):
     assert words in str(caught.value)
 
 
+def test_a_payload_over_its_types_bound_is_rejected_unread():
+    padded = mutate(robot_state(), lambda d: d.update(padding=[None] * (2 * 1024 * 1024)))  # 2 MiB of nil
+    with pytest.raises(DecodeError) as caught:
+        decode(padded, RobotState, SPEC)
+    assert caught.value.reason == "too_large" and "for RobotState" in str(caught.value)
+    # A camera frame may be large: 1280x960 RGB (3.7 MB) decodes.
+    frame = CameraFrame(header=header(), camera="head_rgb", encoding="rgb8", image=np.zeros((960, 1280, 3), np.uint8),
+                        intrinsics=Intrinsics(width=1280, height=960, fx=900.0, fy=900.0, cx=640.0, cy=480.0),
+                        world_T_camera=pose())
+    assert decode(encode(frame), CameraFrame).image.shape == (960, 1280, 3)
+
+
 def test_spec_check_is_optional_but_shapes_are_always_checked():
     other = mutate(robot_state(), lambda d: d.update(robot_spec_hash="f" * 16))
     assert decode(other, RobotState).robot_spec_hash == "f" * 16
