@@ -133,7 +133,8 @@ def record_demonstration(config: DemoConfig, seed: int) -> Outcome:
         _WRITERS[key] = DatasetWriter(config.out, spec)
     make_operator = OPERATORS[config.task]
     pinned = config.strategy or None
-    strategy = {**make_operator(spec, seed, pinned, DEFAULT_SPEC_PATH).strategy, "hand_eye": config.hand_eye}
+    operator = make_operator(spec, seed, pinned, DEFAULT_SPEC_PATH)
+    strategy = {**operator.strategy, "hand_eye": config.hand_eye}
     source = {"engine": "in-process", "seed": seed, "commit": code_commit(), "noise_sigma_rad": config.noise.sigma_rad,
               "noise_tau_s": config.noise.tau_s, "noise_groups": ",".join(config.noise.groups),
               "simulation_only": SIMULATION_ONLY, "resolution": config.resolution}
@@ -144,13 +145,13 @@ def record_demonstration(config: DemoConfig, seed: int) -> Outcome:
         strategy["takeover_s"] = takeover_s
 
     def make_driver(spec_: RobotSpec, info: dict) -> Driver:
-        operator = ScriptedDriver(make_operator(spec_, seed, pinned, DEFAULT_SPEC_PATH), config.hand_eye)
+        scripted = ScriptedDriver(operator, config.hand_eye)
         if takeover_s is None:
-            return operator
+            return scripted
         torch.set_num_threads(1)  # one worker, one core
         policy = _policy(config.takeover_from)
         policy.generator.manual_seed(seed)
-        return TakeoverDriver(PolicyDriver(policy, spec_), operator, takeover_s)
+        return TakeoverDriver(PolicyDriver(policy, spec_), scripted, takeover_s)
 
     writer = _WRITERS[key].begin_episode(config.task, 20.0, strategy, source)
     try:

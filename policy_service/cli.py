@@ -151,6 +151,22 @@ def looks(
     console.print(table)
 
 
+@policy_app.command("plot")
+def plot(
+    runs: Annotated[list[Path], typer.Argument(help="run directories (chorus train --out)")],
+    out: Annotated[Optional[Path], typer.Option(help="the PNG to write (default: training.png in the first run)")] = None,
+) -> None:
+    """Training loss and validation MSE per epoch of each run, and each Choice run's head win shares, as a PNG."""
+    from policy_service.plots import plot_runs
+    from services.cli_common import fail
+
+    try:
+        written = plot_runs(runs, out or runs[0] / "training.png")
+    except ValueError as error:
+        fail(str(error))
+    console.print(f"written to {written}", highlight=False)
+
+
 @policy_app.command("fit")
 def fit(
     run: Annotated[Path, typer.Argument(help="a run directory or an exported policy")],

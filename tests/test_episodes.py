@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from episodes.batch import DemoConfig, EvalConfig, evaluate_policy_episode, record_demonstration
 from episodes.noise import ExecutionNoise, NoiseConfig
@@ -118,6 +119,19 @@ def test_policy_fit_measures_hand_errors_in_metres_by_chunk_step(tiny_run, short
     assert made.returncode == 0, made.stderr
     refused = chorus("policy", "fit", str(tiny_run), "--data", str(blind))
     assert refused.returncode != 0 and "observation.images.head_rgb" in refused.stdout + refused.stderr
+
+
+def test_policy_plot_draws_the_runs_curves_and_refuses_what_is_not_a_run(tiny_run, tmp_path):
+    out = tmp_path / "curves.png"
+    ran = chorus("policy", "plot", str(tiny_run), "--out", str(out))
+    assert ran.returncode == 0, ran.stderr
+    with Image.open(out) as image:
+        assert image.format == "PNG" and image.size == (1500, 400)  # loss, validation, and the Choice heads
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "metrics.jsonl").write_text('{"epoch": 1, "train_loss": 0.5}\nnot json\n')
+    for run, message in ((tmp_path, "no metrics.jsonl"), (tmp_path / "broken", "metrics.jsonl:2: not an epoch's")):
+        refused = chorus("policy", "plot", str(run), "--out", str(tmp_path / "x.png"))
+        assert refused.returncode != 0 and message in refused.stdout + refused.stderr
 
 
 def test_the_operator_takes_over_from_a_policy_and_only_its_part_is_recorded(tiny_run, tmp_path):
