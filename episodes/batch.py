@@ -22,8 +22,8 @@ from episodes.noise import NoiseConfig
 from episodes.policy_driver import PolicyDriver
 from episodes.takeover import TakeoverDriver, draw_takeover_s
 from policy_service.policy import Policy
-from schemas.robot_spec import RobotSpec
 from robots import DEFAULT_SPEC_PATH, default_spec
+from schemas.robot_spec import RobotSpec
 from services.recording.episodes import DatasetWriter
 from teleop_service.scripted.harness import OPERATORS, default_episode_s
 

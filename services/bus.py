@@ -337,8 +337,20 @@ class Bus:
         return subscriber
 
     def raw_subscriber(self, key: str, callback: Callable[[zenoh.Sample], None]) -> Any:
-        """Undecoded samples, for tools that read any topic (echo, hz, recorders)."""
-        return self._keep(self.session.declare_subscriber(key, callback))
+        """Undecoded samples, for tools that read any topic (echo, hz, recorders); a sample published on a
+        key the declaration does not include (see ``admitted``) is counted as rejected and not passed on."""
+        declared = zenoh.KeyExpr(key)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            published = str(sample.key_expr)
+            if admitted(declared, published):
+                callback(sample)
+                return
+            self.stats.count_rejected(key, WRONG_KEY)
+            self.rejection_log.log((key, WRONG_KEY), logging.WARNING, "message.rejected", topic=key, reason=WRONG_KEY,
+                                   detail=f"published on {published}"[:200])
+
+        return self._keep(self.session.declare_subscriber(key, on_sample))
 
     def queryable(self, key: str, answer: Callable[[], Message]) -> Any:
         """Answer every query that matches the concrete ``key`` with ``answer()``, replied under ``key``

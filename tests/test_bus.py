@@ -174,6 +174,23 @@ def test_a_put_on_a_wildcard_key_is_counted_and_never_delivered(router):
         assert robot_bus.stats.received == {TOPICS.cmd_upper: 1, TOPICS.heartbeat("a"): 1}
 
 
+def test_a_raw_subscriber_passes_on_only_the_keys_it_declared(router):
+    """Recorders, echo and hz read undecoded samples; a put on a wildcard key reaches them as well, and
+    is counted there instead of being recorded."""
+    with peer(router, "recorder") as bus, client(router, "intruder") as intruder:
+        seen: list[str] = []
+        recorded = f"{TOPICS.prefix}/**"
+        bus.raw_subscriber(recorded, lambda sample: seen.append(str(sample.key_expr)))
+        time.sleep(0.5)
+        payload = encode(Heartbeat(header=header(), value=1.0))
+        for key in ("**", "chorus/**", f"{TOPICS.prefix}/heartbeat/*"):
+            intruder.session.put(key, payload)
+        intruder.session.put(TOPICS.heartbeat("a"), payload)
+        wait_for(lambda: seen and bus.stats.rejected_total() == 3, 5, what="the heartbeat and three rejections")
+        assert seen == [TOPICS.heartbeat("a")]
+        assert bus.stats.rejected == {recorded: {WRONG_KEY: 3}}
+
+
 def test_a_router_on_a_taken_port_is_a_one_line_error_naming_it(taken_port, endpoint):
     with pytest.raises(EndpointInUse) as refused:
         open_router(BusConfig(mode="router", listen=[f"tcp/127.0.0.1:{taken_port}"]), "test-router", "--port")
