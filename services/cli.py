@@ -390,6 +390,7 @@ def bench_bus(
 
 
 def _register_subcommands() -> None:
+    from episodes.cli_eval import register as register_eval
     from sim_service.cli import register as register_sim
     from locomotion_service.cli import register as register_locomotion
     from policy_service.cli import register as register_policy
@@ -405,6 +406,7 @@ def _register_subcommands() -> None:
     register_demo(app)
     register_locomotion(app, bench_app)
     register_policy(app, bench_app)
+    register_eval(app)
 
 
 _register_subcommands()

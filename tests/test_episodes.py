@@ -134,6 +134,39 @@ def test_policy_plot_draws_the_runs_curves_and_refuses_what_is_not_a_run(tiny_ru
         assert refused.returncode != 0 and message in refused.stdout + refused.stderr
 
 
+def test_an_evaluation_grid_plays_each_cell_resumes_and_summarises(tiny_run, tmp_path):
+    grid = tmp_path / "grid.yaml"
+    grid.write_text(f"task: dishwasher\nepisodes: 2\nseed: 40\nmax_episode_s: 0.5\npolicies:\n  tiny: {tiny_run}\n"
+                    "conditions: [in_distribution, head_best, select_mean, ood_colour]\n")
+    results = tmp_path / "results.jsonl"
+    ran = chorus("eval", str(grid), "--results", str(results), "--workers", "2")
+    assert ran.returncode == 0, ran.stdout + ran.stderr
+    lines = [json.loads(line) for line in results.read_text().splitlines()]
+    assert sorted((r["condition"], r["seed"]) for r in lines) == sorted(
+        (c, s) for c in ("in_distribution", "head_best", "select_mean", "ood_colour") for s in (40, 41))
+    assert all(r["outcome"]["sim_s"] == pytest.approx(0.5) for r in lines)
+    colour = [r["outcome"]["scene"] for r in lines if r["condition"] == "ood_colour"]
+    assert all(scene["ood_kind"] == "colour" and scene["plate_colour"] == "green" for scene in colour)
+    mse = json.loads((tiny_run / "metrics.jsonl").read_text().splitlines()[-1])["val_per_proposal_mse"]
+    summary = json.loads(chorus("eval", str(grid), "--results", str(results), "--summary-only", "--json").stdout)
+    assert [(row["condition"], row["episodes"]) for row in summary] == [
+        ("in_distribution", 2), ("head_best", 2), ("select_mean", 2), ("ood_colour", 2)]
+    assert summary[1]["head"] == int(np.argmin(mse))
+    again = chorus("eval", str(grid), "--results", str(results))
+    assert again.returncode == 0 and "8 of 8 episodes already played" in again.stdout
+    assert len(results.read_text().splitlines()) == 8  # nothing played twice
+    with results.open("a") as sink:
+        sink.write('{"policy": "tiny", "condi')  # a line cut by a kill
+    cut = chorus("eval", str(grid), "--results", str(results), "--summary-only")
+    assert cut.returncode == 0 and "1 unreadable lines ignored" in cut.stdout
+    for text, message in (("policies: {a: %s}\nconditions: [upside_down]\n" % tiny_run, "unknown conditions ['upside_down']"),
+                          ("policies: {a: %s}\n" % (tmp_path / "none"), "not a run directory"),
+                          ("policies: {}\n", "policies"), ("task: juggling\npolicies: {a: x}\n", "unknown task")):
+        grid.write_text(text)
+        refused = chorus("eval", str(grid), "--results", str(tmp_path / "other.jsonl"))
+        assert refused.returncode != 0 and message in refused.stdout + refused.stderr, text
+
+
 def test_the_operator_takes_over_from_a_policy_and_only_its_part_is_recorded(tiny_run, tmp_path):
     out = tmp_path / "corrections"
     config = DemoConfig(task="dishwasher", out=out, cameras=CAMERAS, resolution=32, keep_failures=True,

@@ -1,0 +1,90 @@
+"""``chorus eval GRID``: an evaluation grid (episodes/grid.py) played in a pool of processes, resumable,
+with a summary table in the paper's layout."""
+
+from __future__ import annotations
+
+import json
+import signal
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.table import Table
+
+from services.cli_common import console, fail, interrupt
+
+RESULTS_DIR = Path("docs/results/grids")
+
+
+def eval_command(
+    grid_file: Annotated[Path, typer.Argument(help="a grid file (YAML): task, policies, conditions, seeds")],
+    results: Annotated[Optional[Path], typer.Option(
+        help="JSON-lines results file, appended to and resumed from (default: docs/results/grids/<grid>.jsonl)")] = None,
+    workers: Annotated[int, typer.Option(min=1, help="episodes run in this many processes")] = 1,
+    summary_only: Annotated[bool, typer.Option("--summary-only", help="play nothing; the table of the results so far")] = False,
+    json_output: Annotated[bool, typer.Option("--json", help="the summary as JSON")] = False,
+) -> None:
+    """Play every policy x condition x seed of the grid not yet in its results file, then the summary:
+    stages reached per cell, x / N with a 95 % interval."""
+    from episodes.grid import GridConfig, cells, read_results, run, summarize
+    from schemas.config_files import ConfigError, load_yaml_model
+
+    try:
+        grid = load_yaml_model(GridConfig, grid_file)
+    except ConfigError as error:
+        fail(str(error).replace("\n", "; "))
+    try:
+        grid_cells = cells(grid)
+    except ValueError as error:
+        fail(f"{grid_file}: {error}")
+    results = results or RESULTS_DIR / f"{grid_file.stem}.jsonl"
+    done, unreadable = read_results(results)
+    if unreadable:
+        console.print(f"{results}: {unreadable} unreadable lines ignored (cut by a kill?); those episodes play again",
+                      highlight=False)
+    if not summary_only:
+        todo = grid.episodes * sum(c.config is not None for c in grid_cells)
+        console.print(f"chorus eval: {grid_file} → {results}: {len(grid_cells)} cells, {len(done)} of {todo} episodes "
+                      f"already played, {workers} workers", highlight=False)
+        signal.signal(signal.SIGTERM, interrupt)
+        try:
+            wall_s = run(grid, results, workers,
+                         lambda cell, o: console.print(f"{cell.policy} / {cell.condition}: {o.line()}", highlight=False))
+        except KeyboardInterrupt:
+            fail(f"interrupted; every episode that ended is in {results}, and the grid resumes from there", code=130)
+        played = len(read_results(results)[0]) - len(done)
+        if played and wall_s:
+            console.print(f"{played} episodes in {wall_s:.0f} s: {3600 * played / wall_s:.0f} episodes/hour", highlight=False)
+        done, _ = read_results(results)
+    rows = summarize(grid, done)
+    if json_output:
+        print(json.dumps(rows))
+        return
+    console.print(summary_table(grid_file, rows))
+
+
+def summary_table(grid_file: Path, rows: list[dict]) -> Table:
+    from policy_service.cli import wilson_interval
+
+    stages = list(rows[0]["stages"]) if rows else []
+    table = Table(title=f"{grid_file.stem}: stages reached (x / N, 95 % interval)")
+    for column in ("policy", "condition", *stages):
+        table.add_column(column)
+    for row in rows:
+        if row["skipped"]:
+            table.add_row(row["policy"], row["condition"], f"not applicable ({row['skipped']})", *[""] * (len(stages) - 1))
+            continue
+        n = row["episodes"]
+        cells = []
+        for stage in stages:
+            low, high = wilson_interval(row["stages"][stage], n)
+            cells.append(f"{row['stages'][stage]}/{n} ({low:.0%}-{high:.0%})" if n else "-")
+        condition = row["condition"] + (f" (head {row['head']})" if row["head"] is not None and
+                                        not row["condition"].endswith(str(row["head"])) else "")
+        condition += "" if n == row["of"] else f" ({n} of {row['of']} played)"
+        table.add_row(row["policy"], condition, *cells)
+    return table
+
+
+def register(app: typer.Typer) -> None:
+    app.command("eval")(eval_command)

@@ -1,0 +1,10 @@
+# Table IV: how the Choice Policy picks its proposal. The learned score against a random proposal, the
+# mean of the proposals, and a single head (the best and the worst by validation MSE at the last epoch).
+task: dishwasher
+episodes: 30
+seed: 5000
+max_episode_s: 80
+execute_steps: 12
+policies:
+  choice: runs/fixedcam/choice
+conditions: [in_distribution, select_random, select_mean, head_best, head_worst]
