@@ -198,6 +198,11 @@ def fit(
     console.print(table)
     console.print(f"the first chunk moves the demonstrated hand furthest in {result['first_move_agrees']}/"
                   f"{result['episodes']} episodes", highlight=False)
+    if "auxiliary" in result:
+        aux = result["auxiliary"]
+        console.print(f"the cameras place {aux['key']} {100 * aux['median_m']:.1f} cm off (median; 90th percentile "
+                      f"{100 * aux['p90_m']:.1f} cm; per axis x y z " +
+                      " ".join(f"{100 * v:.1f}" for v in aux["axis_median_m"]) + " cm)", highlight=False)
 
 
 @policy_app.command("export")

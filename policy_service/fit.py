@@ -1,6 +1,7 @@
 """How closely a policy reproduces its demonstrations where contact needs it, open loop: the hands'
 positions (forward kinematics of the predicted joint targets) against the demonstrated ones at each step
-of a chunk, and which arm the first chunk of each episode moves.
+of a chunk, which arm the first chunk of each episode moves, and (for a camera policy with an auxiliary
+head) how far its camera features place the object they were taught to locate.
 
 Validation MSE averages every joint and step in normalised units; a slide that presses 4-8 mm below the
 touch fails on errors that average away there. Both figures here are in metres and per decision, on any
@@ -12,8 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
 
-from policy_service.dataset import observation_keys
+from policy_service.dataset import observation_keys, to_tensors
 from policy_service.derived import DERIVED_KEYS, STATE_KEY, episode_inputs
 from policy_service.policy import Policy
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
@@ -60,7 +62,9 @@ def hand_fit(run: str | Path, data: str | Path, episodes: int = 20, stride: int 
     action_key = policy.config.action_keys[0]
     horizon, executed = policy.config.horizon, policy.config.execute_steps
     hands = HandKinematics(default_spec(), reader.episode_meta(indices[0]).task)
+    estimated = policy.config.encoder.auxiliary_keys[0] if policy.network.auxiliary is not None else None
     errors: list[np.ndarray] = []  # [2 hands, horizon] per window
+    misplaced: list[np.ndarray] = []  # the camera features' estimate of the auxiliary target's xyz, minus the truth
     agree = 0
     for index in indices:
         episode = reader.load(index)
@@ -68,14 +72,35 @@ def hand_fit(run: str | Path, data: str | Path, episodes: int = 20, stride: int 
         demonstrated = hands.positions(np.asarray(episode.arrays[action_key], np.float64))
         steps = len(demonstrated)
         for t in range(0, steps, stride):
-            predicted = hands.positions(policy.predict({k: np.asarray(inputs[k][t]) for k in keys}).chunk)
+            observation = {k: np.asarray(inputs[k][t]) for k in keys}
+            predicted = hands.positions(policy.predict(observation).chunk)
             rows = np.minimum(np.arange(t, t + horizon), steps - 1)
             errors.append(np.linalg.norm(predicted - demonstrated[rows], axis=-1).T)
+            if estimated is not None and estimated in episode.arrays:
+                misplaced.append(_auxiliary_estimate(policy, observation)[:3] - np.asarray(episode.arrays[estimated][t][:3]))
         agree += _first_moves_agree(policy, inputs, keys, demonstrated, hands, executed)
     by_step = np.concatenate(errors, axis=0)  # [windows * 2, horizon]
-    return {"episodes": len(indices), "windows": len(errors), "horizon": horizon, "execute_steps": executed,
-            "median_m": np.median(by_step, axis=0).tolist(), "p90_m": np.percentile(by_step, 90, axis=0).tolist(),
-            "first_move_agrees": agree}
+    result = {"episodes": len(indices), "windows": len(errors), "horizon": horizon, "execute_steps": executed,
+              "median_m": np.median(by_step, axis=0).tolist(), "p90_m": np.percentile(by_step, 90, axis=0).tolist(),
+              "first_move_agrees": agree}
+    if misplaced:
+        offsets = np.array(misplaced)
+        distance = np.linalg.norm(offsets, axis=-1)
+        result["auxiliary"] = {"key": estimated, "median_m": float(np.median(distance)),
+                               "p90_m": float(np.percentile(distance, 90)),
+                               "axis_median_m": np.median(np.abs(offsets), axis=0).tolist()}
+    return result
+
+
+@torch.no_grad()
+def _auxiliary_estimate(policy: Policy, observation: dict[str, np.ndarray]) -> np.ndarray:
+    """What the camera features say the auxiliary target is (training-only head), in its own units."""
+    network = policy.network
+    batch = to_tensors({k: v[None] for k, v in observation.items()}, policy.config, network.device)
+    feature = network.encode(batch["observation"])
+    standardized = network.auxiliary(feature[:, :network.encoder.camera_features])[0]
+    normalizer = network.auxiliary_normalizer
+    return (standardized * normalizer.std + normalizer.mean).cpu().numpy()
 
 
 def _first_moves_agree(policy: Policy, inputs: dict, keys: list[str], demonstrated: np.ndarray,

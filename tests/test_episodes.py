@@ -113,6 +113,9 @@ def test_policy_fit_measures_hand_errors_in_metres_by_chunk_step(tiny_run, short
     # One epoch of training on two 3 s episodes: centimetres off, not metres, and never negative.
     assert all(0.0 <= m <= p < 0.5 for m, p in zip(fit["median_m"], fit["p90_m"]))
     assert 0 <= fit["first_move_agrees"] <= 2
+    # The tiny policy's auxiliary head was taught the plate's pose: how far its cameras place the plate.
+    assert fit["auxiliary"]["key"] == "observation.scene.plate"
+    assert 0.0 <= fit["auxiliary"]["median_m"] <= fit["auxiliary"]["p90_m"] and len(fit["auxiliary"]["axis_median_m"]) == 3
     blind = tmp_path / "blind"
     made = chorus("collect", "--in-process", "--episodes", "1", "--cameras", "none", "--max-episode-s", "0.5",
                   "--keep-failures", "--out", str(blind))
