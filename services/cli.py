@@ -20,7 +20,8 @@ from schemas.config_files import ConfigError
 from schemas.service_info import ServiceInfo, ServiceStats
 from schemas.topics import SERVICES, message_type_of, parse_service_token, service_query
 from services.bus import Bus, BusConfig, EndpointInUse, message_class, open_router
-from services.cli_common import ConnectOption, JsonOption, RobotOption, TimeoutOption, console, fail, interrupt, tool_bus
+from services.cli_common import (ConnectOption, JsonOption, ManifestOption, RobotOption, TimeoutOption, console, fail,
+                                 interrupt, router_endpoints, tool_bus)
 from services.inspect import RateMeter, summarize
 from services.logs import setup_logging
 from services.manifest import DEFAULT_ROUTER_ENDPOINT, load_manifest
@@ -162,16 +163,17 @@ def _services(bus: Bus, timeout: float) -> list[dict[str, Any]]:
 
 
 @app.command("list")
-def list_services(connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False,
-                  timeout: TimeoutOption = 1.0) -> None:
+def list_services(connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
+                  json_output: JsonOption = False, timeout: TimeoutOption = 1.0) -> None:
     """The live services: name, version, host, pid, uptime, loop rate, schema hash."""
-    with tool_bus(connect) as bus:
+    endpoints = router_endpoints(connect, manifest)
+    with tool_bus(endpoints) as bus:
         rows = _services(bus, timeout)
     if json_output:
         print(json.dumps(rows))
         return
     if not rows:
-        console.print(f"no services found through {connect}")
+        console.print(f"no services found through {', '.join(endpoints)}")
         return
     table = Table()
     for column in ("name", "kind", "version", "host", "pid", "uptime", "loop Hz", "schema"):
@@ -186,18 +188,20 @@ def list_services(connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output:
 @app.command()
 def info(
     service: Annotated[str, typer.Argument(help="service name, or HOST/NAME")],
-    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False, timeout: TimeoutOption = 1.0,
+    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None, json_output: JsonOption = False,
+    timeout: TimeoutOption = 1.0,
 ) -> None:
     """A service's info, stats and config, through its queryable."""
+    endpoints = router_endpoints(connect, manifest)
     host, _, name = service.rpartition("/")
     out: dict[str, Any] = {}
-    with tool_bus(connect) as bus:
+    with tool_bus(endpoints) as bus:
         for what in ("info", "stats", "config"):
             replies = bus.query(service_query(host or "*", name, what), timeout)
             if replies:
                 out[what] = replies[0][1].model_dump(mode="json", exclude={"header"})
     if not out:
-        fail(f"no service {service!r} answered through {connect} (see `chorus list`)", code=1)
+        fail(f"no service {service!r} answered through {', '.join(endpoints)} (see `chorus list`)", code=1)
     if json_output:
         print(json.dumps(out))
     else:
@@ -209,9 +213,11 @@ def swap(
     source: Annotated[Optional[str], typer.Argument(help="teleop, or policy:NAME@VERSION")] = None,
     to: Annotated[Optional[str], typer.Option("--to", help="policy NAME@VERSION (same as policy:NAME@VERSION)")] = None,
     service: Annotated[str, typer.Option(help="the whole-body controller: NAME or HOST/NAME")] = "wbc",
-    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False, timeout: TimeoutOption = 2.0,
+    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None, json_output: JsonOption = False,
+    timeout: TimeoutOption = 2.0,
 ) -> None:
     """Switch the robot's command source at run time; the controller blends from the current targets."""
+    endpoints = router_endpoints(connect, manifest)
     from pydantic import ValidationError
 
     from schemas.messages import SCHEMA_VERSION, Header, SourceState, SwitchSource
@@ -226,14 +232,14 @@ def swap(
     except ValidationError:
         fail(f"source {source!r} is neither 'teleop' nor 'policy:NAME@VERSION'")
     host, _, name = service.rpartition("/")
-    with tool_bus(connect) as bus:
+    with tool_bus(endpoints) as bus:
         try:
             replies = bus.request(service_query(host or "*", name, "source"), request, timeout)
         except RuntimeError as error:
             fail(str(error))
     states = [m for _, m in replies if isinstance(m, SourceState)]
     if not states:
-        fail(f"no controller {service!r} answered through {connect} (see `chorus list`)", code=1)
+        fail(f"no controller {service!r} answered through {', '.join(endpoints)} (see `chorus list`)", code=1)
     state = states[0]
     if json_output:
         print(json.dumps(state.model_dump(mode="json", exclude={"header"})))
@@ -269,13 +275,15 @@ def echo(
     key: Annotated[str, typer.Argument(help="key expression, wildcards allowed; relative keys are under chorus/<robot>/")],
     count: Annotated[Optional[int], typer.Option(help="stop after this many messages")] = None,
     timeout: Annotated[Optional[float], typer.Option(help="stop after this many seconds")] = None,
-    robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False,
+    robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
+    json_output: JsonOption = False,
 ) -> None:
     """Print the decoded messages of a topic; images and long vectors are summarised."""
+    endpoints = router_endpoints(connect, manifest)
     full_key = absolute_key(key, robot)
     seen = 0
     started = time.monotonic()
-    with tool_bus(connect) as bus:
+    with tool_bus(endpoints) as bus:
         samples = _subscribe_raw(bus, full_key)
         try:
             while (count is None or seen < count) and (timeout is None or time.monotonic() - started < timeout):
@@ -305,12 +313,14 @@ def echo(
 def hz(
     key: Annotated[str, typer.Argument(help="key expression, wildcards allowed")],
     duration: Annotated[float, typer.Option(help="seconds to measure")] = 5.0,
-    robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False,
+    robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
+    json_output: JsonOption = False,
 ) -> None:
     """Rate, period jitter, sequence gaps and message size of each matching topic."""
+    endpoints = router_endpoints(connect, manifest)
     meter = RateMeter()
     full_key = absolute_key(key, robot)
-    with tool_bus(connect) as bus:
+    with tool_bus(endpoints) as bus:
         samples = _subscribe_raw(bus, full_key, depth=1_000_000)
         deadline = time.monotonic() + duration
         try:

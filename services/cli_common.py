@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import Annotated, Any
+from pathlib import Path
+from typing import Annotated, Any, Optional
 
 import typer
 from rich.console import Console
@@ -25,6 +26,9 @@ ConnectOption = Annotated[str, typer.Option(
     "--connect", envvar="CHORUS_CONNECT", help="Zenoh endpoint of a router to reach (e.g. on another machine)")]
 JsonOption = Annotated[bool, typer.Option("--json", help="machine-readable output")]
 TimeoutOption = Annotated[float, typer.Option(min=0.0, help="seconds to wait for the services' replies")]
+ManifestOption = Annotated[Optional[Path], typer.Option(
+    "--manifest", envvar="CHORUS_MANIFEST",
+    help="reach the routers of this deployment manifest (its hosts' TCP endpoints) instead of --connect")]
 RobotOption = Annotated[str, typer.Option("--robot", help="robot id for keys given relative to chorus/<robot>/")]
 
 
@@ -38,9 +42,30 @@ def interrupt(*_: Any) -> None:
     raise KeyboardInterrupt
 
 
-def tool_bus(connect: str, producer: str = "chorus-cli") -> Bus:
-    """A short-lived session for a CLI verb: a client of the given router, multicast off."""
+def router_endpoints(connect: str, manifest: Path | None) -> list[str]:
+    """Where a CLI verb looks for a router: ``--connect``, or every TCP endpoint a manifest's hosts listen
+    on, loopback first (on one of its hosts, that host's own router is the nearest). TLS and QUIC links
+    need a host's certificate, which a tool does not carry."""
+    if manifest is None:
+        return [connect]
+    from schemas.config_files import ConfigError
+    from services.manifest import load_manifest
+
     try:
-        return Bus(BusConfig(mode="client", connect=[connect], listen=[]), producer=producer)
+        loaded = load_manifest(manifest)
+    except ConfigError as error:
+        fail(str(error).replace("\n", "; "))
+    endpoints = list(dict.fromkeys(e for host in loaded.hosts.values() for e in host.zenoh.listen
+                                   if e.split("/", 1)[0] == "tcp"))
+    if not endpoints:
+        fail(f"--manifest {manifest}: no host listens on a TCP endpoint a tool could reach")
+    return sorted(endpoints, key=lambda e: not e.split("/", 1)[1].startswith(("127.", "localhost", "[::1]")))
+
+
+def tool_bus(endpoints: list[str], producer: str = "chorus-cli") -> Bus:
+    """A short-lived session for a CLI verb: a client of the first router it reaches, multicast off."""
+    try:
+        return Bus(BusConfig(mode="client", connect=endpoints, listen=[]), producer=producer)
     except Exception as error:  # zenoh raises ZError with the reason (unreachable, malformed endpoint)
-        fail(f"cannot reach a Zenoh router at {connect}: {error}. Is `chorus up` (or `chorus router`) running?")
+        fail(f"cannot reach a Zenoh router at {', '.join(endpoints)}: {error}. Is `chorus up` (or `chorus router`) "
+             "running?")

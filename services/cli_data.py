@@ -24,7 +24,8 @@ from schemas.config_files import ConfigError, problems_of
 from schemas.messages import MESSAGE_TYPES, Message
 from schemas.robot_spec import RobotSpec
 from services.bus import BusConfig, EndpointInUse, Publisher
-from services.cli_common import ConnectOption, JsonOption, RobotOption, console, err, fail, interrupt, tool_bus
+from services.cli_common import (ConnectOption, JsonOption, ManifestOption, RobotOption, console, err, fail, interrupt,
+                                 router_endpoints, tool_bus)
 from services.logs import setup_logging
 from services.manifest import DEFAULT_ROUTER_ENDPOINT
 
@@ -53,7 +54,7 @@ def record(
     flush_interval: Annotated[float, typer.Option(help="seconds between flushes: the most a crash can lose")] = 0.5,
     recover: Annotated[bool, typer.Option("--recover", help="rewrite a recording cut short by a crash with its index")] = False,
     robot: RobotOption = "sim0", spec: SpecOption = None, connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT,
-    json_output: JsonOption = False,
+    manifest: ManifestOption = None, json_output: JsonOption = False,
 ) -> None:
     """Record topics to an MCAP file (the original bytes, a JSON schema per channel).
 
@@ -82,15 +83,16 @@ def record(
         fail(f"{out}: already exists; remove it or choose another name")
     setup_logging("WARNING")  # sequence gaps and rejected messages, rate-limited, on stderr
     params = {"output": str(out), "topics": topics, "duration_s": duration, "flush_interval_s": flush_interval}
+    endpoints = router_endpoints(connect, manifest)
     context = ServiceContext(
         name=f"record-{os.getpid()}", kind="recorder", host=socket.gethostname().split(".")[0], robot=robot,
-        spec=_spec(spec), bus_config=BusConfig(mode="client", connect=[connect], listen=[]), params=params)
+        spec=_spec(spec), bus_config=BusConfig(mode="client", connect=endpoints, listen=[]), params=params)
     try:
         service = RecorderService(context)
     except ValidationError as error:
         fail("; ".join(f"{field}: {message.removeprefix('Value error, ')}" for field, message in problems_of(error)))
     if not json_output:
-        err.print(f"recording {', '.join(topics)} to {out} through {connect}; Ctrl-C stops", highlight=False)
+        err.print(f"recording {', '.join(topics)} to {out} through {', '.join(endpoints)}; Ctrl-C stops", highlight=False)
     try:
         service.run()
     except RecordingError as error:
@@ -123,7 +125,7 @@ def replay(
     rate: Annotated[float, typer.Option(help="speed factor: 2 plays twice as fast")] = 1.0,
     loop: Annotated[bool, typer.Option("--loop", help="start over at the end, until Ctrl-C")] = False,
     topics: Annotated[Optional[list[str]], typer.Option("--topics", help="only keys matching this expression (repeatable)")] = None,
-    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, json_output: JsonOption = False,
+    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None, json_output: JsonOption = False,
 ) -> None:
     """Publish a recording again: the original bytes on the original keys, with the original timing."""
     from services.recording.mcap_log import RecordingError
@@ -132,7 +134,7 @@ def replay(
     if not rate > 0:
         fail(f"--rate must be positive, got {rate}")
     publishers: dict[str, Publisher] = {}
-    bus = tool_bus(connect, producer="chorus-replay")
+    bus = tool_bus(router_endpoints(connect, manifest), producer="chorus-replay")
 
     def publish(key: str, cls: type[Message], payload: bytes) -> None:
         publishers[key].send_bytes(payload)

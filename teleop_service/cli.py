@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from services.cli_common import ConnectOption, RobotOption, fail
+from services.cli_common import ConnectOption, ManifestOption, RobotOption, fail, router_endpoints
 from services.manifest import DEFAULT_ROUTER_ENDPOINT
 
 teleop_app = typer.Typer(help="Teleoperation devices.", no_args_is_help=True)
@@ -18,6 +18,7 @@ def run(
     device: Annotated[str, typer.Option(help="webxr, gamepad or keyboard")] = "keyboard",
     robot: RobotOption = "sim0",
     connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT,
+    manifest: ManifestOption = None,
     port: Annotated[int, typer.Option(help="the headset page's HTTPS port (webxr)")] = 8443,
 ) -> None:
     """Run the teleop service here, in the foreground (the keyboard needs this terminal)."""
@@ -35,7 +36,7 @@ def run(
         typer.echo(keyboard.__doc__)
     setup_logging()
     context = ServiceContext(name="teleop", kind="teleop", host="cli", robot=robot, spec=default_spec(),
-                             bus_config=BusConfig(mode="client", connect=[connect], listen=[]),
+                             bus_config=BusConfig(mode="client", connect=router_endpoints(connect, manifest), listen=[]),
                              params={"device": device, "webxr_port": port})
     try:
         TeleopService(context).run()

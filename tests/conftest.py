@@ -68,10 +68,10 @@ def write_manifest(path: Path, endpoint: str, services: list[dict], robot: str =
     return path
 
 
-def chorus(*args: str, timeout: float = 60.0, **kwargs) -> subprocess.CompletedProcess:
+def chorus(*args: str, timeout: float = 60.0, env: dict[str, str] | None = None, **kwargs) -> subprocess.CompletedProcess:
     """Run the CLI as a user would, in a fresh interpreter (on a wide terminal, so that messages are
-    not wrapped)."""
-    env = {**os.environ, "COLUMNS": "250"}
+    not wrapped), with ``env`` added to the environment."""
+    env = {**os.environ, "COLUMNS": "250", **(env or {})}
     return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True,
                           timeout=timeout, cwd=ROOT, env=env, **kwargs)
 

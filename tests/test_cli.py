@@ -9,8 +9,9 @@ from pathlib import Path
 
 import psutil
 import pytest
+import yaml
 
-from tests.conftest import ROOT, chorus, wait_for, write_manifest
+from tests.conftest import ROOT, chorus, free_port, wait_for, write_manifest
 
 pytestmark = pytest.mark.integration
 
@@ -89,6 +90,20 @@ def test_up_list_info_echo_hz_and_clean_shutdown(stack):
     [rate] = json.loads(chorus("hz", "state", "--duration", "2", "--connect", endpoint, "--json").stdout)
     assert rate["key"] == "chorus/sim0/state" and rate["count"] > 10 and rate["sequence_gaps"] == 0
     assert rate["undecodable"] == 0 and rate["size_mean_bytes"] > 1000
+
+    # A manifest names the routers instead of --connect: the first it can reach serves (here the second,
+    # behind a host whose router is down), and one that reaches nothing says where it looked.
+    unreachable = f"tcp/127.0.0.1:{free_port()}"
+    hosts = {"robot": {"zenoh": {"listen": [unreachable]}}, "workstation": {"zenoh": {"listen": [endpoint]}}}
+    both = tmp_path / "both.yaml"
+    both.write_text(yaml.safe_dump({"robot": "sim0", "hosts": hosts, "services": []}))
+    through = json.loads(chorus("list", "--manifest", str(both), "--json").stdout)
+    assert sorted(r["name"] for r in through) == ["monitor", "signal"]
+    nowhere = tmp_path / "nowhere.yaml"
+    nowhere.write_text(yaml.safe_dump({"robot": "sim0", "hosts": {"robot": hosts["robot"]}, "services": []}))
+    lost = chorus("list", "--manifest", str(nowhere))
+    assert lost.returncode != 0 and f"cannot reach a Zenoh router at {unreachable}" in lost.stderr
+    assert chorus("info", "signal", "--json", env={"CHORUS_MANIFEST": str(both)}).returncode == 0
 
     monitor = json.loads(chorus("info", "local/monitor", "--connect", endpoint, "--json").stdout)
     assert monitor["stats"]["custom"]["stale"] is False and monitor["stats"]["received"]["chorus/sim0/state"] > 0
