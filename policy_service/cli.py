@@ -173,6 +173,8 @@ def fit(
     data: Annotated[Path, typer.Option(help="an episode dataset with the inputs the policy reads")],
     episodes: Annotated[int, typer.Option(min=1, help="the dataset's first this many episodes")] = 20,
     stride: Annotated[int, typer.Option(min=1, help="every this many steps of an episode, one chunk")] = 10,
+    held_out: Annotated[bool, typer.Option("--held-out", help="only the episodes the run held out for validation "
+                                                              "(--data must be the dataset it trained on)")] = False,
     json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
 ) -> None:
     """Open loop, in metres: how far the predicted hands are from the demonstrated ones at each step of a
@@ -183,7 +185,7 @@ def fit(
     from services.recording.episodes import DatasetError
 
     try:
-        result = hand_fit(run, data, episodes, stride)
+        result = hand_fit(run, data, episodes, stride, held_out)
     except (CheckpointError, DatasetError, ValueError) as error:
         fail(f"{run} on {data}: {error}")
     if json_output:

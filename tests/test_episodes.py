@@ -116,6 +116,9 @@ def test_policy_fit_measures_hand_errors_in_metres_by_chunk_step(tiny_run, short
     # The tiny policy's auxiliary head was taught the plate's pose: how far its cameras place the plate.
     assert fit["auxiliary"]["key"] == "observation.scene.plate"
     assert 0.0 <= fit["auxiliary"]["median_m"] <= fit["auxiliary"]["p90_m"] and len(fit["auxiliary"]["axis_median_m"]) == 3
+    held_out = json.loads(chorus("policy", "fit", str(tiny_run), "--data", str(out), "--stride", "20", "--held-out",
+                                 "--json").stdout)
+    assert held_out["episodes"] == 1 and held_out["windows"] == 3  # val_fraction 0.5 of two episodes
     blind = tmp_path / "blind"
     made = chorus("collect", "--in-process", "--episodes", "1", "--cameras", "none", "--max-episode-s", "0.5",
                   "--keep-failures", "--out", str(blind))
