@@ -171,7 +171,8 @@ class SimService(Service):
         tick = self.tick_index
         if tick % self.state_every == 0:
             self._publish_state()
-            if self.scene_pub is not None and self.episode >= 0:
+            # Built only for a listener: the wiping scene's 72 ink cells cost more than the state itself.
+            if self.scene_pub is not None and self.episode >= 0 and self.scene_pub.has_subscribers:
                 self.scene_pub.publish(task=self.task_name, episode=self.episode, objects={
                     name: Pose(position=p, orientation=q) for name, (p, q) in self.sim.scene_poses().items()})
         for camera in self.cameras:

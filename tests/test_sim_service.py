@@ -227,3 +227,28 @@ def test_scene_ground_truth_names_the_task_objects_and_landmarks():
     plate_position, plate_orientation = poses["plate"]
     assert plate_position[0] > poses["table_edge"][0][0] and np.isclose(np.linalg.norm(plate_orientation), 1.0)
     sim.close()
+
+
+def test_the_scene_is_built_and_published_only_for_a_listener():
+    """The wiping scene's ink cells made the simulator's tick three times dearer (issue 26): nothing is
+    built while no one subscribes to sim/scene, and every state tick publishes it once someone does."""
+    from schemas.messages import SceneState
+    from sim_service.bench import _service
+
+    service = _service("wiping", [], (32, 32))
+    scene_key = service.topics.sim_scene
+    try:
+        for _ in range(10):
+            service.publish_outputs()
+            service.advance()
+        assert service.bus.stats.snapshot()["published"].get(scene_key, 0) == 0
+        listener = service.bus.subscriber(scene_key, SceneState, depth=100)
+        wait_for(lambda: service.scene_pub.has_subscribers, 5, what="the listener's route")
+        for _ in range(10):
+            service.publish_outputs()
+            service.advance()
+        wait_for(lambda: len(listener.drain()) > 0, 5, what="scenes at the listener")
+        assert service.bus.stats.snapshot()["published"][scene_key] == 10 // service.state_every
+    finally:
+        service.teardown()
+        service.bus.close()
