@@ -105,7 +105,8 @@ def bench_sim(
     for column in ("task", "what runs", "real-time factor"):
         table.add_column(column)
     what = {"physics": "physics (500 Hz)", "state": "+ RobotState at 100 Hz",
-            "cameras": "+ head RGB-D and 2 wrist RGB, 128x128 at 20 Hz"}
+            "scene": "+ the scene's poses at 100 Hz (a listener on sim/scene)",
+            "cameras": "+ head RGB-D and 2 wrist RGB, 128x128 at 20 Hz (no scene)"}
     for row in rows:
         table.add_row(row["task"], what[row["mode"]], f"{row['real_time_factor']:.2f}")
     console.print(table)

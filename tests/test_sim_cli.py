@@ -46,5 +46,5 @@ def test_bench_sim_reports_a_real_time_factor_for_each_configuration():
     assert result.returncode == 0, result.stderr
     rows = json.loads(result.stdout)
     assert {(r["task"], r["mode"]) for r in rows} == {(t, m) for t in ("dishwasher", "wiping")
-                                                       for m in ("physics", "state", "cameras")}
+                                                       for m in ("physics", "state", "scene", "cameras")}
     assert all(r["real_time_factor"] > 0 for r in rows)
