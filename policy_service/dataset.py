@@ -52,6 +52,15 @@ def training_keys(config: PolicyConfig) -> list[str]:
     return [*observation_keys(config), *(k for k in config.encoder.auxiliary_keys if k not in config.encoder.state_keys)]
 
 
+def split_episodes(indices: list[int], config: PolicyConfig) -> tuple[list[int], list[int]]:
+    """(held out for validation, trained on): a seeded shuffle, ``train.val_fraction`` of the episodes (at
+    least one, never all) held out."""
+    episodes = np.random.default_rng(config.train.seed).permutation(indices).tolist()
+    held_out = max(1, round(config.train.val_fraction * len(episodes))) if config.train.val_fraction > 0 else 0
+    held_out = min(held_out, len(episodes) - 1)
+    return sorted(episodes[:held_out]), sorted(episodes[held_out:])
+
+
 class PolicyData:
     def __init__(self, root: str | Path, config: PolicyConfig) -> None:
         self.root = Path(root)
@@ -61,14 +70,11 @@ class PolicyData:
         if not indices:
             raise DatasetError(self.root, "", "has no committed episodes (episode_NNNNNN directories)")
         self.state_dims, self.action_dims, self.auxiliary_dims = self._check(indices)
-        episodes = np.random.default_rng(config.train.seed).permutation(indices).tolist()
-        held_out = max(1, round(config.train.val_fraction * len(episodes))) if config.train.val_fraction > 0 else 0
-        held_out = min(held_out, len(episodes) - 1)
-        self.val_episodes, self.train_episodes = sorted(episodes[:held_out]), sorted(episodes[held_out:])
+        self.val_episodes, self.train_episodes = split_episodes(indices, config)
         keys, actions = training_keys(config), config.action_keys
         self.train = self._sampler(keys, self.train_episodes)
         self.train_windows = moving_windows(self.train, config)
-        self.val = self._sampler(keys, self.val_episodes) if held_out else None
+        self.val = self._sampler(keys, self.val_episodes) if self.val_episodes else None
 
     def _sampler(self, keys: list[str], episodes: list[int]) -> WindowSampler:
         """Windows over the recorded keys, with the derived ones (policy_service/derived.py) added to each

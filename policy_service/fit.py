@@ -15,8 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from policy_service.config import PolicyConfig
-from policy_service.dataset import observation_keys, to_tensors
+from policy_service.dataset import observation_keys, split_episodes, to_tensors
 from policy_service.derived import DERIVED_KEYS, STATE_KEY, episode_inputs
 from policy_service.policy import Policy
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
@@ -47,13 +46,6 @@ class HandKinematics:
         return out
 
 
-def held_out_episodes(indices: list[int], config: PolicyConfig) -> list[int]:
-    """The episodes training held out for validation (PolicyData's split) of a dataset with ``indices``."""
-    episodes = np.random.default_rng(config.train.seed).permutation(indices).tolist()
-    count = max(1, round(config.train.val_fraction * len(episodes))) if config.train.val_fraction > 0 else 0
-    return sorted(episodes[:min(count, len(episodes) - 1)])
-
-
 def hand_fit(run: str | Path, data: str | Path, episodes: int = 20, stride: int = 10, held_out: bool = False) -> dict:
     """Hand position errors (m) by chunk step, pooled over both hands, every ``stride``-th window of the
     first ``episodes`` episodes (with ``held_out``, of those the run held out from its training on this
@@ -63,7 +55,7 @@ def hand_fit(run: str | Path, data: str | Path, episodes: int = 20, stride: int 
     keys = observation_keys(policy.config)
     reader = DatasetReader(data)
     indices = reader.episode_indices()
-    indices = (held_out_episodes(indices, policy.config) if held_out else indices)[:episodes]
+    indices = (split_episodes(indices, policy.config)[0] if held_out else indices)[:episodes]
     if not indices:
         raise ValueError(f"{data}: no episodes")
     missing = sorted({k if k not in DERIVED_KEYS else STATE_KEY for k in keys} - set(reader.episode_meta(indices[0]).arrays))
