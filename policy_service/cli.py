@@ -12,7 +12,11 @@ from rich.table import Table
 
 from services.cli_common import console
 
-policy_app = typer.Typer(help="Trained policies: their validation metrics.", no_args_is_help=True)
+PolicyArgument = Annotated[Path, typer.Argument(help="a run directory or an exported policy")]
+DataOption = Annotated[Path, typer.Option(help="an episode dataset with the inputs the policy reads")]
+
+policy_app = typer.Typer(help="Trained policies: validation metrics, closed-loop evaluation, open-loop fit, curves, export.",
+                         no_args_is_help=True)
 
 
 def train_command(
@@ -123,8 +127,8 @@ def modes(
 
 @policy_app.command("looks")
 def looks(
-    run: Annotated[Path, typer.Argument(help="a run directory or an exported policy")],
-    data: Annotated[Path, typer.Option(help="an episode dataset with the inputs the policy reads")],
+    run: PolicyArgument,
+    data: DataOption,
     pairs: Annotated[int, typer.Option(min=1, help="pairs of consecutive episodes to swap inputs between")] = 8,
     steps: Annotated[int, typer.Option(min=1, help="evenly spaced frames of each pair")] = 8,
     json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
@@ -169,8 +173,8 @@ def plot(
 
 @policy_app.command("fit")
 def fit(
-    run: Annotated[Path, typer.Argument(help="a run directory or an exported policy")],
-    data: Annotated[Path, typer.Option(help="an episode dataset with the inputs the policy reads")],
+    run: PolicyArgument,
+    data: DataOption,
     episodes: Annotated[int, typer.Option(min=1, help="the dataset's first this many episodes")] = 20,
     stride: Annotated[int, typer.Option(min=1, help="every this many steps of an episode, one chunk")] = 10,
     held_out: Annotated[bool, typer.Option("--held-out", help="only the episodes the run held out for validation "
@@ -257,7 +261,7 @@ def _largest_action_difference(reference: Any, candidate: Any, data: Path, frame
 
 @policy_app.command("eval")
 def evaluate(
-    run: Annotated[Path, typer.Argument(help="a run directory or an exported policy")],
+    run: PolicyArgument,
     task: Annotated[str, typer.Option(help="the simulated task")] = "dishwasher",
     episodes: Annotated[int, typer.Option(help="episodes to play")] = 5,
     seed: Annotated[int, typer.Option(help="seed of the first episode (pick seeds the training data did not use)")] = 5000,
