@@ -1,17 +1,14 @@
 # deploy/two_hosts.yaml with TLS between the hosts and access control on the robot's router.
 #
-# Certificates: a CA and one certificate per host, e.g. with openssl:
-#   openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -days 3650 \
-#       -keyout ca.key -out ca.pem -subj /CN=chorus-ca
-#   openssl req -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -keyout robot.key -out robot.csr -subj /CN=robot
-#   openssl x509 -req -in robot.csr -CA ca.pem -CAkey ca.key -CAcreateserial -days 3650 -out robot.pem \
-#       -extfile <(printf "subjectAltName=IP:192.168.1.20")
-# (the same for the workstation), copied to /etc/chorus/tls/ on each machine.
+# Certificates: a CA and one certificate per host, its common name the host's name:
+#   chorus certs tls --host robot=192.168.1.20 --host workstation=192.168.1.10
+# then ca.pem and a host's own .pem and .key copied to /etc/chorus/tls/ on that machine (ca.key stays off both).
 #
 # Services reach their own router over loopback TCP; only the router-to-router link crosses the network,
-# and it is TLS with mutual authentication. The robot's router refuses joint and base commands
-# (cmd/**) arriving from the workstation's certificate: only services on the robot itself drive the
-# actuators; the workstation sends teleop and policy commands, which the robot's controller vets.
+# and it is TLS with mutual authentication. The robot's router denies by default: its own services
+# (loopback TCP) may do anything; the workstation's certificate may send teleop and policy commands (which
+# the robot's controller vets), read every stream and use the services' introspection and source switch,
+# never joint or base commands (cmd/**) or a reset; any other certificate, even of the same CA, nothing.
 robot: robot1
 hosts:
   workstation:
@@ -38,18 +35,54 @@ hosts:
         transport/link/tls/enable_mtls: true
         access_control:
           enabled: true
-          default_permission: allow
+          # Whatever no rule allows is denied: another certificate of the same CA gets nothing through,
+          # not even a subscription.
+          default_permission: deny
           rules:
-            - id: no_remote_actuation
-              permission: deny
+            # The robot's own services reach their router over loopback TCP: everything.
+            - id: on_the_robot
+              permission: allow
+              flows: [ingress, egress]
+              messages: [put, delete, declare_subscriber, query, declare_queryable, reply, liveliness_token,
+                         declare_liveliness_subscriber, liveliness_query]
+              key_exprs: ["**"]
+            # The workstation may send teleop and policy commands (the robot's controller vets them),
+            # never joint or base commands (cmd/**), and no reset of the simulator.
+            - id: workstation_commands
+              permission: allow
               flows: [ingress]
-              messages: [put, delete]
-              key_exprs: ["chorus/*/cmd/**"]
+              messages: [put]
+              key_exprs: ["chorus/*/teleop/command", "chorus/*/policy/*/*/command"]
+            # It may subscribe to every stream and receive it.
+            - id: workstation_subscribes
+              permission: allow
+              flows: [ingress]
+              messages: [declare_subscriber]
+              key_exprs: ["chorus/**"]
+            - id: workstation_receives
+              permission: allow
+              flows: [egress]
+              messages: [put]
+              key_exprs: ["chorus/**"]
+            # Introspection and the source switch (chorus list / info / swap) of every host's services,
+            # and its own services' tokens and queryables.
+            - id: workstation_services
+              permission: allow
+              flows: [ingress, egress]
+              messages: [query, reply, declare_queryable, liveliness_token, declare_liveliness_subscriber,
+                         liveliness_query]
+              key_exprs: ["chorus/services/**"]
           subjects:
+            - id: on_the_robot
+              interfaces: [lo]
+              link_protocols: [tcp]
             - id: workstation
               cert_common_names: [workstation]
+              link_protocols: [tls]
           policies:
-            - rules: [no_remote_actuation]
+            - rules: [on_the_robot]
+              subjects: [on_the_robot]
+            - rules: [workstation_commands, workstation_subscribes, workstation_receives, workstation_services]
               subjects: [workstation]
 services:
   - name: signal

@@ -355,6 +355,31 @@ def hz(
 
 # -- chorus bench --------------------------------------------------------------------------------------------
 
+@app.command()
+def certs(
+    out: Annotated[Path, typer.Argument(help="directory for ca.pem, ca.key and each host's .pem and .key")],
+    host: Annotated[list[str], typer.Option(help="NAME=ADDRESS: a host of the manifest and the address the others "
+                                                 "dial (repeatable)")],
+) -> None:
+    """A CA and a certificate per host for a deployment's TLS links (deploy/secure_two_hosts.yaml)."""
+    from deploy.tls import make_deployment_certs
+
+    hosts = {}
+    for item in host:
+        name, equals, address = item.partition("=")
+        if not equals or not name or not address:
+            fail(f"--host {item!r}: expected NAME=ADDRESS, e.g. robot=192.168.1.20")
+        hosts[name] = address
+    if out.exists() and any(out.iterdir()):
+        fail(f"{out}: not empty; certificates are never overwritten (a new CA would lock out every host)")
+    try:
+        written = make_deployment_certs(out, hosts)
+    except ValueError as error:
+        fail(str(error))
+    console.print("written: " + ", ".join(str(p) for p in written) + f" (and their keys, mode 0600, in {out})",
+                  highlight=False)
+
+
 bench_app = typer.Typer(help="Benchmarks; each prints a table, with the ratio against its peer where there is one.")
 app.add_typer(bench_app, name="bench")
 

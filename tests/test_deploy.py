@@ -32,5 +32,5 @@ def test_two_host_routers_link_up_both_ways():
 def test_secure_template_denies_remote_actuation_on_the_robot():
     manifest = load_manifest(DEPLOY_DIR / "secure_two_hosts.yaml")
     acl = manifest.hosts["robot"].zenoh.overrides["access_control"]
-    assert acl["enabled"] and acl["rules"][0]["key_exprs"] == ["chorus/*/cmd/**"]
+    assert acl["enabled"] and acl["default_permission"] == "deny"  # enforced: tests/test_secure_deploy.py
     assert all(e.startswith("tls/") for e in manifest.router_config("workstation").connect)
