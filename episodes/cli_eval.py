@@ -23,6 +23,9 @@ def eval_command(
     workers: Annotated[int, typer.Option(min=1, help="episodes run in this many processes")] = 1,
     summary_only: Annotated[bool, typer.Option("--summary-only", help="play nothing; the table of the results so far")] = False,
     json_output: Annotated[bool, typer.Option("--json", help="the summary as JSON")] = False,
+    plot: Annotated[Optional[Path], typer.Option(
+        help="also draw the results into this directory: stages.png (bars with 95 % intervals) and, per Choice "
+             "cell that selects by score, the proposal executed at each re-plan of its first episode")] = None,
 ) -> None:
     """Play every policy x condition x seed of the grid not yet in its results file, then the summary:
     stages reached per cell, x / N with a 95 % interval."""
@@ -57,6 +60,14 @@ def eval_command(
             console.print(f"{played} episodes in {wall_s:.0f} s: {3600 * played / wall_s:.0f} episodes/hour", highlight=False)
         done, _ = read_results(results)
     rows = summarize(grid, done)
+    if plot is not None:
+        from episodes.grid_plots import plot_grid
+
+        try:
+            written = plot_grid(grid, rows, done, plot, f"{grid_file.stem}: stages reached")
+        except ValueError as error:
+            fail(f"--plot: {error}")
+        console.print("drawn: " + ", ".join(str(p) for p in written), highlight=False)
     if json_output:
         print(json.dumps(rows))
         return

@@ -158,8 +158,10 @@ def test_an_evaluation_grid_plays_each_cell_resumes_and_summarises(tiny_run, tmp
     assert [(row["condition"], row["episodes"]) for row in summary] == [
         ("in_distribution", 2), ("head_best", 2), ("select_mean", 2), ("ood_colour", 2)]
     assert summary[1]["head"] == int(np.argmin(mse))
-    again = chorus("eval", str(grid), "--results", str(results))
+    again = chorus("eval", str(grid), "--results", str(results), "--plot", str(tmp_path / "plots"))
     assert again.returncode == 0 and "8 of 8 episodes already played" in again.stdout
+    drawn = sorted(p.name for p in (tmp_path / "plots").iterdir())
+    assert drawn == ["choices_tiny_in_distribution.png", "choices_tiny_ood_colour.png", "stages.png"]
     assert len(results.read_text().splitlines()) == 8  # nothing played twice
     with results.open("a") as sink:
         sink.write('{"policy": "tiny", "condi')  # a line cut by a kill
