@@ -137,12 +137,25 @@ def test_server_serves_page_and_survives_bad_messages(cert: tuple[Path, Path]) -
     tls = ssl.create_default_context(cafile=str(cert_path))  # verifies the SAN for 127.0.0.1 too
     device = WebXRDevice(cert_path, key_path, host="127.0.0.1", port=0)
     try:
-        base = device.url.replace("localhost", "127.0.0.1")
+        base = f"https://127.0.0.1:{device.server.port}/"
         assert b"chorusTest" in urllib.request.urlopen(base + "app.js", context=tls).read()
-        url = f"wss://127.0.0.1:{device.server.port}/ws"
-        with pytest.raises(InvalidStatus):  # another site's page may not drive the robot
-            connect(url, ssl=tls, origin="https://evil.example").close()
-        with connect(url, ssl=tls) as ws:
+        origin = f"https://127.0.0.1:{device.server.port}"
+        wss = f"wss://127.0.0.1:{device.server.port}/ws"
+        url = f"{wss}?pair={device.server.pairing_code}"
+        assert device.url.endswith(f"/?pair={device.server.pairing_code}")  # what the terminal prints
+        refusals = ((url, "https://evil.example", 403),  # another site's page may not drive the robot
+                    (url, None, 403),  # nor a script without a page
+                    (wss, origin, 403),  # nor a page without the pairing code
+                    (f"{wss}?pair=guess", origin, 403))
+        for address, sent_origin, status in refusals:
+            with pytest.raises(InvalidStatus) as refused:
+                connect(address, ssl=tls, origin=sent_origin).close()
+            assert refused.value.response.status_code == status
+        assert device.server.snapshot().refused == 4
+        with connect(url, ssl=tls, origin=origin) as ws:
+            with pytest.raises(InvalidStatus) as second:  # one operator at a time
+                connect(url, ssl=tls, origin=origin).close()
+            assert second.value.response.status_code == 409
             assert device.poll() is None  # connected, nothing received yet
             ws.send("{not json")
             assert json.loads(ws.recv())["type"] == "error"
@@ -153,7 +166,7 @@ def test_server_serves_page_and_survives_bad_messages(cert: tuple[Path, Path]) -
             state = device.poll()
             assert state is not None and state.head_track_left
             snap = device.server.snapshot()
-            assert (snap.received, snap.rejected, snap.clients) == (1, 2, 1)
+            assert (snap.received, snap.rejected, snap.clients, snap.refused) == (1, 2, 1, 5)
             time.sleep(0.6)
             assert device.poll() is None  # stale: the robot holds
         wait_for(lambda: device.server.snapshot().clients == 0, what="disconnect")
@@ -195,7 +208,7 @@ def test_browser_to_device_and_reconnect(cert: tuple[Path, Path]) -> None:
                 page = browser.new_context(ignore_https_errors=True).new_page()
                 errors: list[str] = []
                 page.on("pageerror", lambda err: errors.append(str(err)))
-                page.goto(f"https://127.0.0.1:{port}/")
+                page.goto(device.url)  # the address the terminal prints, with its pairing code
                 page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=10_000)
                 page.evaluate(FRAME_LOOP, {"left": LEFT, "right": RIGHT})
 

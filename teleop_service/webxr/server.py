@@ -2,22 +2,29 @@
 
 ``GET /`` serves the WebXR page (``static/``), ``wss://<host>:<port>/ws`` receives its state messages
 (``protocol.py``). The server keeps only the newest valid state and its receive time; invalid messages
-are counted and logged (rate limited) with the reason, and answered with an error, never raised. Any
-number of pages may connect; the newest message from any of them wins.
+are counted and logged (rate limited) with the reason, and answered with an error, never raised.
+
+Pairing: the server makes a one-time code when it starts and logs the page's address with it
+(``https://<host>:<port>/?pair=<code>``, as Jupyter prints its token); the page passes the code on to
+the websocket. A websocket without the code, from another origin or without an Origin header (not a
+browser page), or while another headset is connected, is refused, counted and logged. One operator at
+a time.
 """
 
 from __future__ import annotations
 
 import asyncio
+import hmac
 import json
 import logging
+import secrets
 import ssl
 import threading
 import time
 from dataclasses import dataclass
 from http import HTTPStatus
 from pathlib import Path
-from urllib.parse import urlsplit
+from urllib.parse import parse_qs, urlsplit
 
 from pydantic import ValidationError
 from websockets.asyncio.server import ServerConnection, serve
@@ -44,12 +51,14 @@ class Snapshot:
     clients: int  # websocket connections open now
     received: int  # valid messages so far
     rejected: int  # invalid messages so far
+    refused: int = 0  # websocket connections refused (no or a wrong pairing code, another origin, busy)
 
 
 class WebXRServer:
     def __init__(self, certfile: Path, keyfile: Path, host: str = "0.0.0.0", port: int = DEFAULT_PORT,
-                 static_dir: Path = STATIC_DIR) -> None:
+                 static_dir: Path = STATIC_DIR, pairing_code: str | None = None) -> None:
         self.host, self.port = host, port  # port 0 picks a free one; ``port`` is the bound one after start
+        self.pairing_code = pairing_code or secrets.token_urlsafe(12)
         self.static_dir = Path(static_dir).resolve()
         self._ssl = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
         self._ssl.load_cert_chain(certfile, keyfile)
@@ -58,7 +67,7 @@ class WebXRServer:
         self._lock = threading.Lock()
         self._message: StateMessage | None = None
         self._received_at = float("-inf")
-        self._clients = self._received = self._rejected = 0
+        self._clients = self._received = self._rejected = self._refused = 0
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Future[None] | None = None
@@ -67,7 +76,8 @@ class WebXRServer:
 
     def snapshot(self) -> Snapshot:
         with self._lock:
-            return Snapshot(self._message, self._received_at, self._clients, self._received, self._rejected)
+            return Snapshot(self._message, self._received_at, self._clients, self._received, self._rejected,
+                            self._refused)
 
     def ingest(self, text: str | bytes) -> dict:
         """Validate and keep one message; return the reply for the page. Never raises on bad input."""
@@ -136,8 +146,9 @@ class WebXRServer:
 
     @property
     def url(self) -> str:
+        """The page's address with the pairing code: what the operator opens in the headset."""
         host = "localhost" if self.host in ("0.0.0.0", "::", "") else self.host
-        return f"https://{host}:{self.port}/"
+        return f"https://{host}:{self.port}/?pair={self.pairing_code}"
 
     async def _serve(self, started: threading.Event) -> None:
         self._stop = asyncio.get_running_loop().create_future()
@@ -154,7 +165,16 @@ class WebXRServer:
 
     async def _handle(self, ws: ServerConnection) -> None:
         with self._lock:
-            self._clients += 1
+            busy = self._clients > 0  # two handshakes that passed the check together: the second goes
+            if busy:
+                self._refused += 1
+            else:
+                self._clients += 1
+        if busy:
+            log_event(self._log, logging.WARNING, "webxr.refused", peer=ws.remote_address,
+                      reason="another headset is driving")
+            await ws.close(code=1013, reason="another headset is driving")
+            return
         log_event(self._log, logging.INFO, "webxr.connected", peer=ws.remote_address)
         try:
             async for text in ws:
@@ -170,11 +190,16 @@ class WebXRServer:
         """Plain HTTPS requests get the static page; the websocket path goes on to the handshake."""
         path = urlsplit(request.path).path
         if path == WS_PATH:
-            # Only our own page may drive the robot: a cross-origin page in the same browser may not.
-            origin = request.headers.get("Origin")
-            if origin is not None and urlsplit(origin).netloc != request.headers.get("Host"):
-                return connection.respond(HTTPStatus.FORBIDDEN, "cross-origin websocket refused\n")
-            return None
+            refusal = self._refusal(request)
+            if refusal is None:
+                return None
+            status, reason = refusal
+            with self._lock:
+                self._refused += 1
+                refused = self._refused
+            log_event(self._log, logging.WARNING, "webxr.refused", peer=connection.remote_address, reason=reason,
+                      refused=refused)
+            return connection.respond(status, f"{reason}\n")
         name = "index.html" if path in ("/", "") else path.lstrip("/")
         file = (self.static_dir / name).resolve()
         if (file.parent != self.static_dir or not file.is_file()
@@ -184,6 +209,22 @@ class WebXRServer:
         headers = Headers([("Content-Type", _CONTENT_TYPES[file.suffix]), ("Content-Length", str(len(body))),
                            ("Cache-Control", "no-store"), ("Connection", "close")])
         return Response(HTTPStatus.OK.value, HTTPStatus.OK.phrase, headers, body)
+
+
+    def _refusal(self, request: Request) -> tuple[HTTPStatus, str] | None:
+        """Why a websocket request may not drive the robot, or None."""
+        origin = request.headers.get("Origin")
+        # Only our own page: not a cross-origin page in the same browser, nor a script without a browser.
+        if origin is None or urlsplit(origin).netloc != request.headers.get("Host"):
+            return HTTPStatus.FORBIDDEN, "websocket refused: not from the headset page's origin"
+        code = parse_qs(urlsplit(request.path).query).get("pair", [""])[0]
+        if not hmac.compare_digest(code.encode(), self.pairing_code.encode()):
+            return HTTPStatus.FORBIDDEN, "websocket refused: pairing code missing or wrong (open the address the terminal printed)"
+        with self._lock:
+            busy = self._clients > 0
+        if busy:
+            return HTTPStatus.CONFLICT, "websocket refused: another headset is driving"
+        return None
 
 
 def _reason(err: Exception) -> str:

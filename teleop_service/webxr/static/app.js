@@ -37,9 +37,13 @@ function showConnected() {
   setStatus("connected", `connected · ${ack}` + (lastError ? ` · rejected: ${lastError}` : ""));
 }
 
+// The pairing code the terminal printed, in the page's address (?pair=...): the server refuses a
+// websocket without it.
+const PAIRING_CODE = new URLSearchParams(location.search).get("pair") || "";
+
 function connect() {
   const scheme = location.protocol === "https:" ? "wss:" : "ws:";
-  const sock = new WebSocket(`${scheme}//${location.host}/ws`);
+  const sock = new WebSocket(`${scheme}//${location.host}/ws?pair=${encodeURIComponent(PAIRING_CODE)}`);
   ws = sock;
   sock.onopen = () => { attempt = 0; lastAckMs = null; showConnected(); };
   sock.onmessage = (event) => {
