@@ -444,6 +444,11 @@ class Bus:
         self.close()
 
 
+def zenoh_reason(error: Exception) -> str:
+    """A Zenoh error's message without the Rust source location it ends with (`` at /root/.cargo/...``)."""
+    return str(error).split(" at /")[0].rstrip(" .")
+
+
 class EndpointInUse(RuntimeError):
     """A router cannot start: another process already listens on one of its endpoints."""
 

@@ -19,7 +19,7 @@ from schemas.codec import DecodeError, decode
 from schemas.config_files import ConfigError
 from schemas.service_info import ServiceInfo, ServiceStats
 from schemas.topics import SERVICES, message_type_of, parse_service_token, service_query
-from services.bus import Bus, BusConfig, EndpointInUse, message_class, open_router
+from services.bus import Bus, BusConfig, EndpointInUse, message_class, open_router, zenoh_reason
 from services.cli_common import (ConnectOption, JsonOption, ManifestOption, RobotOption, TimeoutOption, console, fail,
                                  interrupt, router_endpoints, tool_bus)
 from services.inspect import RateMeter, summarize
@@ -77,7 +77,8 @@ def up(
     except EndpointInUse as error:
         fail(str(error))
     except Exception as error:  # zenoh's ZError says why (a bad endpoint, say)
-        fail(f"cannot start the router of host {host_name} on {loaded.hosts[host_name].zenoh.listen}: {error}")
+        fail(f"cannot start the router of host {host_name} on {loaded.hosts[host_name].zenoh.listen}: "
+             f"{zenoh_reason(error)}")
     try:
         supervisor = Supervisor(loaded, host_name, only.split(",") if only else None, log_dir)
     except KeyError as error:
@@ -312,7 +313,7 @@ def echo(
 @app.command()
 def hz(
     key: Annotated[str, typer.Argument(help="key expression, wildcards allowed")],
-    duration: Annotated[float, typer.Option(help="seconds to measure")] = 5.0,
+    duration: Annotated[float, typer.Option(min=0.1, help="seconds to measure")] = 5.0,
     robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
     json_output: JsonOption = False,
 ) -> None:

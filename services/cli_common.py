@@ -10,7 +10,7 @@ from typing import Annotated, Any, Optional
 import typer
 from rich.console import Console
 
-from services.bus import Bus, BusConfig
+from services.bus import Bus, BusConfig, zenoh_reason
 
 
 def _width() -> int | None:
@@ -67,5 +67,5 @@ def tool_bus(endpoints: list[str], producer: str = "chorus-cli") -> Bus:
     try:
         return Bus(BusConfig(mode="client", connect=endpoints, listen=[]), producer=producer)
     except Exception as error:  # zenoh raises ZError with the reason (unreachable, malformed endpoint)
-        fail(f"cannot reach a Zenoh router at {', '.join(endpoints)}: {error}. Is `chorus up` (or `chorus router`) "
-             "running?")
+        fail(f"cannot reach a Zenoh router at {', '.join(endpoints)}: {zenoh_reason(error)}. Is `chorus up` (or "
+             "`chorus router`) running?")

@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from schemas.messages import BaseVelocity, CameraFrame, PolicyCommand, RobotState, TaskEvent, UpperBodyTargets
 from schemas.topics import ROOT, Topics
+from services.bus import zenoh_reason
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.recording.assembler import EpisodeAssembler
@@ -44,8 +45,8 @@ class RecorderParams(BaseModel):
         for topic in topics:
             try:
                 zenoh.KeyExpr(topic)
-            except Exception as error:  # zenoh raises ZError, naming its own source file at the end
-                raise ValueError(f"{topic!r} is not a valid key expression: {str(error).split(' at /')[0]}") from None
+            except Exception as error:  # zenoh raises ZError
+                raise ValueError(f"{topic!r} is not a valid key expression: {zenoh_reason(error)}") from None
         return topics
 
 
