@@ -26,6 +26,9 @@ class TeleopParams(BaseModel):
     webxr_host: str = Field(default="0.0.0.0", description="address the headset page is served on")
     webxr_port: int = Field(default=8443, ge=1, le=65535)
     certificate_dir: Path = Field(default=Path(".chorus/certs"), description="TLS certificate of the page")
+    webxr_pairing_code: str | None = Field(
+        default=None, min_length=12, pattern=r"^[A-Za-z0-9_-]+$",
+        description="the code the headset page must carry (?pair=); default: a fresh random one each start, in the log")
 
 
 def open_device(params: TeleopParams) -> Device:
@@ -43,7 +46,8 @@ def open_device(params: TeleopParams) -> Device:
     certfile, keyfile = params.certificate_dir / CERT_NAME, params.certificate_dir / KEY_NAME
     if not (certfile.exists() and keyfile.exists()):
         certfile, keyfile = make_certificate(params.certificate_dir, lan_addresses())
-    return WebXRDevice(certfile, keyfile, host=params.webxr_host, port=params.webxr_port)
+    return WebXRDevice(certfile, keyfile, host=params.webxr_host, port=params.webxr_port,
+                       pairing_code=params.webxr_pairing_code)
 
 
 def controller_input(state: ControllerState) -> ControllerInput:

@@ -92,7 +92,8 @@ def test_headset_page_to_bus(tmp_path, router):
 
     port = free_port()
     manifest = write_manifest(tmp_path / "teleop.yaml", router, [{"name": "teleop", "kind": "teleop", "params": {
-        "device": "webxr", "webxr_host": "127.0.0.1", "webxr_port": port, "certificate_dir": str(tmp_path / "certs")}}])
+        "device": "webxr", "webxr_host": "127.0.0.1", "webxr_port": port, "certificate_dir": str(tmp_path / "certs"),
+        "webxr_pairing_code": "test-pairing-code"}}])
     with client(router, "robot") as bus:
         commands = bus.subscriber(TOPICS.teleop_command, TeleopCommand)
         teleop = start_service(manifest, "teleop")
@@ -104,7 +105,7 @@ def test_headset_page_to_bus(tmp_path, router):
                     deadline = time.monotonic() + 30
                     while True:  # the service is still starting: its page appears when it is up
                         try:
-                            page.goto(f"https://127.0.0.1:{port}/")
+                            page.goto(f"https://127.0.0.1:{port}/?pair=test-pairing-code")
                             break
                         except Exception:
                             if time.monotonic() > deadline:

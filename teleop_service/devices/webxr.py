@@ -32,10 +32,11 @@ class WebXRDevice:
     name = "webxr"
 
     def __init__(self, certfile: Path, keyfile: Path, host: str = "0.0.0.0", port: int = DEFAULT_PORT,
-                 max_age_s: float = MAX_AGE_S, clock: Callable[[], float] = time.monotonic) -> None:
+                 max_age_s: float = MAX_AGE_S, clock: Callable[[], float] = time.monotonic,
+                 pairing_code: str | None = None) -> None:
         self.max_age_s = max_age_s
         self._clock = clock  # must be the server's clock (monotonic); replaceable for tests
-        self.server = WebXRServer(certfile, keyfile, host=host, port=port)
+        self.server = WebXRServer(certfile, keyfile, host=host, port=port, pairing_code=pairing_code)
         self.server.start()
 
     @property
