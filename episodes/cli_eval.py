@@ -51,20 +51,20 @@ def eval_command(
                       f"already played, {workers} workers", highlight=False)
         signal.signal(signal.SIGTERM, interrupt)
         try:
-            wall_s = run(grid, results, workers,
+            wall_s = run(grid, grid_cells, done, results, workers,
                          lambda cell, o: console.print(f"{cell.policy} / {cell.condition}: {o.line()}", highlight=False))
         except KeyboardInterrupt:
             fail(f"interrupted; every episode that ended is in {results}, and the grid resumes from there", code=130)
-        played = len(read_results(results)[0]) - len(done)
+        before, (done, _) = len(done), read_results(results)
+        played = len(done) - before
         if played and wall_s:
             console.print(f"{played} episodes in {wall_s:.0f} s: {3600 * played / wall_s:.0f} episodes/hour", highlight=False)
-        done, _ = read_results(results)
-    rows = summarize(grid, done)
+    rows = summarize(grid, grid_cells, done)
     if plot is not None:
         from episodes.grid_plots import plot_grid
 
         try:
-            written = plot_grid(grid, rows, done, plot, f"{grid_file.stem}: stages reached")
+            written = plot_grid(grid_cells, rows, done, plot, f"{grid_file.stem}: stages reached")
         except ValueError as error:
             fail(f"--plot: {error}")
         console.print("drawn: " + ", ".join(str(p) for p in written), highlight=False)

@@ -146,11 +146,12 @@ def pending(grid: GridConfig, grid_cells: list[Cell], done: list[dict]) -> Itera
                 yield cell, seed
 
 
-def run(grid: GridConfig, results: Path, workers: int, on_episode: Callable[[Cell, Outcome], None]) -> float:
-    """Play every episode not yet in ``results``, appending each as it ends; wall seconds spent. Ctrl-C
-    lets the episodes under way finish (and be written) and starts no more."""
-    done, _ = read_results(results)
-    jobs = list(pending(grid, cells(grid), done))
+def run(grid: GridConfig, grid_cells: list[Cell], done: list[dict], results: Path, workers: int,
+        on_episode: Callable[[Cell, Outcome], None]) -> float:
+    """Play every episode of ``grid_cells`` not in ``done`` (what ``results`` holds), appending each to
+    ``results`` as it ends; wall seconds spent. Ctrl-C lets the episodes under way finish (and be
+    written) and starts no more."""
+    jobs = list(pending(grid, grid_cells, done))
     started = time.perf_counter()
     results.parent.mkdir(parents=True, exist_ok=True)
     with results.open("a") as sink:
@@ -181,13 +182,13 @@ def run(grid: GridConfig, results: Path, workers: int, on_episode: Callable[[Cel
     return time.perf_counter() - started
 
 
-def summarize(grid: GridConfig, done: list[dict]) -> list[dict]:
+def summarize(grid: GridConfig, grid_cells: list[Cell], done: list[dict]) -> list[dict]:
     """Per cell in grid order: episodes played of those the grid asks for, and the count reaching each
     stage (and success), from the results of this grid's seeds."""
     seeds = range(grid.seed, grid.seed + grid.episodes)
     stages = (*TASKS[grid.task].stages, "success")
     rows = []
-    for cell in cells(grid):
+    for cell in grid_cells:
         outcomes = {r["seed"]: r["outcome"] for r in done
                     if r["policy"] == cell.policy and r["condition"] == cell.condition and r["seed"] in seeds}
         head = cell.config.head if cell.config is not None and cell.config.selection == "head" else None

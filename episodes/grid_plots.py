@@ -12,7 +12,7 @@ matplotlib.use("Agg")  # files only, never a window
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from episodes.grid import Cell, GridConfig, cells  # noqa: E402
+from episodes.grid import Cell  # noqa: E402
 from policy_service.checkpoint import PolicyMeta  # noqa: E402
 from policy_service.cli import wilson_interval  # noqa: E402
 
@@ -70,11 +70,11 @@ def plot_choices(row: dict, execute_steps: int, out: Path) -> Path:
     return _save(figure, out)
 
 
-def plot_grid(grid: GridConfig, summary: list[dict], done: list[dict], directory: Path, title: str) -> list[Path]:
+def plot_grid(grid_cells: list[Cell], summary: list[dict], done: list[dict], directory: Path, title: str) -> list[Path]:
     """stages.png, and choices_<policy>_<condition>.png of the first played episode of each Choice cell
     that selects by score (the ablations' choices are not the score's)."""
     written = [plot_stages(summary, directory / "stages.png", title)]
-    for cell in cells(grid):
+    for cell in grid_cells:
         rows = sorted((r for r in done if (r["policy"], r["condition"]) == (cell.policy, cell.condition)),
                       key=lambda r: r["seed"])
         if cell.config is not None and cell.config.selection == "score" and rows and rows[0]["outcome"]["chosen"]:
