@@ -55,6 +55,10 @@ def collect_command(
              "at a time drawn from --takeover-window and only its part is recorded (corrections, DAgger-style)")] = None,
     takeover_window: Annotated[str, typer.Option(
         help="--takeover-from: START:END, the simulated seconds the takeover time is drawn from")] = "2:18",
+    seeds_from: Annotated[Optional[Path], typer.Option(
+        help="--in-process: instead of --seed/--episodes, play the seeds that succeeded in an earlier collection's "
+             "report (collect_seed*.json) and are not yet in --out, e.g. to record with cameras the episodes a "
+             "camera-less collection found good")] = None,
 ) -> None:
     """Run simulator, whole-body controller, scripted operator and recorder in lockstep; record N episodes."""
     from teleop_service.collect import CollectConfig, collect
@@ -64,11 +68,11 @@ def collect_command(
     if in_process:
         _collect_in_process(task, episodes, out, seed, hand_eye, keep_failures, max_episode_s, cameras, resolution,
                             noise, noise_tau, workers, strategy or [], strategy_file, takeover_from,
-                            _seconds_window(takeover_window))
+                            _seconds_window(takeover_window), seeds_from)
         return
-    if noise or workers > 1 or strategy or strategy_file or takeover_from:
-        fail("--noise, --workers, --strategy and --takeover-from need --in-process (the lockstep stack records one "
-             "episode at a time, clean, with drawn strategies, from the operator alone)")
+    if noise or workers > 1 or strategy or strategy_file or takeover_from or seeds_from:
+        fail("--noise, --workers, --strategy, --takeover-from and --seeds-from need --in-process (the lockstep stack "
+             "records one episode at a time, clean, with drawn strategies, from the operator alone)")
     try:
         config = CollectConfig(task=task, episodes=episodes, out=out, seed=seed, hand_eye=hand_eye,
                                keep_failures=keep_failures, kinematic_base=kinematic_base, max_episode_s=max_episode_s,
@@ -104,7 +108,8 @@ def collect_command(
 def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye: bool, keep_failures: bool,
                         max_episode_s: float | None, cameras: str | None, resolution: int, noise: float,
                         noise_tau: float, workers: int, strategy: list[str], strategy_file: Path | None,
-                        takeover_from: Path | None, takeover_window: tuple[float, float]) -> None:
+                        takeover_from: Path | None, takeover_window: tuple[float, float],
+                        seeds_from: Path | None) -> None:
     from functools import partial
 
     from pydantic import ValidationError
@@ -137,15 +142,20 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
         if takeover_from is not None:
             _check_takeover_policy(takeover_from, config.cameras, resolution)
         DatasetWriter(out, default_spec())  # creates the dataset, or checks that it is one of this robot
+        seeds = _successful_seeds(seeds_from, out) if seeds_from else list(range(seed, seed + episodes))
     except (ValueError, ValidationError, DatasetError) as error:
         fail(str(error).replace("\n", "; "))
+    if not seeds:
+        console.print(f"chorus collect: every successful seed of {seeds_from} is already in {out}", highlight=False)
+        return
+    episodes, seed = len(seeds), seeds[0]
     takeover = (f", {takeover_from} drives until the takeover at {takeover_window[0]:g}-{takeover_window[1]:g} s"
                 if takeover_from else "")
     console.print(f"chorus collect --in-process: {episodes} {task} episodes → {out} ({workers} workers, "
                   f"noise {noise:g} rad{takeover})", highlight=False)
     signal.signal(signal.SIGTERM, interrupt)  # kill stops it the way Ctrl-C does
     try:
-        outcomes, wall_s = timed(lambda: run_pool(partial(record_demonstration, config), range(seed, seed + episodes),
+        outcomes, wall_s = timed(lambda: run_pool(partial(record_demonstration, config), seeds,
                                                   workers, lambda o: console.print(o.line(), highlight=False)))
     except KeyboardInterrupt:
         fail(f"interrupted; every episode committed to {out} so far is intact", code=130)
@@ -154,13 +164,31 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
                    noise_sigma_rad=noise, noise_tau_s=noise_tau, committed=sum(o.committed for o in outcomes),
                    cameras=config.cameras, resolution=resolution, strategy=config.strategy,
                    takeover_from=str(takeover_from) if takeover_from else None,
-                   takeover_window_s=list(takeover_window) if takeover_from else None)
+                   takeover_window_s=list(takeover_window) if takeover_from else None,
+                   seeds_from=str(seeds_from) if seeds_from else None)
     out.mkdir(parents=True, exist_ok=True)
     (out / f"collect_seed{seed}.json").write_text(json.dumps(summary, indent=2) + "\n")
     console.print(f"success {summary['successes']}/{episodes}; stages "
                   + ", ".join(f"{k} {v}" for k, v in summary["stages"].items())
                   + f"; {summary['committed']} committed; {summary['episodes_per_hour']:.0f} episodes/hour",
                   highlight=False)
+
+
+def _successful_seeds(report_path: Path, out: Path) -> list[int]:
+    """The seeds of the successful episodes in a collection report, less those already recorded in ``out``."""
+    from services.recording.episodes import DatasetReader
+
+    try:
+        report = json.loads(report_path.read_text())
+        outcomes = report["outcomes"]
+        successful = sorted({int(o["seed"]) for o in outcomes if o["success"] is True})
+    except OSError as error:
+        raise ValueError(f"--seeds-from {report_path}: {error.strerror}") from None
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+        raise ValueError(f"--seeds-from {report_path}: not a collection report (collect_seed*.json), whose "
+                         f"'outcomes' list each seed and its success ({type(error).__name__}: {error})") from None
+    recorded = {meta.source.get("seed") for meta in DatasetReader(out).episodes()}
+    return [seed for seed in successful if seed not in recorded]
 
 
 def _seconds_window(text: str) -> tuple[float, float]:

@@ -232,3 +232,26 @@ def test_pinned_strategies_and_camera_less_demonstrations(tmp_path):
                          (["--strategy", "rack_slot"], "expected KEY=VALUE")):
         refused = chorus("collect", "--in-process", "--episodes", "1", "--out", str(tmp_path / "bad"), *bad)
         assert refused.returncode != 0 and message in refused.stdout + refused.stderr
+
+
+def test_seeds_from_an_earlier_report_records_only_its_successes_not_yet_in_the_dataset(tmp_path):
+    out = tmp_path / "data"
+    common = ("--cameras", "none", "--max-episode-s", "0.5", "--keep-failures", "--out", str(out))
+    first = chorus("collect", "--in-process", "--episodes", "1", "--seed", "5", *common)
+    assert first.returncode == 0, first.stdout + first.stderr
+    report = tmp_path / "collect_seed3.json"
+    report.write_text(json.dumps({"outcomes": [{"seed": 3, "success": True}, {"seed": 4, "success": False},
+                                               {"seed": 5, "success": True}]}))
+    ran = chorus("collect", "--in-process", "--seeds-from", str(report), *common)
+    assert ran.returncode == 0, ran.stdout + ran.stderr
+    reader = DatasetReader(out)
+    assert sorted(meta.source["seed"] for meta in reader.episodes()) == [3, 5]  # 4 failed, 5 was recorded
+    assert json.loads((out / "collect_seed3.json").read_text())["seeds_from"] == str(report)
+    again = chorus("collect", "--in-process", "--seeds-from", str(report), *common)
+    assert again.returncode == 0 and "already in" in again.stdout
+    (tmp_path / "broken.json").write_text('{"outcomes": [{"seed": 3}]}')
+    for bad, message in ((tmp_path / "broken.json", "not a collection report"), (tmp_path / "none.json", "No such file")):
+        refused = chorus("collect", "--in-process", "--seeds-from", str(bad), *common)
+        assert refused.returncode != 0 and message in refused.stdout + refused.stderr
+    on_bus = chorus("collect", "--seeds-from", str(report), "--out", str(tmp_path / "bad"))
+    assert on_bus.returncode != 0 and "--in-process" in on_bus.stdout + on_bus.stderr
