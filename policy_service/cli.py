@@ -27,7 +27,8 @@ def train_command(
     epochs: Annotated[Optional[int], typer.Option(help="train this many epochs in all (extends a resumed run)")] = None,
     seed: Annotated[Optional[int], typer.Option(help="seed of a new run (default: the config's)")] = None,
     resume: Annotated[bool, typer.Option(help="continue the run in --out from its last checkpoint")] = False,
-    threads: Annotated[Optional[int], typer.Option(help="torch threads")] = None,
+    threads: Annotated[Optional[int], typer.Option(min=1, help="torch threads (default: the config's; a resumed run "
+                                                               "may use other)")] = None,
     progress: Annotated[bool, typer.Option(help="progress bars")] = True,
     device: Annotated[str, typer.Option(help="cpu, cuda, cuda:N, or auto (cuda where torch sees a GPU, else cpu); "
                                              "checkpoints load on any machine")] = "cpu",
@@ -54,7 +55,7 @@ def train_command(
         raise typer.BadParameter("--resume continues with the run's own config and seed")
     try:
         result = train(data, out, None if resume else settings, resume=resume, epochs=epochs, log=typer.echo,
-                       progress=progress, device=device)
+                       progress=progress, device=device, threads=threads)
     except (DatasetError, FileExistsError, FileNotFoundError, ValueError) as error:
         typer.echo(f"error: {error}", err=True)
         raise typer.Exit(1)

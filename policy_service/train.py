@@ -96,10 +96,11 @@ def validate(network: PolicyNetwork, data: PolicyData, batch_size: int = 64) -> 
 
 def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = None, resume: bool = False,
           epochs: int | None = None, log: Callable[[str], None] = print, progress: bool = True,
-          device: str | torch.device = "cpu") -> TrainResult:
+          device: str | torch.device = "cpu", threads: int | None = None) -> TrainResult:
     """Train a new run in ``out`` (with ``config``) or, with ``resume``, continue the run there from its
     last checkpoint (with its own config; ``epochs`` may extend it). ``device`` (cpu, cuda, cuda:N, auto)
-    is where the network and every batch live; it is no part of the config, so a run may resume on another."""
+    is where the network and every batch live, and ``threads`` (default: the config's) how many CPU threads
+    torch uses; both are the machine's, not the run's, so a run may resume on another."""
     device = resolve_device(device)  # before anything is read: a missing GPU fails at once
     out = Path(out)
     has_run = (out / "checkpoint.json").exists()
@@ -113,8 +114,8 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
     config = config or PolicyConfig()
     if epochs is not None:
         config = config.model_copy(update={"train": config.train.model_copy(update={"epochs": epochs})})
-    if config.train.threads:
-        torch.set_num_threads(config.train.threads)
+    if threads or config.train.threads:
+        torch.set_num_threads(threads or config.train.threads)
     torch.manual_seed(config.train.seed)
     data = PolicyData(data_dir, config)
     dataset = data.reader.meta
