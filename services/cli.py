@@ -434,6 +434,7 @@ def _register_subcommands() -> None:
     from teleop_service.cli_collect import register as register_collect
     from services.cli_demo import register as register_demo
     from wbc_service.cli import register as register_wbc
+    from view.cli import register as register_view
 
     register_sim(app, bench_app)
     register_wbc(bench_app)
@@ -443,6 +444,7 @@ def _register_subcommands() -> None:
     register_locomotion(app, bench_app)
     register_policy(app, bench_app)
     register_eval(app)
+    register_view(app)
 
 
 _register_subcommands()

@@ -1,0 +1,214 @@
+"""``chorus view``: a live stack, an MCAP recording or an episode of a dataset in the Rerun viewer, or
+saved as an .rrd file. ``register(app)`` adds it to the main CLI; rerun is imported only when it runs."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Optional
+
+import typer
+
+from robots import DEFAULT_SPEC_PATH
+from services.cli_common import ConnectOption, ManifestOption, RobotOption, console, fail, interrupt
+from services.manifest import DEFAULT_ROUTER_ENDPOINT
+
+if TYPE_CHECKING:
+    import rerun as rr
+
+    from schemas.robot_spec import RobotSpec
+    from view.robot_model import RobotModel
+
+APPLICATION_ID = "chorus"
+
+
+def _robot(spec_path: Path, variant: str | None) -> tuple[RobotSpec, RobotModel]:
+    from robots import load_spec, variant_path
+    from schemas.config_files import ConfigError
+    from view.robot_model import RobotModel
+
+    try:
+        spec = load_spec(spec_path)
+        mjcf = variant_path(spec_path, spec, variant or next(iter(spec.variants)))
+    except ConfigError as error:
+        fail(str(error).replace("\n", "; "))
+    try:
+        return spec, RobotModel(spec, mjcf)
+    except ValueError as error:  # MuJoCo's own parse errors are ValueErrors too
+        fail(f"--variant {variant or next(iter(spec.variants))}: {error}")
+
+
+def _blueprint(spec: RobotSpec, cameras: list[str]) -> rr.blueprint.Blueprint:
+    """Robot and scene in 3D with the events below; the cameras; the joints by group, positions beside
+    targets, and the base command."""
+    import rerun.blueprint as rrb
+
+    from view import entities
+
+    series = [rrb.TimeSeriesView(name=group, origin=entities.JOINTS,
+                                 contents=[f"{entities.JOINTS}/{name}/**" for name in names])
+              for group, names in spec.groups.items()]
+    series.append(rrb.TimeSeriesView(name="base command", origin=entities.BASE_COMMAND))
+    left = rrb.Vertical(rrb.Spatial3DView(name="robot", origin=entities.WORLD),
+                        rrb.TextLogView(name="events", origin=entities.EVENTS), row_shares=[4, 1])
+    views = [left]
+    if cameras:
+        views.append(rrb.Vertical(*[rrb.Spatial2DView(name=name, origin=entities.camera(name)) for name in cameras]))
+    views.append(rrb.Tabs(*series))
+    return rrb.Blueprint(rrb.Horizontal(*views), collapse_panels=False)
+
+
+def _recording(save: Path | None, spawn: bool, blueprint: rr.blueprint.Blueprint, name: str) -> rr.RecordingStream:
+    import rerun as rr
+
+    rec = rr.RecordingStream(APPLICATION_ID)
+    # Every row carries the view's own timelines; Rerun's would be the time of this process's calls.
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    sinks = []
+    if save is not None:
+        sinks.append(rr.FileSink(str(save)))
+    if spawn:
+        try:
+            rec.spawn(connect=False)
+        except Exception as error:  # no viewer binary, no display
+            fail(f"cannot start the Rerun viewer: {error}")
+        sinks.append(rr.GrpcSink())
+    rec.set_sinks(*sinks, default_blueprint=blueprint)
+    rec.send_recording_name(name)
+    return rec
+
+
+def view_command(
+    source: Annotated[Optional[Path], typer.Argument(
+        help="an episode dataset (directory) or an MCAP recording made by chorus record; none: the live stack "
+             "at --connect", show_default=False)] = None,
+    episode: Annotated[Optional[int], typer.Option(help="episode of the dataset (default: its first)")] = None,
+    save: Annotated[Optional[Path], typer.Option(help="write what is shown to this .rrd file (open it with `rerun "
+                                                      "FILE.rrd`)")] = None,
+    spawn: Annotated[Optional[bool], typer.Option(
+        "--spawn/--no-spawn", help="open the Rerun viewer (default: unless --save)", show_default=False)] = None,
+    duration: Annotated[Optional[float], typer.Option(min=0.0, help="live: stop after this many seconds")] = None,
+    spec_path: Annotated[Path, typer.Option("--spec", help="robot spec.yaml")] = DEFAULT_SPEC_PATH,
+    variant: Annotated[Optional[str], typer.Option(help="MJCF variant of the spec drawn in 3D (default: its "
+                                                        "first)")] = None,
+    robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
+) -> None:
+    """Show cameras (depth in colour), the robot in 3D, joint positions beside their targets, the base pose
+    and the task's events in Rerun, from a live stack, a recording or a dataset."""
+    spawn = save is None if spawn is None else spawn
+    if not spawn and save is None:
+        fail("nothing to show: give --save FILE.rrd, or leave --spawn on")
+    if save is not None:
+        if save.suffix != ".rrd":
+            fail(f"--save {save}: the file name must end in .rrd")
+        if save.exists():
+            fail(f"--save {save}: already exists; remove it or choose another name")
+        if not save.parent.is_dir():
+            fail(f"--save {save}: no directory {save.parent}")
+    if source is None:
+        if episode is not None:
+            fail("--episode picks an episode of a dataset; the live stack has none")
+        _view_live(robot, connect, manifest, duration, save, spawn, spec_path, variant)
+        return
+    if duration is not None:
+        fail("--duration is for the live stack; a dataset or a recording is shown whole")
+    if source.is_dir():
+        _view_dataset(source, episode, save, spawn, spec_path, variant)
+    elif source.is_file():
+        if episode is not None:
+            fail(f"--episode picks an episode of a dataset; {source} is a file (an MCAP recording?)")
+        _view_recording(source, save, spawn, spec_path, variant)
+    else:
+        fail(f"{source}: no such file or directory")
+
+
+def _done(logger_counts: dict[str, int], what: str, save: Path | None) -> None:
+    shown = ", ".join(f"{kind} {count}" for kind, count in sorted(logger_counts.items())) or "nothing"
+    console.print(f"{what}: {shown}" + (f" → {save}" if save is not None else ""), highlight=False)
+
+
+def _view_dataset(root: Path, episode: int | None, save: Path | None, spawn: bool, spec_path: Path,
+                  variant: str | None) -> None:
+    from services.recording.episodes import DATASET_FILE, DatasetError, DatasetReader
+    from view.dataset_source import IMAGE_PREFIX, replay_episode
+    from view.logger import ViewLogger
+
+    if not (root / DATASET_FILE).is_file():
+        fail(f"{root}: not an episode dataset (no {DATASET_FILE})")
+    spec, model = _robot(spec_path, variant)
+    try:
+        dataset = DatasetReader(root, spec)
+        indices = dataset.episode_indices()
+        if not indices:
+            fail(f"{root}: the dataset has no committed episodes")
+        index = indices[0] if episode is None else episode
+        loaded = dataset.load(index)
+    except DatasetError as error:
+        fail(str(error))
+    cameras = sorted(name[len(IMAGE_PREFIX):] for name in loaded.arrays if name.startswith(IMAGE_PREFIX))
+    rec = _recording(save, spawn, _blueprint(spec, cameras), f"{root.name} episode {index} ({loaded.meta.task})")
+    logger = ViewLogger(rec, spec, model)
+    logger.log_static()
+    steps = replay_episode(logger, loaded, dataset.meta.robot.upper_body_joints)
+    rec.flush()
+    rec.disconnect()
+    _done(logger.logged, f"{root} episode {index}: {steps} steps", save)
+
+
+def _view_recording(path: Path, save: Path | None, spawn: bool, spec_path: Path, variant: str | None) -> None:
+    from services.recording.mcap_log import RecordingError
+    from view.logger import ViewLogger
+    from view.recording_source import replay_recording
+
+    spec, model = _robot(spec_path, variant)
+    rec = _recording(save, spawn, _blueprint(spec, [c.name for c in spec.cameras]), path.name)
+    logger = ViewLogger(rec, spec, model)
+    logger.log_static()
+    try:
+        report = replay_recording(logger, path)
+    except RecordingError as error:
+        rec.disconnect()
+        if save is not None:
+            save.unlink(missing_ok=True)  # nothing of a file that is not a recording is worth keeping
+        fail(str(error))
+    rec.flush()
+    rec.disconnect()
+    rejected = "; ".join(f"{where} {count}" for where, count in report.rejected.most_common(5))
+    _done(logger.logged, f"{path}: {report.shown} of {report.messages} messages shown"
+                         + (f" (rejected: {rejected})" if rejected else ""), save)
+
+
+def _view_live(robot: str, connect: str, manifest: Path | None, duration: float | None, save: Path | None,
+               spawn: bool, spec_path: Path, variant: str | None) -> None:
+    from schemas.topics import Topics
+    from services.cli_common import router_endpoints, tool_bus
+    from view.live_source import LiveSource
+    from view.logger import ViewLogger
+
+    try:
+        topics = Topics(robot)
+    except ValueError as error:
+        fail(f"--robot: {error}")
+    spec, model = _robot(spec_path, variant)
+    endpoints = router_endpoints(connect, manifest)
+    with tool_bus(endpoints, producer="chorus-view") as bus:
+        rec = _recording(save, spawn, _blueprint(spec, [c.name for c in spec.cameras]), f"live {topics.prefix}")
+        logger = ViewLogger(rec, spec, model)
+        logger.log_static()
+        live = LiveSource(bus, topics)
+        signal.signal(signal.SIGTERM, interrupt)
+        try:
+            report = live.run(logger, duration)
+        except KeyboardInterrupt:
+            report = live.report
+        rec.flush()
+        rec.disconnect()
+    lost = f", {report.dropped} dropped (the view fell behind)" if report.dropped else ""
+    rejected = "; ".join(f"{where} {count}" for where, count in report.rejected.most_common(5))
+    _done(logger.logged, f"{topics.all} through {', '.join(endpoints)}: {report.shown} of {report.received} "
+                         f"messages shown{lost}" + (f" (rejected: {rejected})" if rejected else ""), save)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("view")(view_command)

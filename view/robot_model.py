@@ -1,0 +1,104 @@
+"""The robot's MJCF in MuJoCo, for the 3D view: each body's world pose from joint positions (forward
+kinematics only, no physics), the camera poses, and the primitive shapes of every body."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from schemas.robot_spec import RobotSpec
+
+# MuJoCo geom types the view draws; planes (the floor) are endless, meshes are not in the shipped robots.
+SHAPES = {int(mujoco.mjtGeom.mjGEOM_BOX): "boxes", int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsules",
+          int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinders", int(mujoco.mjtGeom.mjGEOM_SPHERE): "spheres",
+          int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoids"}
+# An MJCF camera looks along its -z with +y up; an image's optical frame looks along +z with y down.
+MJCF_R_OPTICAL = np.diag([1.0, -1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class Shape:
+    """One primitive of a body, in the body's frame. ``size`` is MuJoCo's geom_size."""
+
+    body: str
+    kind: str  # a value of SHAPES
+    position: np.ndarray
+    quaternion_wxyz: np.ndarray
+    size: np.ndarray
+    rgba: np.ndarray
+
+
+@dataclass(frozen=True)
+class Poses:
+    """World poses, one row per name."""
+
+    names: tuple[str, ...]
+    positions: np.ndarray  # [N, 3]
+    rotations: np.ndarray  # [N, 3, 3] world_R_frame
+
+
+class RobotModel:
+    def __init__(self, spec: RobotSpec, mjcf: str | Path) -> None:
+        self.spec = spec
+        self.model = mujoco.MjModel.from_xml_path(str(mjcf))
+        self.data = mujoco.MjData(self.model)
+        ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name) for name in spec.joint_names]
+        missing = [name for name, i in zip(spec.joint_names, ids) if i < 0]
+        if missing:
+            raise ValueError(f"{mjcf}: no joints {missing} of robot spec {spec.name}")
+        self._qpos = np.array([self.model.jnt_qposadr[i] for i in ids])
+        self.body_names = tuple(self.model.body(i).name for i in range(1, self.model.nbody))  # 0 is the world
+        self._base_site = (mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, spec.base_frame)
+                           if spec.base_frame else -1)
+        self._cameras = {c.name: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, c.camera) for c in spec.cameras}
+        self._correction = (np.zeros(3), np.eye(3))  # world placement of the last ``forward`` (position, rotation)
+
+    def shapes(self) -> list[Shape]:
+        model = self.model
+        shapes = []
+        for geom in range(model.ngeom):
+            kind = SHAPES.get(int(model.geom_type[geom]))
+            body = int(model.geom_bodyid[geom])
+            if kind is None or body == 0:
+                continue
+            material = int(model.geom_matid[geom])
+            rgba = model.mat_rgba[material] if material >= 0 else model.geom_rgba[geom]
+            shapes.append(Shape(model.body(body).name, kind, model.geom_pos[geom].copy(), model.geom_quat[geom].copy(),
+                                model.geom_size[geom].copy(), np.array(rgba)))
+        return shapes
+
+    def forward(self, positions: np.ndarray, world_T_base: tuple[np.ndarray, np.ndarray] | None = None) -> Poses:
+        """World poses of the bodies for joint ``positions`` (spec order). ``world_T_base`` (position,
+        quaternion w x y z), where known, places the base frame: the MJCF's own placement otherwise."""
+        self.data.qpos[:] = self.model.qpos0
+        self.data.qpos[self._qpos] = positions
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)  # camera poses are not part of mj_kinematics
+        positions_w = self.data.xpos[1:].copy()
+        rotations_w = self.data.xmat[1:].reshape(-1, 3, 3).copy()
+        if world_T_base is not None and self._base_site >= 0:
+            # Move the whole robot so that its base frame lands where the state says it is.
+            site_p = self.data.site_xpos[self._base_site]
+            site_r = self.data.site_xmat[self._base_site].reshape(3, 3)
+            measured_r = np.zeros(9)
+            mujoco.mju_quat2Mat(measured_r, np.asarray(world_T_base[1], dtype=np.float64))
+            correction_r = measured_r.reshape(3, 3) @ site_r.T
+            correction_p = np.asarray(world_T_base[0]) - correction_r @ site_p
+            positions_w = positions_w @ correction_r.T + correction_p
+            rotations_w = correction_r @ rotations_w
+            self._correction = (correction_p, correction_r)
+        else:
+            self._correction = (np.zeros(3), np.eye(3))
+        return Poses(self.body_names, positions_w, rotations_w)
+
+    def camera_poses(self) -> Poses:
+        """The spec's cameras in the pose of the last ``forward``, as optical frames (z forward, y down)."""
+        names = tuple(name for name, i in self._cameras.items() if i >= 0)
+        ids = [self._cameras[name] for name in names]
+        correction_p, correction_r = self._correction
+        positions = self.data.cam_xpos[ids] @ correction_r.T + correction_p
+        rotations = correction_r @ self.data.cam_xmat[ids].reshape(-1, 3, 3) @ MJCF_R_OPTICAL
+        return Poses(names, positions, rotations)
