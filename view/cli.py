@@ -159,19 +159,17 @@ def _view_dataset(root: Path, episode: int | None, save: Path | None, spawn: boo
 def _view_recording(path: Path, save: Path | None, spawn: bool, spec_path: Path, variant: str | None) -> None:
     from services.recording.mcap_log import RecordingError
     from view.logger import ViewLogger
-    from view.recording_source import replay_recording
+    from view.recording_source import open_recording, replay_recording
 
     spec, model = _robot(spec_path, variant)
+    try:
+        reader = open_recording(path, spec)
+    except RecordingError as error:
+        fail(str(error))
     rec = _recording(save, spawn, _blueprint(spec, [c.name for c in spec.cameras]), path.name)
     logger = ViewLogger(rec, spec, model)
     logger.log_static()
-    try:
-        report = replay_recording(logger, path)
-    except RecordingError as error:
-        rec.disconnect()
-        if save is not None:
-            save.unlink(missing_ok=True)  # nothing of a file that is not a recording is worth keeping
-        fail(str(error))
+    report = replay_recording(logger, reader)
     rec.flush()
     rec.disconnect()
     rejected = "; ".join(f"{where} {count}" for where, count in report.rejected.most_common(5))

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from schemas.codec import DecodeError, decode
 from schemas.messages import MESSAGE_TYPES
+from schemas.robot_spec import RobotSpec
 from services.recording.mcap_log import RECORDING_METADATA, RecordingError, RecordingReader
 from view.logger import ViewLogger
 from view.timing import When
@@ -23,15 +24,19 @@ class RecordingReplay:
     rejected: Counter[str] = field(default_factory=Counter)  # "key: reason" -> count
 
 
-def replay_recording(logger: ViewLogger, path: Path) -> RecordingReplay:
-    """Log every message of the recording the view shows; RecordingError if it is not a Chorus recording
-    of this robot."""
+def open_recording(path: Path, spec: RobotSpec) -> RecordingReader:
+    """The reader of a Chorus recording of this robot, or a RecordingError saying why it is not one."""
     reader = RecordingReader(path)
     summary = reader.check_usable()
     recorded_hash = summary.metadata[RECORDING_METADATA].get("robot_spec_hash")
-    if recorded_hash not in (None, logger.spec.hash):
-        raise RecordingError(path, f"recorded for robot spec {recorded_hash}; the view uses {logger.spec.name} "
-                                   f"{logger.spec.hash} (give its --spec)")
+    if recorded_hash not in (None, spec.hash):
+        raise RecordingError(path, f"recorded for robot spec {recorded_hash}; the view uses {spec.name} "
+                                   f"{spec.hash} (give its --spec)")
+    return reader
+
+
+def replay_recording(logger: ViewLogger, reader: RecordingReader) -> RecordingReplay:
+    """Log every message of the recording that the view shows."""
     report = RecordingReplay()
     for recorded in reader.messages():
         report.messages += 1

@@ -1,0 +1,175 @@
+"""``chorus view``: what it records in Rerun (entities, row counts, timelines) from a dataset, an MCAP
+recording and a live stack, read back from the .rrd it saves; its forward kinematics against the
+simulator's; and its refusals."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
+from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
+from sim_service.simulation import Simulation
+from schemas.messages import RobotState, UpperBodyTargets
+from schemas.topics import Topics
+from tests.conftest import ROOT, chorus, client, start_service, stop_service, wait_for, write_manifest
+from view import entities
+from view.logger import rotation_matrix
+from view.robot_model import RobotModel
+
+SPEC = default_spec()
+
+
+class Recorded:
+    """An .rrd file read back: rows logged on a timeline per entity, static rows apart, and the columns
+    (archetype:component) each entity has."""
+
+    def __init__(self, path: Path) -> None:
+        self.rows: Counter[str] = Counter()
+        self.static: Counter[str] = Counter()
+        self.timelines: dict[str, set[str]] = {}
+        self.columns: dict[str, set[str]] = {}
+        for chunk in RrdReader(path).stream():
+            entity = chunk.entity_path.lstrip("/")
+            (self.static if chunk.is_static else self.rows)[entity] += chunk.num_rows
+            self.timelines.setdefault(entity, set()).update(chunk.timeline_names)
+            self.columns.setdefault(entity, set()).update(name for name in chunk.to_record_batch().schema.names
+                                                          if ":" in name)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("view") / "data"
+    made = chorus("collect", "--in-process", "--episodes", "1", "--max-episode-s", "1", "--cameras",
+                  "head_rgb,head_depth", "--resolution", "32", "--keep-failures", "--out", str(out))
+    assert made.returncode == 0, made.stderr
+    return out
+
+
+def test_an_episode_is_recorded_step_by_step_with_the_robot_cameras_scene_and_events(dataset, tmp_path):
+    saved = tmp_path / "episode.rrd"
+    shown = chorus("view", str(dataset), "--save", str(saved))
+    assert shown.returncode == 0, shown.stderr
+    meta = json.loads((dataset / "episode_000000" / "meta.json").read_text())
+    steps = meta["num_steps"]
+    assert f"episode 0: {steps} steps" in shown.stdout
+    recorded = Recorded(saved)
+    upper = json.loads((dataset / "dataset.json").read_text())["robot"]["upper_body_joints"]
+    for name in upper:
+        for entity in (entities.joint_position(name), entities.joint_target(name)):
+            assert recorded.rows[entity] == steps, entity
+            assert {entities.SIM_TIME, entities.STEP} <= recorded.timelines[entity]
+    assert recorded.rows[entities.joint_position("left_knee_pitch")] == 0  # not in the dataset: not made up
+    model = RobotModel(SPEC, variant_path(DEFAULT_SPEC_PATH, SPEC, "shelf"))
+    for body in model.body_names:
+        assert recorded.rows[entities.body(body)] == steps, body
+    assert recorded.static[entities.body_geometry("torso", "boxes")] == 1
+    assert recorded.rows[entities.camera_image("head_rgb")] == steps
+    assert "Image:buffer" in recorded.columns[entities.camera_image("head_rgb")]
+    depth = recorded.columns[entities.camera_image("head_depth")]
+    assert {"DepthImage:buffer", "DepthImage:colormap", "DepthImage:meter"} <= depth
+    assert recorded.rows[entities.camera("head_depth")] >= steps  # its pose every step, from the model
+    assert recorded.rows[entities.camera("left_wrist_rgb")] == 0  # not recorded: not drawn
+    assert recorded.rows[entities.scene_object("plate")] == steps
+    assert recorded.rows[entities.base_command("vx")] == steps
+    assert recorded.rows[entities.EVENTS] == len(meta["events"]) == 2  # episode start and end
+
+
+def test_the_model_puts_bodies_and_cameras_where_the_simulator_has_them():
+    sim = Simulation(SPEC, DEFAULT_SPEC_PATH, "free")
+    try:
+        sim.reset(0)
+        lower, upper = SPEC.limits()
+        arms = SPEC.upper_body_indices
+        sim.set_targets(arms, lower[arms] + (upper[arms] - lower[arms]) * np.random.default_rng(1).random(len(arms)))
+        for _ in range(200):
+            sim.step()
+        mujoco.mj_kinematics(sim.model, sim.data)  # the poses of the state after the last step
+        mujoco.mj_camlight(sim.model, sim.data)
+        position, orientation, *_ = sim.base_ground_truth()
+        model = RobotModel(SPEC, variant_path(DEFAULT_SPEC_PATH, SPEC, "free"))
+        poses = model.forward(sim.joint_state()[0], (position, orientation))
+        for name, p, r in zip(poses.names, poses.positions, poses.rotations):
+            body = sim.model.body(name).id
+            assert np.allclose(p, sim.data.xpos[body], atol=1e-9) and np.allclose(r.ravel(), sim.data.xmat[body], atol=1e-9)
+        rendered = sim.render("head_camera", 16, 16)
+        cameras = model.camera_poses()
+        head = cameras.names.index("head_rgb")
+        assert np.allclose(cameras.positions[head], rendered.world_position, atol=1e-9)
+        assert np.allclose(cameras.rotations[head], rotation_matrix(rendered.world_orientation), atol=1e-9)
+    finally:
+        sim.close()
+
+
+def test_a_live_stack_and_its_recording_are_recorded(tmp_path, router):
+    manifest = write_manifest(tmp_path / "stack.yaml", router, [
+        {"name": "sim", "kind": "sim", "params": {"task": "none", "cameras": ["head_depth"],
+                                                   "camera_resolution": [32, 32]}},
+        {"name": "exerciser", "kind": "joint_exerciser"},
+    ])
+    processes = [start_service(manifest, "sim"), start_service(manifest, "exerciser")]
+    live, mcap, replayed = tmp_path / "live.rrd", tmp_path / "stack.mcap", tmp_path / "replayed.rrd"
+    topics = Topics("sim0")
+    try:
+        with client(router) as bus:  # both services up before the view starts its 3 s
+            states = bus.subscriber(topics.state, RobotState)
+            targets = bus.subscriber(topics.cmd_upper, UpperBodyTargets)
+            wait_for(lambda: states.latest() and targets.latest(), 60, what="the sim's state and the exerciser's targets")
+        recorder = subprocess.Popen([sys.executable, "-m", "services.cli", "record", str(mcap), "--connect", router,
+                                     "--duration", "3"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True, env={**os.environ, "COLUMNS": "250"})
+        shown = chorus("view", "--connect", router, "--duration", "3", "--save", str(live))
+        recorder.communicate(timeout=60)
+    finally:
+        outputs = [stop_service(p) for p in processes]
+    assert shown.returncode == 0, shown.stderr + "\n".join(outputs)
+    recorded = Recorded(live)
+    state_rows = recorded.rows[entities.joint_position("left_knee_pitch")]
+    assert state_rows > 50, shown.stdout  # RobotState at 100 Hz for 3 s
+    assert recorded.rows[entities.joint_position("head_yaw")] == state_rows
+    assert recorded.rows[entities.body("torso")] == state_rows
+    assert recorded.rows[entities.joint_target("left_elbow_pitch")] > 50  # the exerciser's cmd/upper
+    assert recorded.rows[entities.camera_image("head_depth")] > 10  # 20 Hz
+    assert recorded.rows[entities.camera("head_depth")] > 10  # the frame's own pose
+    assert {entities.SIM_TIME, entities.LOG_TIME} <= recorded.timelines[entities.joint_position("head_yaw")]
+    # The exerciser keeps no sim time: its wall-clock stamps have their own timeline.
+    assert {entities.CAPTURE_TIME, entities.LOG_TIME} <= recorded.timelines[entities.joint_target("head_yaw")]
+    assert recorded.rows[entities.EVENTS] == 0  # no task, no events
+
+    again = chorus("view", str(mcap), "--save", str(replayed))
+    assert again.returncode == 0, again.stderr
+    from_file = Recorded(replayed)
+    assert from_file.rows[entities.joint_position("left_knee_pitch")] > 50
+    assert from_file.rows[entities.joint_target("left_elbow_pitch")] > 50
+    assert from_file.rows[entities.camera_image("head_depth")] > 10
+    assert entities.LOG_TIME in from_file.timelines[entities.joint_position("head_yaw")]  # the recorder's time
+
+
+def test_bad_sources_and_options_are_refused_naming_what_is_wrong(dataset, tmp_path):
+    not_a_recording = tmp_path / "notes.mcap"
+    not_a_recording.write_text("notes")
+    (tmp_path / "taken.rrd").write_bytes(b"")
+    for args, message in (
+        ([str(tmp_path / "missing")], "missing: no such file or directory"),
+        ([str(tmp_path)], "not an episode dataset (no dataset.json)"),
+        ([str(dataset), "--episode", "7"], "episode 7: no such episode; episodes are [0]"),
+        ([str(not_a_recording)], "not an MCAP file"),
+        ([str(dataset), "--save", str(tmp_path / "out.txt")], "must end in .rrd"),
+        ([str(dataset), "--save", str(tmp_path / "taken.rrd")], "taken.rrd: already exists"),
+        ([str(dataset), "--no-spawn"], "nothing to show"),
+        ([str(dataset), "--duration", "3", "--save", str(tmp_path / "a.rrd")], "--duration is for the live stack"),
+    ):
+        refused = chorus("view", *args, *([] if "--save" in args or "--no-spawn" in args else
+                                          ["--save", str(tmp_path / "refused.rrd")]))
+        assert refused.returncode == 2, (args, refused.stdout, refused.stderr)
+        assert message in refused.stderr and len(refused.stderr.strip().splitlines()) == 1, (args, refused.stderr)
+    assert not (tmp_path / "refused.rrd").exists() and not (tmp_path / "a.rrd").exists()
