@@ -27,6 +27,8 @@ from view.logger import rotation_matrix
 from view.robot_model import RobotModel
 
 SPEC = default_spec()
+SHIPPED_POLICY = ROOT / "policy_service" / "policies" / "dishwasher_choice"
+POLICY_CAMERAS = ("head_rgb", "left_wrist_rgb", "right_wrist_rgb")  # what the shipped policy looks through
 
 
 class Recorded:
@@ -50,7 +52,7 @@ class Recorded:
 def dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("view") / "data"
     made = chorus("collect", "--in-process", "--episodes", "1", "--max-episode-s", "1", "--cameras",
-                  "head_rgb,head_depth", "--resolution", "32", "--keep-failures", "--out", str(out))
+                  f"head_depth,{','.join(POLICY_CAMERAS)}", "--resolution", "32", "--keep-failures", "--out", str(out))
     assert made.returncode == 0, made.stderr
     return out
 
@@ -78,10 +80,31 @@ def test_an_episode_is_recorded_step_by_step_with_the_robot_cameras_scene_and_ev
     depth = recorded.columns[entities.camera_image("head_depth")]
     assert {"DepthImage:buffer", "DepthImage:colormap", "DepthImage:meter"} <= depth
     assert recorded.rows[entities.camera("head_depth")] >= steps  # its pose every step, from the model
-    assert recorded.rows[entities.camera("left_wrist_rgb")] == 0  # not recorded: not drawn
+    assert recorded.rows[entities.camera_image("left_wrist_rgb")] == steps
+    assert recorded.rows[entities.policy_score(0)] == 0  # no --policy, no proposals
     assert recorded.rows[entities.scene_object("plate")] == steps
     assert recorded.rows[entities.base_command("vx")] == steps
     assert recorded.rows[entities.EVENTS] == len(meta["events"]) == 2  # episode start and end
+
+
+def test_a_choice_policy_run_over_the_episode_shows_its_proposals_scores_and_selected_head(dataset, tmp_path):
+    saved = tmp_path / "proposals.rrd"
+    shown = chorus("view", str(dataset), "--policy", str(SHIPPED_POLICY), "--policy-every", "4", "--save", str(saved))
+    assert shown.returncode == 0, shown.stderr
+    steps = json.loads((dataset / "episode_000000" / "meta.json").read_text())["num_steps"]
+    decisions = len(range(0, steps, 4))
+    assert f"policy predictions {decisions}" in shown.stdout
+    recorded = Recorded(saved)
+    proposals = json.loads((SHIPPED_POLICY / "policy.json").read_text())["config"]["choice"]["num_proposals"]
+    for k in range(proposals):
+        assert recorded.rows[entities.policy_score(k)] == decisions
+        assert recorded.rows[entities.joint_proposal("right_elbow_pitch", k)] == decisions
+    assert recorded.rows[entities.policy_score(proposals)] == 0
+    assert recorded.rows[entities.POLICY_SELECTED] == decisions
+    assert recorded.rows[entities.POLICY_PATHS] == decisions
+    assert "LineStrips3D:strips" in recorded.columns[entities.POLICY_PATHS]
+    assert recorded.rows[entities.POLICY_PROPOSALS] == decisions
+    assert {entities.SIM_TIME, entities.STEP} <= recorded.timelines[entities.POLICY_SELECTED]
 
 
 def test_the_model_puts_bodies_and_cameras_where_the_simulator_has_them():
@@ -167,6 +190,8 @@ def test_bad_sources_and_options_are_refused_naming_what_is_wrong(dataset, tmp_p
         ([str(dataset), "--save", str(tmp_path / "taken.rrd")], "taken.rrd: already exists"),
         ([str(dataset), "--no-spawn"], "nothing to show"),
         ([str(dataset), "--duration", "3", "--save", str(tmp_path / "a.rrd")], "--duration is for the live stack"),
+        ([str(dataset), "--policy", str(tmp_path)], "not a policy this build loads"),
+        (["--policy", str(SHIPPED_POLICY)], "--policy is for an episode of a dataset; the live stack is not one"),
     ):
         refused = chorus("view", *args, *([] if "--save" in args or "--no-spawn" in args else
                                           ["--save", str(tmp_path / "refused.rrd")]))

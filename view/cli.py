@@ -89,6 +89,11 @@ def view_command(
     spawn: Annotated[Optional[bool], typer.Option(
         "--spawn/--no-spawn", help="open the Rerun viewer (default: unless --save)", show_default=False)] = None,
     duration: Annotated[Optional[float], typer.Option(min=0.0, help="live: stop after this many seconds")] = None,
+    policy: Annotated[Optional[Path], typer.Option(
+        help="dataset: a trained policy (run or exported directory) run open loop over the episode: its chunks "
+             "and, for a Choice Policy, its proposals, scores and selected head")] = None,
+    policy_every: Annotated[Optional[int], typer.Option(
+        min=1, help="steps between two predictions (default: the policy's execute_steps, as in closed loop)")] = None,
     spec_path: Annotated[Path, typer.Option("--spec", help="robot spec.yaml")] = DEFAULT_SPEC_PATH,
     variant: Annotated[Optional[str], typer.Option(help="MJCF variant of the spec drawn in 3D (default: its "
                                                         "first)")] = None,
@@ -106,18 +111,19 @@ def view_command(
             fail(f"--save {save}: already exists; remove it or choose another name")
         if not save.parent.is_dir():
             fail(f"--save {save}: no directory {save.parent}")
+    if source is None or not source.is_dir():
+        for given, option in ((episode, "--episode"), (policy, "--policy"), (policy_every, "--policy-every")):
+            if given is not None:
+                fail(f"{option} is for an episode of a dataset; {'the live stack' if source is None else source} "
+                     "is not one")
     if source is None:
-        if episode is not None:
-            fail("--episode picks an episode of a dataset; the live stack has none")
         _view_live(robot, connect, manifest, duration, save, spawn, spec_path, variant)
         return
     if duration is not None:
         fail("--duration is for the live stack; a dataset or a recording is shown whole")
     if source.is_dir():
-        _view_dataset(source, episode, save, spawn, spec_path, variant)
+        _view_dataset(source, episode, policy, policy_every, save, spawn, spec_path, variant)
     elif source.is_file():
-        if episode is not None:
-            fail(f"--episode picks an episode of a dataset; {source} is a file (an MCAP recording?)")
         _view_recording(source, save, spawn, spec_path, variant)
     else:
         fail(f"{source}: no such file or directory")
@@ -128,8 +134,8 @@ def _done(logger_counts: dict[str, int], what: str, save: Path | None) -> None:
     console.print(f"{what}: {shown}" + (f" → {save}" if save is not None else ""), highlight=False)
 
 
-def _view_dataset(root: Path, episode: int | None, save: Path | None, spawn: bool, spec_path: Path,
-                  variant: str | None) -> None:
+def _view_dataset(root: Path, episode: int | None, policy_path: Path | None, policy_every: int | None,
+                  save: Path | None, spawn: bool, spec_path: Path, variant: str | None) -> None:
     from services.recording.episodes import DATASET_FILE, DatasetError, DatasetReader
     from view.dataset_source import IMAGE_PREFIX, replay_episode
     from view.logger import ViewLogger
@@ -146,11 +152,29 @@ def _view_dataset(root: Path, episode: int | None, save: Path | None, spawn: boo
         loaded = dataset.load(index)
     except DatasetError as error:
         fail(str(error))
+    upper_body_joints = dataset.meta.robot.upper_body_joints
+    if policy_path is not None:
+        from view.policy_proposals import PolicyError, load_policy, policy_inputs
+
+        try:
+            policy = load_policy(policy_path)
+            inputs = policy_inputs(policy, loaded)
+        except PolicyError as error:
+            fail(str(error))
     cameras = sorted(name[len(IMAGE_PREFIX):] for name in loaded.arrays if name.startswith(IMAGE_PREFIX))
     rec = _recording(save, spawn, _blueprint(spec, cameras), f"{root.name} episode {index} ({loaded.meta.task})")
     logger = ViewLogger(rec, spec, model)
     logger.log_static()
-    steps = replay_episode(logger, loaded, dataset.meta.robot.upper_body_joints)
+    proposals = None
+    if policy_path is not None:
+        from view.policy_proposals import ProposalLogger
+
+        proposals = ProposalLogger(logger, policy, upper_body_joints, inputs,
+                                   policy_every or policy.config.execute_steps)
+        proposals.log_static()
+    steps = replay_episode(logger, loaded, upper_body_joints, proposals)
+    if proposals is not None:
+        logger.logged["policy predictions"] = proposals.logged
     rec.flush()
     rec.disconnect()
     _done(logger.logged, f"{root} episode {index}: {steps} steps", save)

@@ -3,20 +3,27 @@ steps' capture times."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from services.recording.episodes import TIMESTAMP, Episode
 from view.logger import EVENT_LEVELS, ViewLogger, event_text
 from view.timing import When
 
+if TYPE_CHECKING:  # torch is imported only when a policy is given
+    from view.policy_proposals import ProposalLogger
+
 IMAGE_PREFIX = "observation.images."
 SCENE_PREFIX = "observation.scene."
 IMAGE_ENCODINGS = {"uint8": "rgb8", "float32": "depth32f", "uint16": "depth16mm"}
 
 
-def replay_episode(logger: ViewLogger, episode: Episode, upper_body_joints: list[str]) -> int:
-    """Log every step of ``episode`` (whose state and action follow ``upper_body_joints``); the number of
-    steps. Joints a dataset does not record (legs, waist) are drawn at the spec's default."""
+def replay_episode(logger: ViewLogger, episode: Episode, upper_body_joints: list[str],
+                   policy: ProposalLogger | None = None) -> int:
+    """Log every step of ``episode`` (whose state and action follow ``upper_body_joints``), and what
+    ``policy`` proposes at its decision steps; the number of steps. Joints a dataset does not record
+    (legs, waist) are drawn at the spec's default."""
     spec = logger.spec
     arrays = episode.arrays
     stamps = np.asarray(arrays[TIMESTAMP])
@@ -36,6 +43,8 @@ def replay_episode(logger: ViewLogger, episode: Episode, upper_body_joints: list
             base = (base_pose[step][:3], base_pose[step][3:]) if base_pose is not None else None
             logger.robot_pose(positions, when, base)
             logger.camera_poses_from_model(list(images), when)
+            if policy is not None:
+                policy.step(step, positions, when, base)
         if action is not None:
             logger.joint_targets(upper_body_joints, action[step], when)
         if base_command is not None:

@@ -10,6 +10,10 @@ CAMERAS = f"{WORLD}/cameras"
 JOINTS = "joints"
 BASE_COMMAND = "base_command"
 EVENTS = "events"
+POLICY = "policy"
+POLICY_SELECTED = f"{POLICY}/selected"  # the executed proposal's index
+POLICY_PROPOSALS = f"{POLICY}/proposals"  # the K x T x A tensor
+POLICY_PATHS = f"{WORLD}/policy/hand_paths"  # the end effectors along each proposed chunk
 
 # Timelines. Stamps come from two clocks: the simulator's (sim time from 0) and the wall clock (a real
 # robot, or a service that keeps no sim time); each has its own timeline, as their values cannot mix.
@@ -46,6 +50,16 @@ def joint_target(name: str) -> str:
 def joint_policy_target(name: str) -> str:
     """What a policy asked of an upper-body joint, before the controller's mux, limits and blending."""
     return f"{JOINTS}/{name}/policy"
+
+
+def joint_proposal(name: str, proposal: int) -> str:
+    """The first target of a Choice Policy's proposal ``proposal`` for a joint."""
+    return f"{JOINTS}/{name}/proposal_{proposal}"
+
+
+def policy_score(proposal: int) -> str:
+    """A proposal's score: the MSE to the demonstration the policy predicts for it (lower is better)."""
+    return f"{POLICY}/score/{proposal}"
 
 
 def scene_object(name: str) -> str:

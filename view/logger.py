@@ -71,7 +71,7 @@ def _shape_archetype(kind: str, shapes: list[Shape]) -> rr.AsComponents:
 class ViewLogger:
     """Writes to ``rec``; ``flush`` sends what is batched (call it now and then, and at the end)."""
 
-    def __init__(self, rec: rr.RecordingStream, spec: RobotSpec, robot: RobotModel | None) -> None:
+    def __init__(self, rec: rr.RecordingStream, spec: RobotSpec, robot: RobotModel) -> None:
         self.rec = rec
         self.spec = spec
         self.robot = robot
@@ -89,12 +89,11 @@ class ViewLogger:
         rec = self.rec
         rec.log(entities.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log(entities.BASE, rr.TransformAxes3D(AXIS_LENGTH_M * 2), static=True)
-        if self.robot is not None:
-            groups: dict[tuple[str, str], list[Shape]] = {}
-            for shape in self.robot.shapes():
-                groups.setdefault((shape.body, shape.kind), []).append(shape)
-            for (body, kind), shapes in groups.items():
-                rec.log(entities.body_geometry(body, kind), _shape_archetype(kind, shapes), static=True)
+        groups: dict[tuple[str, str], list[Shape]] = {}
+        for shape in self.robot.shapes():
+            groups.setdefault((shape.body, shape.kind), []).append(shape)
+        for (body, kind), shapes in groups.items():
+            rec.log(entities.body_geometry(body, kind), _shape_archetype(kind, shapes), static=True)
         for name in self.spec.joint_names:
             rec.log(entities.joint_position(name), rr.SeriesLines(names="position"), static=True)
             rec.log(entities.joint_target(name), rr.SeriesLines(names="target", widths=1.0), static=True)
@@ -116,8 +115,6 @@ class ViewLogger:
         """Every body of the robot at joint ``positions`` (the full spec vector)."""
         if world_T_base is not None:
             self.columns.pose(entities.BASE, when, world_T_base[0], rotation_matrix(world_T_base[1]))
-        if self.robot is None:
-            return
         poses = self.robot.forward(positions, world_T_base)
         for name, position, rotation in zip(poses.names, poses.positions, poses.rotations):
             self.columns.pose(entities.body(name), when, position, rotation)
@@ -125,8 +122,6 @@ class ViewLogger:
 
     def camera_poses_from_model(self, cameras: Sequence[str], when: When) -> None:
         """These cameras where the last ``robot_pose`` put them (for data that did not record their poses)."""
-        if self.robot is None:
-            return
         poses = self.robot.camera_poses()
         for name, position, rotation in zip(poses.names, poses.positions, poses.rotations):
             if name in cameras:

@@ -55,6 +55,11 @@ class RobotModel:
                            if spec.base_frame else -1)
         self._cameras = {c.name: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, c.camera) for c in spec.cameras}
         self._correction = (np.zeros(3), np.eye(3))  # world placement of the last ``forward`` (position, rotation)
+        self.end_effector_sites = {frame.name: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, frame.site)
+                                   for frame in spec.end_effectors}
+        missing = [name for name, site in self.end_effector_sites.items() if site < 0]
+        if missing:
+            raise ValueError(f"{mjcf}: no sites for the end effectors {missing} of robot spec {spec.name}")
 
     def shapes(self) -> list[Shape]:
         model = self.model
@@ -93,6 +98,13 @@ class RobotModel:
         else:
             self._correction = (np.zeros(3), np.eye(3))
         return Poses(self.body_names, positions_w, rotations_w)
+
+    def end_effector_positions(self, positions: np.ndarray,
+                               world_T_base: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """[E, 3] world positions of the spec's end effectors (in its order) at joint ``positions``."""
+        self.forward(positions, world_T_base)
+        correction_p, correction_r = self._correction
+        return self.data.site_xpos[list(self.end_effector_sites.values())] @ correction_r.T + correction_p
 
     def camera_poses(self) -> Poses:
         """The spec's cameras in the pose of the last ``forward``, as optical frames (z forward, y down)."""
