@@ -48,6 +48,8 @@ def demo_command(
              "was trained; 96 for the scripted operator)")] = None,
     out: Annotated[Path, typer.Option(help="where demo.mp4, the dataset and the logs go")] = Path("demo"),
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7461,
+    view: Annotated[bool, typer.Option("--view", help="open the Rerun viewer on the stack beside it (chorus view; "
+                                                      "its log in OUT/logs/view.log)")] = False,
 ) -> None:
     """Run simulator, controller, driver and recorder; show their status live; write OUT/demo.mp4."""
     from schemas.topics import Topics
@@ -76,10 +78,15 @@ def demo_command(
     console.print(f"{title}\nlogs in {out / 'logs'}; Ctrl-C stops everything", highlight=False)
     live = Live(console=console, auto_refresh=False)
     video: SideBySideVideo | None = None
+    viewer = None
 
     def on_start(client, supervisor):
-        nonlocal video
+        nonlocal video, viewer
         video = SideBySideVideo(client, Topics(ROBOT), out / "demo.mp4", fps=20.0, height=240)
+        if view:
+            from view.beside import start_view
+
+            viewer = start_view(f"tcp/127.0.0.1:{port}", ROBOT, out / "logs" / "view.log")
         shown_at = 0.0
 
         def refresh() -> None:
@@ -103,6 +110,10 @@ def demo_command(
         fail("interrupted", code=130)
     finally:
         frames = video.close() if video else 0
+        if viewer is not None:
+            from view.beside import stop_view
+
+            stop_view(viewer)
     summary = {"task": task, "driver": driver, "timing": config.timing, "episodes": len(report.outcomes),
                "successes": report.successes, "video_frames": frames,
                "outcomes": [{"seed": o.seed, "end": o.end, "stages": o.stages, "sim_s": round(o.sim_s, 2)}

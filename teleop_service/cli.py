@@ -20,6 +20,8 @@ def run(
     connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT,
     manifest: ManifestOption = None,
     port: Annotated[int, typer.Option(help="the headset page's HTTPS port (webxr)")] = 8443,
+    view: Annotated[bool, typer.Option("--view", help="open the Rerun viewer on the robot beside it (chorus view; "
+                                                      "its log in .chorus/view-ROBOT.log)")] = False,
 ) -> None:
     """Run the teleop service here, in the foreground (the keyboard needs this terminal)."""
     from robots import default_spec
@@ -35,13 +37,27 @@ def run(
 
         typer.echo(keyboard.__doc__)
     setup_logging()
+    endpoints = router_endpoints(connect, manifest)
     context = ServiceContext(name="teleop", kind="teleop", host="cli", robot=robot, spec=default_spec(),
-                             bus_config=BusConfig(mode="client", connect=router_endpoints(connect, manifest), listen=[]),
+                             bus_config=BusConfig(mode="client", connect=endpoints, listen=[]),
                              params={"device": device, "webxr_port": port})
+    viewer = None
+    if view:
+        from view.beside import start_view
+
+        # Its output goes to a file: the keyboard device owns this terminal.
+        log = Path(".chorus") / f"view-{robot}.log"
+        log.parent.mkdir(exist_ok=True)
+        viewer = start_view(endpoints[0], robot, log)
     try:
         TeleopService(context).run()
     except RuntimeError as error:  # e.g. no terminal for the keyboard
         fail(str(error))
+    finally:
+        if viewer is not None:
+            from view.beside import stop_view
+
+            stop_view(viewer)
 
 
 @teleop_app.command()

@@ -198,3 +198,5 @@ def test_bad_sources_and_options_are_refused_naming_what_is_wrong(dataset, tmp_p
         assert refused.returncode == 2, (args, refused.stdout, refused.stderr)
         assert message in refused.stderr and len(refused.stderr.strip().splitlines()) == 1, (args, refused.stderr)
     assert not (tmp_path / "refused.rrd").exists() and not (tmp_path / "a.rrd").exists()
+    headless = chorus("view", str(dataset), "--spawn", env={"DISPLAY": "", "WAYLAND_DISPLAY": ""})
+    assert headless.returncode == 2 and "cannot open the Rerun viewer: no display" in headless.stderr

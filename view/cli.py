@@ -3,7 +3,9 @@ saved as an .rrd file. ``register(app)`` adds it to the main CLI; rerun is impor
 
 from __future__ import annotations
 
+import os
 import signal
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Optional
 
@@ -69,10 +71,16 @@ def _recording(save: Path | None, spawn: bool, blueprint: rr.blueprint.Blueprint
     if save is not None:
         sinks.append(rr.FileSink(str(save)))
     if spawn:
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            fail("cannot open the Rerun viewer: no display (DISPLAY and WAYLAND_DISPLAY are unset); --save FILE.rrd "
+                 "and open it where there is one")
+        # The viewer is the `rerun` script beside this interpreter, found even when its environment's bin/
+        # is not on PATH (the interpreter run by its path, as the tests and the supervisor do).
+        beside = Path(sys.executable).parent / "rerun"
         try:
-            rec.spawn(connect=False)
-        except Exception as error:  # no viewer binary, no display
-            fail(f"cannot start the Rerun viewer: {error}")
+            rr.spawn(connect=False, executable_path=str(beside) if beside.is_file() else None, recording=rec)
+        except Exception as error:  # no viewer binary, or it did not start
+            fail(f"cannot start the Rerun viewer: {str(error).strip().splitlines()[0]}")
         sinks.append(rr.GrpcSink())
     rec.set_sinks(*sinks, default_blueprint=blueprint)
     rec.send_recording_name(name)
@@ -94,7 +102,8 @@ def view_command(
              "and, for a Choice Policy, its proposals, scores and selected head")] = None,
     policy_every: Annotated[Optional[int], typer.Option(
         min=1, help="steps between two predictions (default: the policy's execute_steps, as in closed loop)")] = None,
-    spec_path: Annotated[Path, typer.Option("--spec", help="robot spec.yaml")] = DEFAULT_SPEC_PATH,
+    spec_path: Annotated[Optional[Path], typer.Option(
+        "--spec", help="robot spec.yaml (default: the built-in humanoid)")] = None,
     variant: Annotated[Optional[str], typer.Option(help="MJCF variant of the spec drawn in 3D (default: its "
                                                         "first)")] = None,
     robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
@@ -102,6 +111,7 @@ def view_command(
     """Show cameras (depth in colour), the robot in 3D, joint positions beside their targets, the base pose
     and the task's events in Rerun, from a live stack, a recording or a dataset."""
     spawn = save is None if spawn is None else spawn
+    spec_path = spec_path or DEFAULT_SPEC_PATH
     if not spawn and save is None:
         fail("nothing to show: give --save FILE.rrd, or leave --spawn on")
     if save is not None:
@@ -127,6 +137,16 @@ def view_command(
         _view_recording(source, save, spawn, spec_path, variant)
     else:
         fail(f"{source}: no such file or directory")
+
+
+def _close(rec: rr.RecordingStream) -> None:
+    """Send everything and close the sinks (an .rrd file is complete only then)."""
+    try:
+        rec.flush()
+    except RuntimeError as error:  # the viewer was closed, or never came up
+        rec.disconnect()
+        fail(f"the Rerun viewer could not take everything: {str(error).strip().splitlines()[0]}")
+    rec.disconnect()
 
 
 def _done(logger_counts: dict[str, int], what: str, save: Path | None) -> None:
@@ -175,8 +195,7 @@ def _view_dataset(root: Path, episode: int | None, policy_path: Path | None, pol
     steps = replay_episode(logger, loaded, upper_body_joints, proposals)
     if proposals is not None:
         logger.logged["policy predictions"] = proposals.logged
-    rec.flush()
-    rec.disconnect()
+    _close(rec)
     _done(logger.logged, f"{root} episode {index}: {steps} steps", save)
 
 
@@ -194,8 +213,7 @@ def _view_recording(path: Path, save: Path | None, spawn: bool, spec_path: Path,
     logger = ViewLogger(rec, spec, model)
     logger.log_static()
     report = replay_recording(logger, reader)
-    rec.flush()
-    rec.disconnect()
+    _close(rec)
     rejected = "; ".join(f"{where} {count}" for where, count in report.rejected.most_common(5))
     _done(logger.logged, f"{path}: {report.shown} of {report.messages} messages shown"
                          + (f" (rejected: {rejected})" if rejected else ""), save)
@@ -224,8 +242,7 @@ def _view_live(robot: str, connect: str, manifest: Path | None, duration: float 
             report = live.run(logger, duration)
         except KeyboardInterrupt:
             report = live.report
-        rec.flush()
-        rec.disconnect()
+        _close(rec)
     lost = f", {report.dropped} dropped (the view fell behind)" if report.dropped else ""
     rejected = "; ".join(f"{where} {count}" for where, count in report.rejected.most_common(5))
     _done(logger.logged, f"{topics.all} through {', '.join(endpoints)}: {report.shown} of {report.received} "
