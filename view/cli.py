@@ -121,6 +121,8 @@ def view_command(
             fail(f"--save {save}: already exists; remove it or choose another name")
         if not save.parent.is_dir():
             fail(f"--save {save}: no directory {save.parent}")
+    if source is not None and not source.exists():
+        fail(f"{source}: no such file or directory")
     if source is None or not source.is_dir():
         for given, option in ((episode, "--episode"), (policy, "--policy"), (policy_every, "--policy-every")):
             if given is not None:
@@ -133,10 +135,8 @@ def view_command(
         fail("--duration is for the live stack; a dataset or a recording is shown whole")
     if source.is_dir():
         _view_dataset(source, episode, policy, policy_every, save, spawn, spec_path, variant)
-    elif source.is_file():
-        _view_recording(source, save, spawn, spec_path, variant)
     else:
-        fail(f"{source}: no such file or directory")
+        _view_recording(source, save, spawn, spec_path, variant)
 
 
 def _close(rec: rr.RecordingStream) -> None:
