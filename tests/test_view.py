@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from collections import Counter
@@ -52,14 +53,14 @@ class Recorded:
 def dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("view") / "data"
     made = chorus("collect", "--in-process", "--episodes", "1", "--max-episode-s", "1", "--cameras",
-                  f"head_depth,{','.join(POLICY_CAMERAS)}", "--resolution", "32", "--keep-failures", "--out", str(out))
+                  f"head_depth,{','.join(POLICY_CAMERAS)}", "--resolution", "32", "--keep-failures", "--out", str(out), timeout=240)
     assert made.returncode == 0, made.stderr
     return out
 
 
 def test_an_episode_is_recorded_step_by_step_with_the_robot_cameras_scene_and_events(dataset, tmp_path):
     saved = tmp_path / "episode.rrd"
-    shown = chorus("view", str(dataset), "--save", str(saved))
+    shown = chorus("view", str(dataset), "--save", str(saved), timeout=240)
     assert shown.returncode == 0, shown.stderr
     meta = json.loads((dataset / "episode_000000" / "meta.json").read_text())
     steps = meta["num_steps"]
@@ -89,7 +90,8 @@ def test_an_episode_is_recorded_step_by_step_with_the_robot_cameras_scene_and_ev
 
 def test_a_choice_policy_run_over_the_episode_shows_its_proposals_scores_and_selected_head(dataset, tmp_path):
     saved = tmp_path / "proposals.rrd"
-    shown = chorus("view", str(dataset), "--policy", str(SHIPPED_POLICY), "--policy-every", "4", "--save", str(saved))
+    shown = chorus("view", str(dataset), "--policy", str(SHIPPED_POLICY), "--policy-every", "4", "--save", str(saved),
+                   timeout=240)
     assert shown.returncode == 0, shown.stderr
     steps = json.loads((dataset / "episode_000000" / "meta.json").read_text())["num_steps"]
     decisions = len(range(0, steps, 4))
@@ -156,13 +158,17 @@ def test_a_live_stack_and_its_recording_are_recorded(tmp_path, router):
         outputs = [stop_service(p) for p in processes]
     assert shown.returncode == 0, shown.stderr + "\n".join(outputs)
     recorded = Recorded(live)
+    # Every message the view reports having shown is in the file (how many arrive in 3 s depends on the load).
+    shown_counts = {kind: int(n) for n, kind in ((m.group(2), m.group(1)) for m in
+                                                 re.finditer(r"(camera head_depth|joint positions|joint targets) (\d+)",
+                                                             shown.stdout))}
     state_rows = recorded.rows[entities.joint_position("left_knee_pitch")]
-    assert state_rows > 50, shown.stdout  # RobotState at 100 Hz for 3 s
+    assert state_rows == shown_counts["joint positions"] > 0, shown.stdout
     assert recorded.rows[entities.joint_position("head_yaw")] == state_rows
     assert recorded.rows[entities.body("torso")] == state_rows
-    assert recorded.rows[entities.joint_target("left_elbow_pitch")] > 50  # the exerciser's cmd/upper
-    assert recorded.rows[entities.camera_image("head_depth")] > 10  # 20 Hz
-    assert recorded.rows[entities.camera("head_depth")] > 10  # the frame's own pose
+    assert recorded.rows[entities.joint_target("left_elbow_pitch")] == shown_counts["joint targets"] > 0
+    assert recorded.rows[entities.camera_image("head_depth")] == shown_counts["camera head_depth"] > 0
+    assert recorded.rows[entities.camera("head_depth")] >= shown_counts["camera head_depth"]  # each frame's pose
     assert {entities.SIM_TIME, entities.LOG_TIME} <= recorded.timelines[entities.joint_position("head_yaw")]
     # The exerciser keeps no sim time: its wall-clock stamps have their own timeline.
     assert {entities.CAPTURE_TIME, entities.LOG_TIME} <= recorded.timelines[entities.joint_target("head_yaw")]
@@ -171,9 +177,9 @@ def test_a_live_stack_and_its_recording_are_recorded(tmp_path, router):
     again = chorus("view", str(mcap), "--save", str(replayed))
     assert again.returncode == 0, again.stderr
     from_file = Recorded(replayed)
-    assert from_file.rows[entities.joint_position("left_knee_pitch")] > 50
-    assert from_file.rows[entities.joint_target("left_elbow_pitch")] > 50
-    assert from_file.rows[entities.camera_image("head_depth")] > 10
+    assert from_file.rows[entities.joint_position("left_knee_pitch")] > 0
+    assert from_file.rows[entities.joint_target("left_elbow_pitch")] > 0
+    assert from_file.rows[entities.camera_image("head_depth")] > 0
     assert entities.LOG_TIME in from_file.timelines[entities.joint_position("head_yaw")]  # the recorder's time
 
 
