@@ -21,6 +21,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from episodes.noise import ExecutionNoise, NoiseConfig
+from geometry.rotations import pose_matrix
 from locomotion_service.legs import LegController, LegInputs
 from locomotion_service.policy import load_policy
 from locomotion_service.service import resolve_policy
@@ -31,7 +32,7 @@ from services.recording.assembler import STAND, base_array
 from services.recording.episodes import EpisodeEvent, EpisodeWriter
 from sim_service.simulation import Simulation
 from sim_service.tasks import TASKS
-from teleop_service.scripted.observation import observation_in_base_frame, pose_matrix
+from teleop_service.scripted.observation import observation_in_base_frame
 from teleop_service.scripted.operator import Observation, ScriptedOperator
 from teleop_service.service import command_fields
 from wbc_service.controller import ControllerConfig, WholeBodyController

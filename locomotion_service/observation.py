@@ -20,7 +20,7 @@ import json
 
 import numpy as np
 
-from locomotion_service.stand import roll_pitch_yaw
+from geometry.rotations import roll_pitch_yaw
 
 NUM_LEG_JOINTS = 12
 FRAMES = 30

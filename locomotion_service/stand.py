@@ -15,16 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from geometry.rotations import roll_pitch_yaw
 from schemas.robot_spec import RobotSpec
-
-
-def roll_pitch_yaw(quaternion: np.ndarray) -> np.ndarray:
-    """Z-Y-X (yaw, pitch, roll) Euler angles of a (w, x, y, z) quaternion, as (roll, pitch, yaw)."""
-    w, x, y, z = quaternion
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
 
 
 @dataclass(frozen=True)

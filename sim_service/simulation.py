@@ -18,7 +18,7 @@ import numpy as np
 from robots import variant_path
 from schemas.robot_spec import CameraSpec, RobotSpec
 from sim_service.tasks.base import StageEvent, Task
-from sim_service.tasks.scene_utils import apply_default_pose
+from sim_service.tasks.scene_utils import apply_default_pose, mujoco_quat
 
 BaseMode = Literal["fixed", "floating", "kinematic"]
 # MuJoCo cameras look along -z with y up; the bus uses the optical convention (+z forward, y down).
@@ -36,12 +36,6 @@ class RenderedImage:
     fy: float
     world_position: np.ndarray
     world_orientation: np.ndarray  # (w, x, y, z) of the optical frame
-
-
-def _quat_from_matrix(matrix: np.ndarray) -> np.ndarray:
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(matrix).reshape(-1))
-    return quat
 
 
 class Simulation:
@@ -246,7 +240,7 @@ class Simulation:
                  for name in self.task.scene_bodies}
         for name in self.task.scene_sites:
             site = self.model.site(name).id
-            poses[name] = (self.data.site_xpos[site].copy(), _quat_from_matrix(self.data.site_xmat[site].reshape(3, 3)))
+            poses[name] = (self.data.site_xpos[site].copy(), mujoco_quat(self.data.site_xmat[site].reshape(3, 3)))
         return poses | self.task.scene_marks(self.model, self.data)
 
     def render(self, camera: str, width: int, height: int, depth: bool = False) -> RenderedImage:
@@ -258,7 +252,7 @@ class Simulation:
         world_R_optical = self.data.cam_xmat[camera_id].reshape(3, 3) @ MJ_CAMERA_TO_OPTICAL
         return RenderedImage(image=image.astype(np.float32) if depth else image, fx=fy, fy=fy,
                              world_position=self.data.cam_xpos[camera_id].copy(),
-                             world_orientation=_quat_from_matrix(world_R_optical))
+                             world_orientation=mujoco_quat(world_R_optical))
 
     def render_spec_camera(self, camera: CameraSpec) -> RenderedImage:
         return self.render(camera.camera, camera.width, camera.height, depth=camera.kind == "depth")

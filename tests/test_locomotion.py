@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
+from geometry.rotations import roll_pitch_yaw
 from locomotion_service.legs import LegController, LegInputs
 from locomotion_service.observation import (CLIP, FRAME_LAYOUT, FRAME_SIZE, FRAMES, OBS_SIZE,
                                             ObservationBuilder, layout_hash)
 from locomotion_service.policy import PolicyLoadError, build_mlp, export_policy, load_policy
-from locomotion_service.stand import StandController, roll_pitch_yaw
+from locomotion_service.stand import StandController
 from robots import DEFAULT_SPEC_PATH, default_spec
 from schemas.messages import BaseCommand, LegTargets, RobotState
 from schemas.service_info import ServiceStats

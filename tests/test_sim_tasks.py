@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from geometry.rotations import yaw_quat
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.tasks import TASKS
 from sim_service.tasks import dishwasher as dw
@@ -474,7 +475,7 @@ def test_wiping_stages_in_order():
     base = model.jnt_qposadr[task.base_joint]
     for offset, expect in ((0.30, []), (0.20, ["walk"])):
         data.qpos[base:base + 2] = wp.STANDING_SPOT + [offset, 0]
-        data.qpos[base + 3:base + 7] = su.yaw_quat(np.pi / 2)
+        data.qpos[base + 3:base + 7] = yaw_quat(np.pi / 2)
         mujoco.mj_forward(model, data)
         assert stages_of(task.update(model, data)) == expect
     # Wiping: presses over a grid of cell corners clear the region; the stage fires at 80 %.

@@ -4,6 +4,7 @@ clutch, the source mux, the safety limiter, and the controller with the real IK.
 import numpy as np
 import pytest
 
+from geometry.rotations import matrix_to_quat, rotation_about
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from schemas.messages import (BaseCommand, ControllerInput, PolicyCommand, Pose, TeleopButtons, TeleopCommand)
 from tests.test_codec import header
@@ -14,7 +15,6 @@ from wbc_service.head import HeadTracker, look_at
 from wbc_service.ik import ArmIK
 from wbc_service.mux import SourceMux, parse_source
 from wbc_service.safety import TargetLimiter
-from wbc_service.transforms import matrix_to_quat, rotation_about
 
 SPEC = default_spec()
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wbc_service.transforms import quat_to_matrix
+from geometry.rotations import quat_to_matrix
 
 
 class ArmClutch:

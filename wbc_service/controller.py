@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from geometry.rotations import matrix_to_quat, quat_to_matrix, slerp
 from schemas.messages import BaseCommand, PolicyCommand, TeleopCommand
 from schemas.robot_spec import RobotSpec
 from services.watchdog import Watchdog
@@ -17,7 +18,6 @@ from wbc_service.head import HeadTracker
 from wbc_service.ik import ArmIK
 from wbc_service.mux import TELEOP, SourceMux, parse_source
 from wbc_service.safety import TargetLimiter
-from wbc_service.transforms import matrix_to_quat, quat_to_matrix, slerp
 
 SIDES = ("left", "right")
 

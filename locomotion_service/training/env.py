@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from geometry.rotations import roll_pitch_yaw_batch, world_z_in_body_batch
 from locomotion_service.observation import (BACKWARD_SCALE, CLIP, CONSTANT, FORWARD_SCALE, FRAME_LAYOUT,
                                             FRAME_SIZE, FRAMES, LATERAL_SCALE, NUM_LEG_JOINTS, VELOCITY_SCALE,
                                             YAW_SCALE)
@@ -39,15 +40,6 @@ from sim_service.tasks.scene_utils import apply_default_pose
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS  # time, qpos, qvel (the robot has no act, history or plugins)
 CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED  # targets, then pushes
 FOOT_CONTYPE = 8
-
-
-def roll_pitch_yaw_batch(q: np.ndarray) -> np.ndarray:
-    """(N, 3) of (N, 4) wxyz quaternions; the same arithmetic as locomotion_service.stand.roll_pitch_yaw."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.stack([roll, pitch, yaw], axis=1)
 
 
 class BatchedObservation:
@@ -153,12 +145,6 @@ def training_model(cfg: EnvConfig, spec=None) -> mujoco.MjModel:
                 model.geom_contype[g] = 0
                 model.geom_conaffinity[g] = 0
     return model
-
-
-def quat_z_row(quat: np.ndarray) -> np.ndarray:
-    """(N, 3): the third row of the rotation matrix of (N, 4) wxyz quaternions (world z in body axes)."""
-    w, x, y, z = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
-    return np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)
 
 
 class BatchedEnv:
@@ -370,7 +356,7 @@ class BatchedEnv:
         rpy = roll_pitch_yaw_batch(quat)
         # the free joint: world linear velocity, body-frame angular velocity
         lin_world, ang_local = qvel[:, 0:3], qvel[:, 3:6]
-        yaw_rate = np.einsum("nj,nj->n", quat_z_row(qpos[:, 3:7]), ang_local)
+        yaw_rate = np.einsum("nj,nj->n", world_z_in_body_batch(qpos[:, 3:7]), ang_local)
         cy, sy = np.cos(rpy[:, 2]), np.sin(rpy[:, 2])
         lin_heading = np.stack([cy * lin_world[:, 0] + sy * lin_world[:, 1],
                                 -sy * lin_world[:, 0] + cy * lin_world[:, 1], lin_world[:, 2]], axis=1)

@@ -26,9 +26,10 @@ from typing import Callable, Protocol
 
 import numpy as np
 
+from geometry.rotations import roll_pitch_yaw_batch
 from locomotion_service.policy import Policy, load_policy
 from locomotion_service.training.config import EnvConfig, RewardConfig
-from locomotion_service.training.env import BatchedEnv, roll_pitch_yaw_batch
+from locomotion_service.training.env import BatchedEnv
 from locomotion_service.training.sim_to_sim import SimToSimEnv, heading_measurements
 
 # vx, vy, yaw rate, move

@@ -25,9 +25,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from geometry.rotations import roll_pitch_yaw_batch, world_z_in_body_batch
 from locomotion_service.observation import NUM_LEG_JOINTS
-from locomotion_service.training.env import (CONTROL, STATE, BatchedObservation, quat_z_row,
-                                             roll_pitch_yaw_batch, simulator_robot)
+from locomotion_service.training.env import CONTROL, STATE, BatchedObservation, simulator_robot
 from locomotion_service.training.upper_body_weight import UpperBodyWeight
 from robots import default_spec
 from sim_service.tasks.scene_utils import apply_default_pose
@@ -190,7 +190,7 @@ def heading_measurements(qpos: np.ndarray, qvel: np.ndarray, rpy: np.ndarray) ->
     cy, sy = np.cos(rpy[:, 2]), np.sin(rpy[:, 2])
     v = qvel[:, 0:3]
     lin_heading = np.stack([cy * v[:, 0] + sy * v[:, 1], -sy * v[:, 0] + cy * v[:, 1], v[:, 2]], axis=1)
-    yaw_rate = np.einsum("nj,nj->n", quat_z_row(qpos[:, 3:7]), qvel[:, 3:6])
-    tilt = np.arccos(np.clip(quat_z_row(qpos[:, 3:7])[:, 2], -1.0, 1.0))
+    yaw_rate = np.einsum("nj,nj->n", world_z_in_body_batch(qpos[:, 3:7]), qvel[:, 3:6])
+    tilt = np.arccos(np.clip(world_z_in_body_batch(qpos[:, 3:7])[:, 2], -1.0, 1.0))
     return {"lin_vel": lin_heading, "yaw_rate": yaw_rate, "xy": qpos[:, :2].copy(), "yaw": rpy[:, 2],
             "height": qpos[:, 2].copy(), "tilt": tilt}

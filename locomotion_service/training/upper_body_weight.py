@@ -15,14 +15,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-
-def quat_to_matrix_batch(quat: np.ndarray) -> np.ndarray:
-    """(N, 3, 3) rotation matrices of (N, 4) wxyz quaternions."""
-    w, x, y, z = (quat / np.linalg.norm(quat, axis=1, keepdims=True)).T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1)], axis=1)
+from geometry.rotations import quat_to_matrix_batch
 
 
 class UpperBodyWeight:

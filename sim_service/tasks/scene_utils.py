@@ -66,8 +66,15 @@ def look_at_quat(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     x_axis = np.cross(forward, up)
     x_axis /= np.linalg.norm(x_axis)
     y_axis = np.cross(-forward, x_axis)
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.stack([x_axis, y_axis, -forward], axis=1).reshape(-1))
+    return mujoco_quat(np.stack([x_axis, y_axis, -forward], axis=1))
+
+
+def mujoco_quat(matrix: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) of a rotation matrix by MuJoCo's own conversion, the one the simulator publishes and
+    builds scenes with. geometry.rotations.matrix_to_quat differs from it in the last bits (and in sign):
+    switching would change every pose the simulator has ever recorded."""
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(matrix, dtype=np.float64).reshape(-1))
     return quat
 
 
@@ -118,10 +125,6 @@ def set_free_pose(model: mujoco.MjModel, data: mujoco.MjData, joint: int, pos, q
     data.qpos[qadr:qadr + 3] = pos
     data.qpos[qadr + 3:qadr + 7] = np.asarray(quat) / np.linalg.norm(quat)
     data.qvel[vadr:vadr + 6] = 0.0
-
-
-def yaw_quat(yaw: float) -> np.ndarray:
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -41,6 +41,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
+from geometry.rotations import yaw_quat
 from schemas.robot_spec import RobotSpec
 from sim_service.tasks import scene_utils as su
 from sim_service.tasks.base import StageEvent, Task
@@ -191,7 +192,7 @@ class WipingTask(Task):
         bx, by = rng.uniform(-BASE_XY, BASE_XY, size=2)
         byaw = rng.uniform(-BASE_YAW, BASE_YAW)
         data.qpos[adr:adr + 2] = [bx, by]
-        data.qpos[adr + 3:adr + 7] = su.yaw_quat(byaw)
+        data.qpos[adr + 3:adr + 7] = yaw_quat(byaw)
         data.qvel[model.jnt_dofadr[self.base_joint]:model.jnt_dofadr[self.base_joint] + 6] = 0.0
         # The eraser, felt down, somewhere on the stand.
         if self.out_of_distribution:
@@ -201,7 +202,7 @@ class WipingTask(Task):
         dy = rng.uniform(-ERASER_DY, ERASER_DY)
         eyaw = rng.uniform(-ERASER_YAW, ERASER_YAW)
         su.set_free_pose(model, data, self.eraser_joint, [STAND_CENTER_XY[0] + dx, STAND_CENTER_XY[1] + dy,
-                                                          STAND_TOP_Z + ERASER_HALF[2]], su.yaw_quat(eyaw))
+                                                          STAND_TOP_Z + ERASER_HALF[2]], yaw_quat(eyaw))
         mujoco.mj_forward(model, data)
         return {"base_dx": float(bx), "base_dy": float(by), "base_yaw": float(byaw), "eraser_dx": float(dx),
                 "eraser_dy": float(dy), "eraser_yaw": float(eyaw), "out_of_distribution": bool(self.out_of_distribution)}

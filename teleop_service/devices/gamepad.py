@@ -75,6 +75,7 @@ try:  # pygame 2's (experimental, but stable since 2.0) binding of SDL's game-co
 except ImportError:  # pragma: no cover - a pygame without it reads every pad as a raw joystick
     sdl_controller = None
 
+from geometry.rotations import yaw_quat  # noqa: E402
 from teleop_service.devices.base import ControllerState, DeviceState  # noqa: E402
 
 STICK_AXES = ("leftx", "lefty", "rightx", "righty")  # −1..1; SDL's y is positive *down*
@@ -133,10 +134,6 @@ def shape_trigger(t: float, dead_zone: float) -> float:
     return 0.0 if t <= dead_zone else (t - dead_zone) / (1.0 - dead_zone)
 
 
-def yaw_quaternion(yaw: float) -> np.ndarray:
-    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])  # w, x, y, z
-
-
 class GamepadMapper:
     """The mapping of the module docstring: snapshots in, DeviceState out; keeps the virtual poses."""
 
@@ -167,7 +164,7 @@ class GamepadMapper:
                                               self.start[side] - c.workspace_m, self.start[side] + c.workspace_m)
                 self.yaw[side] += dyaw * c.yaw_rate * dt
             sides[side] = ControllerState(
-                connected=True, position=self.position[side].copy(), orientation=yaw_quaternion(self.yaw[side]),
+                connected=True, position=self.position[side].copy(), orientation=yaw_quat(self.yaw[side]),
                 trigger=1.0 if engaged else 0.0,
                 grip=shape_trigger(snap.axes[f"{side}trigger"], c.trigger_dead_zone),
                 joystick=np.zeros(2) if engaged else np.array([right, forward]),

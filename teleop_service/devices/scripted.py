@@ -17,13 +17,14 @@ from typing import Callable
 import mujoco
 import numpy as np
 
+from geometry.rotations import pose_matrix
 from robots import variant_path
 from schemas.messages import RobotState, SceneState, TaskEvent
 from schemas.robot_spec import RobotSpec
 from schemas.topics import Topics
 from services.bus import Bus
 from teleop_service.devices.base import DeviceState
-from teleop_service.scripted.observation import observation_in_base_frame, pose_matrix
+from teleop_service.scripted.observation import observation_in_base_frame
 from teleop_service.scripted.operator import DT, ScriptedOperator
 from wbc_service.ik import ArmIK
 

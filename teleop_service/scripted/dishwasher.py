@@ -26,13 +26,13 @@ from typing import Iterator
 
 import numpy as np
 
+from geometry.rotations import quat_to_matrix, rotation_about, rotation_between
 from robots import DEFAULT_SPEC_PATH
 from schemas.robot_spec import RobotSpec
 from sim_service.tasks import dishwasher as dw
 from teleop_service.scripted.hand_model import (PINCH_GRIP, SQUEEZE_GRIP, THUMB_OPPOSED_X, THUMB_SQUEEZE_Y,
                                                 Pinch, pinch_frame, pinch_geometry)
 from teleop_service.scripted.operator import ScriptedOperator
-from wbc_service.transforms import quat_to_matrix, rotation_about, rotation_between
 
 BASE_Z = 0.995  # the pelvis above the world origin: the scene constants below are world heights
 TABLE_Z = dw.TABLE_TOP_Z - BASE_Z

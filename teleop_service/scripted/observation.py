@@ -6,16 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from geometry.rotations import matrix_to_quat, pose_matrix
 from teleop_service.scripted.operator import Observation
 from wbc_service.ik import ArmIK
-from wbc_service.transforms import matrix_to_quat, quat_to_matrix
-
-
-def pose_matrix(position: np.ndarray, quat_wxyz: np.ndarray) -> np.ndarray:
-    pose = np.eye(4)
-    pose[:3, :3] = quat_to_matrix(np.asarray(quat_wxyz, float))
-    pose[:3, 3] = position
-    return pose
 
 
 def observation_in_base_frame(time_s: float, joint_positions: np.ndarray, world_T_base: np.ndarray,

@@ -19,8 +19,8 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from geometry.rotations import matrix_to_quat, pose_matrix, quat_to_matrix, slerp
 from teleop_service.devices.base import ControllerState, DeviceState
-from wbc_service.transforms import matrix_to_quat, quat_to_matrix, slerp
 
 SIDES = ("left", "right")
 RATE_HZ = 20.0
@@ -65,13 +65,6 @@ class Arm:
     target: np.ndarray | None = None  # what the clutch makes of the current controller pose
     goal: np.ndarray | None = None  # the hand pose the operator is steering the clutch to now
     precision: float = 1.0  # scales the wobble: careful near contacts
-
-
-def _pose(position: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    pose = np.eye(4)
-    pose[:3, :3] = quat_to_matrix(quat)
-    pose[:3, 3] = position
-    return pose
 
 
 def min_jerk(s: float) -> float:
@@ -131,7 +124,7 @@ class ScriptedOperator:
         """Mirror of the arm clutch (DESIGN §5): what target the controller pose gives while engaged."""
         arm = self.arms[side]
         if arm.engaged:
-            c0, c = arm.controller_0, _pose(arm.state.position, arm.state.orientation)
+            c0, c = arm.controller_0, pose_matrix(arm.state.position, arm.state.orientation)
             target = np.eye(4)
             target[:3, :3] = c[:3, :3] @ c0[:3, :3].T @ arm.hand_0[:3, :3]
             target[:3, 3] = arm.hand_0[:3, 3] + c[:3, 3] - c0[:3, 3]
@@ -152,7 +145,7 @@ class ScriptedOperator:
     def engage(self, side: str) -> None:
         arm = self.arms[side]
         if not arm.engaged:
-            arm.controller_0 = _pose(arm.state.position, arm.state.orientation)
+            arm.controller_0 = pose_matrix(arm.state.position, arm.state.orientation)
             arm.hand_0 = self.hand_target(side).copy()
             arm.state.trigger = 1.0
             arm.engaged = True

@@ -21,12 +21,12 @@ from typing import Iterator
 import mujoco
 import numpy as np
 
+from geometry.rotations import rotation_about
 from robots import DEFAULT_SPEC_PATH, variant_path
 from schemas.robot_spec import RobotSpec
 from sim_service.tasks import reach as rc
 from sim_service.tasks.scene_utils import apply_default_pose
 from teleop_service.scripted.operator import ScriptedOperator
-from wbc_service.transforms import rotation_about
 
 SIDE = "right"
 FINGERS = ("index", "middle", "ring", "pinky")

@@ -31,14 +31,13 @@ from typing import Generator, Iterator
 import mujoco
 import numpy as np
 
+from geometry.rotations import pose_matrix, rotation_about, rotation_between
 from robots import DEFAULT_SPEC_PATH, variant_path
 from schemas.robot_spec import RobotSpec
 from sim_service.tasks import wiping as wp
 from sim_service.tasks.scene_utils import apply_default_pose
 from teleop_service.scripted.hand_model import GraspPoint
-from teleop_service.scripted.observation import pose_matrix
 from teleop_service.scripted.operator import DT, ScriptedOperator
-from wbc_service.transforms import rotation_about, rotation_between
 
 HAND = "right"  # the stand is on the robot's right
 # The four fingers curled into a flat fork, nearly at right angles to the palm: what slides under the

@@ -1,0 +1,1 @@
+"""Geometry every domain shares: rotations as the bus carries them (unit quaternions w, x, y, z)."""
