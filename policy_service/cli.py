@@ -296,12 +296,13 @@ def evaluate(
 
     from pydantic import ValidationError
 
+    from episodes.cli_collect import summary_table
+    from episodes.conductor import conduct
+    from episodes.stack import PolicyServiceDriver, StackConfig
     from policy_service.checkpoint import PolicyMeta
     from policy_service.choice import SELECTIONS
     from services.cli_common import fail
     from sim_service.tasks import TASKS
-    from teleop_service.cli_collect import summary_table
-    from teleop_service.collect import CollectConfig, collect
 
     try:
         meta = PolicyMeta.model_validate_json((run / "policy.json").read_text())
@@ -314,15 +315,15 @@ def evaluate(
         fail(f"--selection {selection} is an ablation of the Choice Policy; {run} is {meta.config.policy}")
     scratch = Path(tempfile.mkdtemp(prefix="chorus-eval-"))  # each service's log, and the successful episodes
     try:
-        config = CollectConfig(task=task, episodes=episodes, out=scratch / "successes", seed=seed,
-                               max_episode_s=max_episode_s, port=port, camera_resolution=(size, size),
-                               cameras=cameras, policy_checkpoint=run, policy_params={"selection": selection, "head": head})
+        driver = PolicyServiceDriver(run, params={"selection": selection, "head": head})
+        config = StackConfig(task=task, episodes=episodes, out=scratch / "successes", seed=seed, driver=driver,
+                             max_episode_s=max_episode_s, port=port, camera_resolution=(size, size), cameras=cameras)
     except ValueError as error:
         fail(str(error))
     console.print(f"chorus policy eval: {run} on {episodes} {task} episodes from seed {seed} (logs in {scratch})",
                   highlight=False)
     try:
-        result = collect(config, scratch / "logs", lambda outcome, _: console.print(outcome.line(), highlight=False))
+        result = conduct(config, scratch / "logs", lambda outcome, _: console.print(outcome.line(), highlight=False))
     except RuntimeError as error:
         fail(str(error))
     summary = result.summary(TASKS[task].stages)

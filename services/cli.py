@@ -431,8 +431,8 @@ def _register_subcommands() -> None:
     from locomotion_service.cli import register as register_locomotion
     from policy_service.cli import register as register_policy
     from teleop_service.cli import register as register_teleop
-    from teleop_service.cli_collect import register as register_collect
-    from services.cli_demo import register as register_demo
+    from episodes.cli_collect import register as register_collect
+    from episodes.cli_demo import register as register_demo
     from wbc_service.cli import register as register_wbc
 
     register_sim(app, bench_app)

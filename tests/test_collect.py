@@ -111,10 +111,10 @@ def test_an_operator_that_vanishes_mid_motion_leaves_the_robot_holding(tmp_path,
 def test_an_episode_s_default_fits_the_task_and_the_base(tmp_path):
     """Wiping on the walking policy takes 85-130 s (BENCHMARKS.md): its default leaves room for that; an
     explicit --max-episode-s wins, and a bad one is refused by name."""
-    from teleop_service.collect import CollectConfig
+    from episodes.stack import StackConfig
 
     def limit(**kwargs) -> float:
-        return CollectConfig(episodes=1, out=tmp_path, **kwargs).max_episode_s
+        return StackConfig(episodes=1, out=tmp_path, **kwargs).max_episode_s
 
     assert limit(task="dishwasher") == 60.0
     assert limit(task="wiping", kinematic_base=True) == 90.0

@@ -50,10 +50,11 @@ def demo_command(
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7461,
 ) -> None:
     """Run simulator, controller, driver and recorder; show their status live; write OUT/demo.mp4."""
+    from episodes.conductor import conduct
+    from episodes.demo import SideBySideVideo
+    from episodes.stack import HOST, ROBOT, OperatorDriver, PolicyServiceDriver, StackConfig
     from schemas.topics import Topics
-    from services.demo import SideBySideVideo
     from services.status import poll_stats, status_table
-    from teleop_service.collect import HOST, ROBOT, CollectConfig, collect
 
     setup_logging()
     if scripted and policy is not None:
@@ -63,11 +64,11 @@ def demo_command(
     if resolution is None:
         resolution = _policy_image_size(policy) if policy is not None else 96
     try:
-        config = CollectConfig(task=task, episodes=episodes, out=out / "dataset", seed=seed, hand_eye=hand_eye,
-                               keep_failures=True, max_episode_s=max_episode_s, port=port,
-                               camera_resolution=(resolution, resolution),
-                               timing="realtime" if realtime else "lockstep", views=["third_person"],
-                               policy_checkpoint=policy)
+        config = StackConfig(task=task, episodes=episodes, out=out / "dataset", seed=seed, hand_eye=hand_eye,
+                             driver=OperatorDriver() if policy is None else PolicyServiceDriver(policy),
+                             keep_failures=True, max_episode_s=max_episode_s, port=port,
+                             camera_resolution=(resolution, resolution),
+                             timing="realtime" if realtime else "lockstep", views=["third_person"])
     except ValueError as error:
         fail(str(error))
     driver = ("the scripted operator" if policy is None else
@@ -96,7 +97,7 @@ def demo_command(
     out.mkdir(parents=True, exist_ok=True)
     try:
         with live:
-            report = collect(config, out / "logs", on_episode, on_start)
+            report = conduct(config, out / "logs", on_episode, on_start)
     except RuntimeError as error:
         fail(str(error))
     except KeyboardInterrupt:

@@ -61,7 +61,8 @@ def collect_command(
              "camera-less collection found good")] = None,
 ) -> None:
     """Run simulator, whole-body controller, scripted operator and recorder in lockstep; record N episodes."""
-    from teleop_service.collect import CollectConfig, collect
+    from episodes.conductor import conduct
+    from episodes.stack import StackConfig
     from sim_service.tasks import TASKS
 
     setup_logging()
@@ -74,10 +75,10 @@ def collect_command(
         fail("--noise, --workers, --strategy, --takeover-from and --seeds-from need --in-process (the lockstep stack "
              "records one episode at a time, clean, with drawn strategies, from the operator alone)")
     try:
-        config = CollectConfig(task=task, episodes=episodes, out=out, seed=seed, hand_eye=hand_eye,
-                               keep_failures=keep_failures, kinematic_base=kinematic_base, max_episode_s=max_episode_s,
-                               cameras=cameras.split(",") if cameras else None,
-                               camera_resolution=(resolution, resolution), port=port)
+        config = StackConfig(task=task, episodes=episodes, out=out, seed=seed, hand_eye=hand_eye,
+                             keep_failures=keep_failures, kinematic_base=kinematic_base, max_episode_s=max_episode_s,
+                             cameras=cameras.split(",") if cameras else None,
+                             camera_resolution=(resolution, resolution), port=port)
     except ValueError as error:
         fail(str(error))
     logs = log_dir or Path(tempfile.mkdtemp(prefix="chorus-collect-"))
@@ -93,7 +94,7 @@ def collect_command(
 
     try:
         with progress:
-            report = collect(config, logs, on_episode)
+            report = conduct(config, logs, on_episode)
     except RuntimeError as error:
         fail(str(error))
     except KeyboardInterrupt:
