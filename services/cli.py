@@ -1,4 +1,5 @@
-"""``chorus``: start services across machines, look at what runs, and debug streams."""
+"""The runtime's verbs of ``chorus``: start services across machines, look at what runs, and debug streams.
+``register`` adds them to the command that ``cli.app`` composes; this module knows no domain."""
 
 from __future__ import annotations
 
@@ -28,30 +29,12 @@ from services.manifest import DEFAULT_ROUTER_ENDPOINT, load_manifest
 from services.status import poll_stats, status_table
 from services.supervisor import Supervisor
 
-app = typer.Typer(help=__doc__, no_args_is_help=True, add_completion=False)
-
-
-def _version(shown: bool) -> None:
-    if shown:
-        from importlib.metadata import version
-
-        typer.echo(f"chorus {version('chorus')}")
-        raise typer.Exit()
-
-
-@app.callback()
-def main(version: Annotated[Optional[bool], typer.Option(
-        "--version", callback=_version, is_eager=True, help="print the version and exit")] = None) -> None:
-    pass
-
-
 def absolute_key(key: str, robot: str) -> str:
     return key if key.startswith("chorus/") else f"chorus/{robot}/{key}"
 
 
 # -- chorus up -----------------------------------------------------------------------------------------------
 
-@app.command()
 def up(
     manifest: Annotated[Path, typer.Argument(help="deployment manifest")] = DEFAULT_MANIFEST,
     host: Annotated[Optional[str], typer.Option(help="which host of the manifest this machine is")] = None,
@@ -120,7 +103,6 @@ def up(
 
 # -- chorus router -------------------------------------------------------------------------------------------
 
-@app.command()
 def router(
     listen: Annotated[list[str], typer.Option(help="endpoint to listen on (repeatable)")] = [DEFAULT_ROUTER_ENDPOINT],
     connect: Annotated[list[str], typer.Option(help="other routers to connect to (repeatable)")] = [],
@@ -163,7 +145,6 @@ def _services(bus: Bus, timeout: float) -> list[dict[str, Any]]:
     return rows
 
 
-@app.command("list")
 def list_services(connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
                   json_output: JsonOption = False, timeout: TimeoutOption = 1.0) -> None:
     """The live services: name, version, host, pid, uptime, loop rate, schema hash."""
@@ -186,7 +167,6 @@ def list_services(connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: Ma
     console.print(table)
 
 
-@app.command()
 def info(
     service: Annotated[str, typer.Argument(help="service name, or HOST/NAME")],
     connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None, json_output: JsonOption = False,
@@ -209,7 +189,6 @@ def info(
         console.print_json(json.dumps(out))
 
 
-@app.command()
 def swap(
     source: Annotated[Optional[str], typer.Argument(help="teleop, or policy:NAME@VERSION")] = None,
     to: Annotated[Optional[str], typer.Option("--to", help="policy NAME@VERSION (same as policy:NAME@VERSION)")] = None,
@@ -271,7 +250,6 @@ def _decode_any(key: str, encoding: str, payload: bytes) -> Any:
     return decode(payload, cls)
 
 
-@app.command()
 def echo(
     key: Annotated[str, typer.Argument(help="key expression, wildcards allowed; relative keys are under chorus/<robot>/")],
     count: Annotated[Optional[int], typer.Option(help="stop after this many messages")] = None,
@@ -310,7 +288,6 @@ def echo(
         raise typer.Exit(1)
 
 
-@app.command()
 def hz(
     key: Annotated[str, typer.Argument(help="key expression, wildcards allowed")],
     duration: Annotated[float, typer.Option(min=0.1, help="seconds to measure")] = 5.0,
@@ -356,7 +333,6 @@ def hz(
 
 # -- chorus bench --------------------------------------------------------------------------------------------
 
-@app.command()
 def certs(
     out: Annotated[Path, typer.Argument(help="directory for ca.pem, ca.key and each host's .pem and .key")],
     host: Annotated[list[str], typer.Option(help="NAME=ADDRESS: a host of the manifest and the address the others "
@@ -381,11 +357,6 @@ def certs(
                   highlight=False)
 
 
-bench_app = typer.Typer(help="Benchmarks; each prints a table, with the ratio against its peer where there is one.")
-app.add_typer(bench_app, name="bench")
-
-
-@bench_app.command("bus")
 def bench_bus(
     quick: Annotated[bool, typer.Option(help="a tenth of the messages (a smoke run, not a measurement)")] = False,
     endpoint: Annotated[str, typer.Option(help="where the benchmark's own router listens")] = "tcp/127.0.0.1:7460",
@@ -425,35 +396,13 @@ def bench_bus(
     console.print(codec_table)
 
 
-def _register_subcommands() -> None:
-    from episodes.cli_eval import register as register_eval
-    from sim_service.cli import register as register_sim
-    from locomotion_service.cli import register as register_locomotion
-    from policy_service.cli import register as register_policy
-    from teleop_service.cli import register as register_teleop
-    from episodes.cli_collect import register as register_collect
-    from episodes.cli_demo import register as register_demo
-    from wbc_service.cli import register as register_wbc
-
-    register_sim(app, bench_app)
-    register_wbc(bench_app)
-    register_teleop(app)
-    register_collect(app)
-    register_demo(app)
-    register_locomotion(app, bench_app)
-    register_policy(app, bench_app)
-    register_eval(app)
-
-
-_register_subcommands()
-
-from services import cli_data  # noqa: E402  (record, replay, export, data; bench recorder/dataset)
-cli_data.register(app)
-
-
-def main() -> None:
-    app()
-
-
-if __name__ == "__main__":
-    main()
+def register(app: typer.Typer, bench_app: typer.Typer) -> None:
+    app.command()(up)
+    app.command()(router)
+    app.command("list")(list_services)
+    app.command()(info)
+    app.command()(swap)
+    app.command()(echo)
+    app.command()(hz)
+    app.command()(certs)
+    bench_app.command("bus")(bench_bus)

@@ -1,7 +1,7 @@
 """The data verbs of ``chorus``: record, replay, export, data (build, info, view, export) and the recorder
-and dataset benchmarks. ``register(app)`` adds them to the main CLI.
+and dataset benchmarks. ``register(app)`` adds them to the ``chorus`` command (``cli.app``).
 
-This module does not import ``services.cli`` (which imports it): the few helpers both need are here.
+This module does not import ``services.cli``: the few helpers both need are here.
 """
 
 from __future__ import annotations

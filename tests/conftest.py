@@ -72,7 +72,7 @@ def chorus(*args: str, timeout: float = 60.0, env: dict[str, str] | None = None,
     """Run the CLI as a user would, in a fresh interpreter (on a wide terminal, so that messages are
     not wrapped), with ``env`` added to the environment."""
     env = {**os.environ, "COLUMNS": "250", **(env or {})}
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True, text=True,
                           timeout=timeout, cwd=ROOT, env=env, **kwargs)
 
 

@@ -31,7 +31,7 @@ def start_up(manifest, *args: str) -> subprocess.Popen:
     """`chorus up`, as from a terminal, with its output in ``up.out`` beside the manifest (a pipe read
     only at the end could fill and block it)."""
     with open(Path(manifest).with_name("up.out"), "w") as out:
-        return subprocess.Popen([sys.executable, "-m", "services.cli", "up", str(manifest), "--no-table", *args],
+        return subprocess.Popen([sys.executable, "-m", "cli", "up", str(manifest), "--no-table", *args],
                                 stdout=out, stderr=subprocess.STDOUT, text=True, cwd=ROOT, preexec_fn=_default_sigint)
 
 

@@ -8,7 +8,7 @@ from importlib.metadata import version
 
 import typer
 
-from services.cli import app
+from cli.app import app
 from tests.conftest import ROOT, chorus
 
 

@@ -41,7 +41,7 @@ def start(*args: str) -> subprocess.Popen:
 
 
 def record(path, endpoint: str, *args: str) -> subprocess.Popen:
-    return start("-m", "services.cli", "record", str(path), "--connect", endpoint, "--json", *args)
+    return start("-m", "cli", "record", str(path), "--connect", endpoint, "--json", *args)
 
 
 def wait_alive(bus: Bus, name: str, process: subprocess.Popen) -> None:

@@ -89,7 +89,7 @@ def run_recorder_benchmark(duration_s: float, endpoint: str) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="chorus-bench-") as directory, \
             open_router(BusConfig(mode="router", listen=[endpoint]), "bench-router", "--endpoint") as router:
         out = Path(directory) / "bench.mcap"
-        recorder = subprocess.Popen([sys.executable, "-m", "services.cli", "record", str(out), "--connect", endpoint,
+        recorder = subprocess.Popen([sys.executable, "-m", "cli", "record", str(out), "--connect", endpoint,
                                      "--json"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             deadline = time.monotonic() + 30
