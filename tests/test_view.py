@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from geometry.rotations import quat_to_matrix
 import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from sim_service.simulation import Simulation
@@ -24,7 +25,6 @@ from schemas.messages import RobotState, UpperBodyTargets
 from schemas.topics import Topics
 from tests.conftest import ROOT, chorus, client, start_service, stop_service, wait_for, write_manifest
 from view import entities
-from view.logger import rotation_matrix
 from view.robot_model import RobotModel
 
 SPEC = default_spec()
@@ -130,7 +130,7 @@ def test_the_model_puts_bodies_and_cameras_where_the_simulator_has_them():
         cameras = model.camera_poses()
         head = cameras.names.index("head_rgb")
         assert np.allclose(cameras.positions[head], rendered.world_position, atol=1e-9)
-        assert np.allclose(cameras.rotations[head], rotation_matrix(rendered.world_orientation), atol=1e-9)
+        assert np.allclose(cameras.rotations[head], quat_to_matrix(rendered.world_orientation), atol=1e-9)
     finally:
         sim.close()
 
@@ -149,7 +149,7 @@ def test_a_live_stack_and_its_recording_are_recorded(tmp_path, router):
             states = bus.subscriber(topics.state, RobotState)
             targets = bus.subscriber(topics.cmd_upper, UpperBodyTargets)
             wait_for(lambda: states.latest() and targets.latest(), 60, what="the sim's state and the exerciser's targets")
-        recorder = subprocess.Popen([sys.executable, "-m", "services.cli", "record", str(mcap), "--connect", router,
+        recorder = subprocess.Popen([sys.executable, "-m", "cli", "record", str(mcap), "--connect", router,
                                      "--duration", "3"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                     text=True, env={**os.environ, "COLUMNS": "250"})
         shown = chorus("view", "--connect", router, "--duration", "3", "--save", str(live))

@@ -15,7 +15,7 @@ def start_view(endpoint: str, robot: str, log: Path | None = None) -> subprocess
     """Start viewing the stack whose router is at ``endpoint``; its output goes to ``log`` (or is shown)."""
     output = open(log, "w") if log is not None else None
     try:
-        return subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--connect", endpoint, "--robot", robot,
+        return subprocess.Popen([sys.executable, "-m", "cli", "view", "--connect", endpoint, "--robot", robot,
                                  "--spawn"], stdout=output, stderr=subprocess.STDOUT if output else None)
     finally:
         if output is not None:

@@ -10,6 +10,7 @@ from typing import Sequence
 import numpy as np
 import rerun as rr
 
+from geometry.rotations import quat_to_matrix
 from schemas.messages import (BaseVelocity, CameraFrame, Intrinsics, LegTargets, Message, PolicyCommand, Pose,
                               RobotState, SceneState, TaskEvent, UpperBodyTargets)
 from schemas.robot_spec import RobotSpec
@@ -29,13 +30,6 @@ EVENT_LEVELS = {"success": "INFO", "failure": "WARN", "episode_end": "INFO", "ep
 def quaternion_xyzw(wxyz: np.ndarray) -> np.ndarray:
     """Chorus and MuJoCo write quaternions w x y z; Rerun reads x y z w."""
     return np.roll(np.asarray(wxyz, dtype=np.float64), -1, axis=-1)
-
-
-def rotation_matrix(wxyz: np.ndarray) -> np.ndarray:
-    w, x, y, z = np.asarray(wxyz, dtype=np.float64) / np.linalg.norm(wxyz)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def event_text(episode: int, task: str, kind: str, stage: str | None, success: bool | None) -> str:
@@ -62,7 +56,7 @@ def _shape_archetype(kind: str, shapes: list[Shape]) -> rr.AsComponents:
     if kind == "cylinders":
         return rr.Cylinders3D(lengths=2 * sizes[:, 1], radii=sizes[:, 0], centers=positions, quaternions=quaternions,
                               colors=colors, fill_mode=solid)
-    axes = np.stack([rotation_matrix(s.quaternion_wxyz)[:, 2] for s in shapes])
+    axes = np.stack([quat_to_matrix(s.quaternion_wxyz)[:, 2] for s in shapes])
     starts = positions - axes * sizes[:, 1:2]  # Rerun's capsule starts at its translation and runs along +z
     return rr.Capsules3D(lengths=2 * sizes[:, 1], radii=sizes[:, 0], translations=starts, quaternions=quaternions,
                          colors=colors, fill_mode=solid)
@@ -114,7 +108,7 @@ class ViewLogger:
                    world_T_base: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Every body of the robot at joint ``positions`` (the full spec vector)."""
         if world_T_base is not None:
-            self.columns.pose(entities.BASE, when, world_T_base[0], rotation_matrix(world_T_base[1]))
+            self.columns.pose(entities.BASE, when, world_T_base[0], quat_to_matrix(world_T_base[1]))
         poses = self.robot.forward(positions, world_T_base)
         for name, position, rotation in zip(poses.names, poses.positions, poses.rotations):
             self.columns.pose(entities.body(name), when, position, rotation)
@@ -150,7 +144,7 @@ class ViewLogger:
                     image_plane_distance=IMAGE_PLANE_M))
         if world_T_camera is not None:
             self.columns.pose(entities.camera(name), when, world_T_camera.position,
-                              rotation_matrix(world_T_camera.orientation))
+                              quat_to_matrix(world_T_camera.orientation))
         if encoding in DEPTH_METER:
             self.rec.log(entities.camera_image(name), rr.DepthImage(image, meter=DEPTH_METER[encoding],
                                                                     colormap=DEPTH_COLORMAP))
@@ -175,7 +169,7 @@ class ViewLogger:
         if name not in self._scene_objects:
             self._scene_objects.add(name)
             self.rec.log(entities.scene_object(name), rr.TransformAxes3D(AXIS_LENGTH_M), static=True)
-        self.columns.pose(entities.scene_object(name), when, position, rotation_matrix(quaternion_wxyz))
+        self.columns.pose(entities.scene_object(name), when, position, quat_to_matrix(quaternion_wxyz))
 
     # -- messages -------------------------------------------------------------------------------------------
 
