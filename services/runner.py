@@ -1,28 +1,46 @@
 """Entry point of one service process: ``python -m services.runner MANIFEST NAME``.
 
 The supervisor starts every service this way (a fresh interpreter per service: Zenoh must not be opened
-in a forked child). With ``--parent-pid`` the service also stops when its supervisor disappears, so a
-killed supervisor leaves no orphan running.
+in a forked child). With ``--parent-pid`` the service dies with its supervisor, so a killed supervisor
+leaves no orphan running: on Linux the kernel sends it SIGTERM the moment the supervisor dies (even
+while it is still importing, which can take many seconds), and everywhere a watcher stops it when its
+parent is gone and ends it if that stop hangs.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
+import signal
 import sys
 import threading
+import time
 
-from schemas.config_files import ConfigError
-from services.logs import setup_logging
-from services.manifest import load_manifest
-from services.registry import service_class
-from services.service import ServiceContext
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+STOP_GRACE_S = 3.0  # as long as the supervisor's own stop waits before it kills
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Ask the kernel (Linux) for SIGTERM when the parent dies: SIGTERM ends an interpreter that is still
+    importing and stops a running service in order. Exits at once if the parent is already gone."""
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+    # The parent may have died between our fork and the prctl: then no signal will come.
+    if os.getppid() != parent_pid:
+        sys.exit(1)
 
 
 def _watch_parent(parent_pid: int, stop: threading.Event) -> None:
-    while not stop.wait(0.2):
-        if os.getppid() != parent_pid:
-            stop.set()
+    """Stop when the parent is gone (where no parent-death signal exists), and exit if the stop hangs:
+    a dead supervisor cannot escalate to SIGKILL as its own stop would."""
+    while os.getppid() == parent_pid:
+        time.sleep(0.2)
+    stop.set()
+    time.sleep(STOP_GRACE_S)
+    os._exit(1)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,6 +52,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log-level", default="INFO")
     parser.add_argument("--log-json", action="store_true")
     args = parser.parse_args(argv)
+    if args.parent_pid is not None:
+        die_with_parent(args.parent_pid)
+    # Imported only now, with the parent-death signal armed: on a loaded machine they take many seconds.
+    from schemas.config_files import ConfigError
+    from services.logs import setup_logging
+    from services.manifest import load_manifest
+    from services.registry import service_class
+    from services.service import ServiceContext
+
     setup_logging(args.log_level, args.log_json)
     try:
         manifest = load_manifest(args.manifest)

@@ -68,7 +68,8 @@ class Supervisor:
         log = open(child.log_path, "ab")
         try:
             # A session of its own: a Ctrl-C in the terminal reaches the supervisor only, which then
-            # stops the children in order instead of racing them.
+            # stops the children in order instead of racing them. The child dies with the thread that
+            # spawns it (--parent-pid: Linux's parent-death signal), so spawn from a long-lived one.
             child.process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                              start_new_session=True)
         finally:

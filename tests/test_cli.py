@@ -140,6 +140,37 @@ def test_services_stop_when_their_supervisor_is_killed(stack):
              10, what="orphaned services to stop")
 
 
+def test_services_still_importing_die_with_their_supervisor(tmp_path, endpoint):
+    # The simulator imports MuJoCo and the controller pinocchio: a second on an idle machine, tens of
+    # seconds on a loaded one, all before a service could watch its parent; the kernel's parent-death
+    # signal ends them meanwhile.
+    manifest = write_manifest(tmp_path / "slow.yaml", endpoint, [
+        {"name": "sim", "kind": "sim", "params": {"task": "none", "cameras": []}},
+        {"name": "wbc", "kind": "wbc"}])
+    up = start_up(manifest, "--log-dir", str(tmp_path / "logs"))
+
+    def runners() -> list[psutil.Process] | None:
+        children = psutil.Process(up.pid).children()
+        return children if len(children) == 2 and all("services.runner" in c.cmdline() for c in children) else None
+
+    def alive(processes: list[psutil.Process]) -> list[psutil.Process]:
+        return [p for p in processes if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+    children: list[psutil.Process] = []
+    try:
+        children = wait_for(runners, 30, interval=0.01, what="chorus up to start its services")
+        up.kill()
+        up.wait()
+        wait_for(lambda: not alive(children), 5, interval=0.05, what="the starting services to die")
+        for name in ("sim", "wbc"):
+            assert "service.started" not in (tmp_path / "logs" / f"{name}.log").read_text()
+    finally:
+        up.kill()
+        up.wait()
+        for process in alive(children):
+            process.kill()
+
+
 def test_only_starts_the_named_services(tmp_path, endpoint):
     manifest = write_manifest(tmp_path / "m.yaml", endpoint, SERVICES)
     up = start_up(manifest, "--only", "signal", "--duration", "4")
