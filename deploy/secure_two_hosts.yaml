@@ -53,6 +53,13 @@ hosts:
               flows: [ingress]
               messages: [put]
               key_exprs: ["chorus/*/teleop/command", "chorus/*/policy/*/*/command"]
+            # Its router learns that the robot subscribes to them: a router forwards a put only toward
+            # the subscribers it knows of, so without this no command would leave the workstation.
+            - id: workstation_learns_command_subscribers
+              permission: allow
+              flows: [egress]
+              messages: [declare_subscriber]
+              key_exprs: ["chorus/*/teleop/command", "chorus/*/policy/*/*/command"]
             # It may subscribe to every stream and receive it.
             - id: workstation_subscribes
               permission: allow
@@ -82,7 +89,8 @@ hosts:
           policies:
             - rules: [on_the_robot]
               subjects: [on_the_robot]
-            - rules: [workstation_commands, workstation_subscribes, workstation_receives, workstation_services]
+            - rules: [workstation_commands, workstation_learns_command_subscribers, workstation_subscribes,
+                      workstation_receives, workstation_services]
               subjects: [workstation]
 services:
   - name: signal
