@@ -84,6 +84,8 @@ class WbcService(Service):
         # (with the same source) rather than driving the arms back to the last episode's targets.
         self._restart_after_ns: int | None = None
         self.episodes_started = 0
+        self.driver_restarts = 0
+        self._state_seq: int | None = None
         self.bus.subscriber(topics.task_events, TaskEvent, callback=self._on_task_event)
         self.lower, self.upper = spec.limits()
 
@@ -113,16 +115,30 @@ class WbcService(Service):
             self._restart_after_ns = received.message.header.stamp_ns
 
     def _restart_on_new_episode(self) -> None:
-        """Once a state from the new episode is held, start over from it."""
+        """Start over from the robot's state once a state from a new episode is held, or as soon as the
+        robot's driver has restarted (its state's sequence numbers begin again; its episode_start may
+        have been published before any route to us existed): the robot is no longer where the last
+        targets put it, and driving it back there would be a motion toward stale commands."""
         state = self.state.latest()
-        if self._restart_after_ns is None or state is None or state.message.header.stamp_ns < self._restart_after_ns:
+        if state is None:
             return
-        self._restart_after_ns = None
+        seq = state.message.header.seq
+        driver_restarted = self._state_seq is not None and seq < self._state_seq
+        self._state_seq = seq
+        new_episode = self._restart_after_ns is not None and state.message.header.stamp_ns >= self._restart_after_ns
+        if not (new_episode or driver_restarted):
+            return
+        if new_episode:
+            self._restart_after_ns = None
         if self.controller is not None:
             self.initial_source = self.controller.mux.active
             self.controller = None
-            self.episodes_started += 1
-            log_event(self.log, logging.INFO, "controller.restarted", reason="episode_start", source=self.initial_source)
+            if new_episode:
+                self.episodes_started += 1
+            else:
+                self.driver_restarts += 1
+            log_event(self.log, logging.INFO, "controller.restarted",
+                      reason="episode_start" if new_episode else "state_restarted", source=self.initial_source)
 
     def _serve_switches(self) -> None:
         while (query := self.switch_requests.try_recv()) is not None:
@@ -171,6 +187,6 @@ class WbcService(Service):
         return {"active_source": c.mux.active, "started": True, "stale": c.stale, "watchdog_trips": c.watchdog_trips,
                 "walking": c.joystick.walking, "head_mode": c.head.mode, "clamped_ticks": c.limiter.clamped,
                 "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches,
-                "episode_restarts": self.episodes_started}
+                "episode_restarts": self.episodes_started, "driver_restarts": self.driver_restarts}
 
 
