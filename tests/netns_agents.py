@@ -3,8 +3,9 @@ cannot open a session: ``python -m tests.netns_agents operator|watch|guard|send 
 
 - ``operator ENDPOINT ROBOT``: a teleop device at 20 Hz whose left trigger is held and whose controller
   circles, so an arm that follows it never stops moving; until SIGTERM.
-- ``watch ENDPOINT ROBOT OUT``: writes every upper-body joint target as a JSON line (monotonic receive
-  time, source, positions) to OUT, flushed at once, until SIGTERM.
+- ``watch ENDPOINT ROBOT OUT``: writes every upper-body joint target and the upper body of every robot
+  state as a JSON line (monotonic receive time, topic, sequence number, positions) to OUT, flushed at
+  once, until SIGTERM.
 - ``guard ENDPOINT ROBOT``: the robot's command subscribers (the ones its simulator and controller
   declare) and a liveliness token; prints "ready", then, on SIGTERM, what they admitted and what they
   rejected, as JSON.
@@ -31,7 +32,7 @@ import numpy as np
 from robots import default_spec
 from schemas.codec import encode
 from schemas.messages import (SCHEMA_VERSION, BaseCommand, BaseVelocity, ControllerInput, Header, LegTargets,
-                              PolicyCommand, Pose, TeleopCommand, UpperBodyTargets)
+                              PolicyCommand, Pose, RobotState, TeleopCommand, UpperBodyTargets)
 from schemas.topics import Topics, message_type_of
 from services.bus import Bus, BusConfig
 
@@ -87,17 +88,22 @@ def operator(endpoint: str, robot: str) -> None:
 
 def watch(endpoint: str, robot: str, out: Path) -> None:
     stop = _until_sigterm()
+    spec, topics = default_spec(), Topics(robot)
     with open(out, "w") as file, _client(endpoint, "watch", wait_s=ROUTER_WAIT_S) as bus:
         lock = threading.Lock()
 
-        def record(received) -> None:
-            line = json.dumps({"t": time.monotonic(), "source": received.message.source,
-                               "position": received.message.position.tolist()})
+        def write(record: dict) -> None:
+            line = json.dumps({"t": time.monotonic(), **record})
             with lock:
                 file.write(line + "\n")
                 file.flush()
 
-        bus.subscriber(Topics(robot).cmd_upper, UpperBodyTargets, spec=default_spec(), callback=record)
+        bus.subscriber(topics.cmd_upper, UpperBodyTargets, spec=spec, callback=lambda r: write(
+            {"topic": "cmd/upper", "seq": r.message.header.seq, "source": r.message.source,
+             "position": r.message.position.tolist()}))
+        bus.subscriber(topics.state, RobotState, spec=spec, callback=lambda r: write(
+            {"topic": "state", "seq": r.message.header.seq,
+             "position": r.message.position[spec.upper_body_indices].tolist()}))
         stop.wait()
 
 

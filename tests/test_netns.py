@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -66,16 +67,22 @@ def agent(net: TwoHosts, host: str, *args: str, **kwargs) -> subprocess.Popen:
     return net.popen(host, [sys.executable, "-m", "tests.netns_agents", *args], **kwargs)
 
 
-def targets(path: Path) -> list[dict]:
-    """The joint targets the watch agent has written so far (complete lines only)."""
+def targets(path: Path, topic: str = "cmd/upper") -> list[dict]:
+    """What the watch agent has written so far of ``topic`` (complete lines only)."""
     text = path.read_text() if path.exists() else ""
-    return [json.loads(line) for line in text.splitlines(keepends=True) if line.endswith("\n")]
+    records = [json.loads(line) for line in text.splitlines(keepends=True) if line.endswith("\n")]
+    return [r for r in records if r["topic"] == topic]
 
 
 def moving_since(records: list[dict], since: float) -> bool:
     """Whether the targets changed after ``since``: the arms are following the operator."""
     after = [r["position"] for r in records if r["t"] > since]
     return any(a != b for a, b in zip(after, after[1:]))
+
+
+def distance(a: list[float], b: list[float]) -> float:
+    """The largest joint difference, rad."""
+    return max(abs(x - y) for x, y in zip(a, b))
 
 
 def held_from(records: list[dict], cut: float, healed: float) -> float:
@@ -210,3 +217,82 @@ def test_the_secure_robot_admits_the_workstation_only_and_never_a_wildcard_acros
     # What the access control let through was a wildcard, refused by the subscribers' key check.
     print(f"past the access control, refused by the key check: {report['rejected']}")
     assert all(set(reasons) == {WRONG_KEY} for reasons in report["rejected"].values())
+
+
+def kill_and_wait_for_return(net: TwoHosts, name: str) -> tuple[float, float]:
+    """kill -9 a running service (found with chorus list); (when it was killed, when its restart was
+    running again), both on the monotonic clock."""
+    old = robot_services(net)[name]["pid"]
+    killed = time.monotonic()
+    os.kill(old, signal.SIGKILL)
+    wait_for(lambda: (lambda row: row and row["pid"] != old and row["loop_hz"])(robot_services(net).get(name)),
+             180, interval=0.5, what=f"{name} to be restarted and running")  # imports: long on a loaded machine
+    return killed, time.monotonic()
+
+
+def test_chaos_kill_9_of_each_service_mid_episode_holds_the_robot_and_the_service_returns(net, tmp_path):
+    monitor = {"name": "monitor", "kind": "stream_monitor", "host": "workstation", "params": {"topic": "state"}}
+    manifest = two_host_manifest(tmp_path / "two_hosts.yaml", net, [*ROBOT_SERVICES, monitor])
+    chorus_up(net, "robot", manifest, tmp_path / "logs")
+    chorus_up(net, "workstation", manifest, tmp_path / "logs")
+    record = tmp_path / "watched.jsonl"
+    agent(net, "robot", "watch", LOCAL, ROBOT, str(record))
+    operator = agent(net, "workstation", "operator", LOCAL, ROBOT)
+    wait_for(lambda: moving_since(targets(record), time.monotonic() - 0.5), 180, interval=0.2,
+             what="the arm to follow the operator across the link")
+    wait_for(lambda: "monitor" in robot_services(net), 60, interval=0.5, what="the workstation's monitor")
+    took: dict[str, float] = {}
+
+    # The controller: the simulator holds its last targets; the new controller starts where the robot is.
+    killed, back = kill_and_wait_for_return(net, "wbc")
+    took["wbc"] = back - killed
+    last_old = [r for r in targets(record) if r["t"] < killed][-1]["position"]
+    first_new = next(r for r in targets(record) if r["t"] > killed)
+    states = [r for r in targets(record, "state") if killed < r["t"] < first_new["t"]]
+    assert distance(states[-1]["position"], last_old) < 0.01  # held on the last targets
+    assert distance(first_new["position"], states[-1]["position"]) < 1e-6  # and started from there: no jump
+    wait_for(lambda: moving_since(targets(record), back), 60, what="the arm to follow the operator again")
+
+    # The simulator: it comes back in its start pose, and the controller starts over from there instead
+    # of driving the robot to the targets it held for the dead one.
+    killed, back = kill_and_wait_for_return(net, "sim")
+    took["sim"] = back - killed
+    stale = [r for r in targets(record) if r["t"] < killed][-1]["position"]
+    last_seq = [r for r in targets(record, "state") if r["t"] < killed][-1]["seq"]
+    new_states = [r for r in targets(record, "state") if r["t"] > killed and r["seq"] < last_seq]
+    start = new_states[0]
+    after = [r for r in targets(record) if start["t"] < r["t"] < start["t"] + 1.0]
+    restarted_at = next((i for i, r in enumerate(after) if any(
+        distance(r["position"], s["position"]) < 1e-6 for s in new_states if s["t"] < r["t"])), None)
+    assert restarted_at is not None, "the controller never started over from the restarted simulator's state"
+    steps = [distance(a["position"], b["position"]) for a, b in zip(after[restarted_at:], after[restarted_at + 1:])]
+    assert max(steps) < 0.05  # from its new start on it follows the operator smoothly: nothing pulls it back
+    # Until its state reaches the controller the new simulator still applies the old targets: a twitch,
+    # measured (not bounded) over its first 100 ms, in which the operator moves the arm < 0.01 rad.
+    twitch = max(distance(s["position"], start["position"]) for s in new_states if s["t"] < start["t"] + 0.1)
+    assert wbc_stats(net)["driver_restarts"] == 1
+    wait_for(lambda: moving_since(targets(record), back), 60, what="the arm to follow the operator again")
+
+    # A service of the workstation.
+    killed, back = kill_and_wait_for_return(net, "monitor")
+    took["monitor"] = back - killed
+
+    # The operator's device: the controller's watchdog holds the arms; a new device is followed again.
+    trips = wbc_stats(net)["watchdog_trips"]
+    operator.send_signal(signal.SIGKILL)
+    operator.wait()
+    dead = time.monotonic()
+    time.sleep(1.0)
+    assert not moving_since(targets(record), dead + HOLD_WITHIN_S)
+    assert wbc_stats(net)["watchdog_trips"] == trips + 1
+    again = time.monotonic()
+    agent(net, "workstation", "operator", LOCAL, ROBOT)
+    wait_for(lambda: moving_since(targets(record), again), 120, interval=0.2, what="the arm to follow the new device")
+
+    out = {host: (tmp_path / "logs" / f"up-{host}.out").read_text() for host in ("robot", "workstation")}
+    for host, name in (("robot", "wbc"), ("robot", "sim"), ("workstation", "monitor")):
+        assert f"{name} exited with code -9" in out[host] and f"{name} restarted (restart 1)" in out[host]
+    print("back, running, after kill -9: " + ", ".join(f"{name} {s:.1f} s" for name, s in took.items())
+          + f"; the restarted simulator twitched {twitch:.3f} rad toward targets {distance(stale, start['position']):.3f} "
+          f"rad away; "
+          f"load {os.getloadavg()[0]:.2f}")
