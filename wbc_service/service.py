@@ -86,6 +86,7 @@ class WbcService(Service):
         self.episodes_started = 0
         self.driver_restarts = 0
         self._state_seq: int | None = None
+        self._started_from_ns = 0  # the stamp of the state the controller started from
         self.bus.subscriber(topics.task_events, TaskEvent, callback=self._on_task_event)
         self.lower, self.upper = spec.limits()
 
@@ -122,23 +123,25 @@ class WbcService(Service):
         state = self.state.latest()
         if state is None:
             return
-        seq = state.message.header.seq
-        driver_restarted = self._state_seq is not None and seq < self._state_seq
-        self._state_seq = seq
-        new_episode = self._restart_after_ns is not None and state.message.header.stamp_ns >= self._restart_after_ns
-        if not (new_episode or driver_restarted):
-            return
+        header = state.message.header
+        driver_restarted = self._state_seq is not None and header.seq < self._state_seq
+        self._state_seq = header.seq
+        new_episode = self._restart_after_ns is not None and header.stamp_ns >= self._restart_after_ns
         if new_episode:
+            # A controller that started from a state of this episode already is where it should be (a
+            # restarted driver's clock begins again, so its episode_start may come after that state).
+            new_episode = self._started_from_ns < self._restart_after_ns
             self._restart_after_ns = None
-        if self.controller is not None:
-            self.initial_source = self.controller.mux.active
-            self.controller = None
-            if new_episode:
-                self.episodes_started += 1
-            else:
-                self.driver_restarts += 1
-            log_event(self.log, logging.INFO, "controller.restarted",
-                      reason="episode_start" if new_episode else "state_restarted", source=self.initial_source)
+        if self.controller is None or not (new_episode or driver_restarted):
+            return
+        self.initial_source = self.controller.mux.active
+        self.controller = None
+        if driver_restarted:
+            self.driver_restarts += 1
+        else:
+            self.episodes_started += 1
+        log_event(self.log, logging.INFO, "controller.restarted",
+                  reason="state_restarted" if driver_restarted else "episode_start", source=self.initial_source)
 
     def _serve_switches(self) -> None:
         while (query := self.switch_requests.try_recv()) is not None:
@@ -164,6 +167,7 @@ class WbcService(Service):
             if state is None:
                 return  # nothing to hold yet: the robot holds its own last targets
             # Start from where the robot is, so that starting the controller moves nothing.
+            self._started_from_ns = state.message.header.stamp_ns
             self.controller = WholeBodyController(self.spec, self.ik, self.config_, state.message.position,
                                                   self.initial_source)
         self._serve_switches()
