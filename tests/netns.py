@@ -45,13 +45,27 @@ def _ip(*args: str) -> None:
         raise RuntimeError(f"ip {' '.join(args)}: {result.stderr.strip()}")
 
 
+PREFIX = "chorus-"
+
+
+def remove_leftovers() -> None:
+    """Delete the namespaces of earlier runs whose process is gone (a test run killed before its
+    teardown); those of live runs stay."""
+    listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    for namespace in (line.split()[0] for line in listed.splitlines() if line.startswith(PREFIX)):
+        pid = namespace.split("-")[-2]
+        if pid.isdigit() and not os.path.exists(f"/proc/{pid}"):
+            subprocess.run(["ip", "netns", "del", namespace], capture_output=True)
+
+
 class TwoHosts:
     """The two namespaces and their link; use as a context manager (or call ``close``)."""
 
     def __init__(self) -> None:
-        tag = f"{os.getpid()}-{next(_serial)}"  # unique per run and per instance
-        self.workstation = NetHost("workstation", f"chorus-ws-{tag}", "veth-ws", f"{SUBNET}.1")
-        self.robot = NetHost("robot", f"chorus-robot-{tag}", "veth-robot", f"{SUBNET}.2")
+        remove_leftovers()
+        tag = f"{os.getpid()}-{next(_serial)}"  # unique per run and per instance: PREFIX<host>-<pid>-<n>
+        self.workstation = NetHost("workstation", f"{PREFIX}ws-{tag}", "veth-ws", f"{SUBNET}.1")
+        self.robot = NetHost("robot", f"{PREFIX}robot-{tag}", "veth-robot", f"{SUBNET}.2")
         self.processes: list[subprocess.Popen] = []
         self._made: list[str] = []
         try:

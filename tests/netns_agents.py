@@ -3,9 +3,9 @@ cannot open a session: ``python -m tests.netns_agents operator|watch|guard|send 
 
 - ``operator ENDPOINT ROBOT``: a teleop device at 20 Hz whose left trigger is held and whose controller
   circles, so an arm that follows it never stops moving; until SIGTERM.
-- ``watch ENDPOINT ROBOT OUT``: writes every upper-body joint target and the upper body of every robot
-  state as a JSON line (monotonic receive time, topic, sequence number, positions) to OUT, flushed at
-  once, until SIGTERM.
+- ``watch ENDPOINT ROBOT OUT``: writes every upper-body joint target, the upper body of every robot
+  state and the arrival of every teleop command as a JSON line (monotonic receive time, topic, sequence
+  number, positions) to OUT, every 50 ms, until SIGTERM.
 - ``guard ENDPOINT ROBOT``: the robot's command subscribers (the ones its simulator and controller
   declare) and a liveliness token; prints "ready", then, on SIGTERM, what they admitted and what they
   rejected, as JSON.
@@ -89,22 +89,27 @@ def operator(endpoint: str, robot: str) -> None:
 def watch(endpoint: str, robot: str, out: Path) -> None:
     stop = _until_sigterm()
     spec, topics = default_spec(), Topics(robot)
+    pending: list[dict] = []  # filled in Zenoh's thread, which must not wait for the disk
+    lock = threading.Lock()
+
+    def keep(record: dict) -> None:
+        with lock:
+            pending.append({"t": time.monotonic(), **record})
+
     with open(out, "w") as file, _client(endpoint, "watch", wait_s=ROUTER_WAIT_S) as bus:
-        lock = threading.Lock()
-
-        def write(record: dict) -> None:
-            line = json.dumps({"t": time.monotonic(), **record})
-            with lock:
-                file.write(line + "\n")
-                file.flush()
-
-        bus.subscriber(topics.cmd_upper, UpperBodyTargets, spec=spec, callback=lambda r: write(
+        bus.subscriber(topics.cmd_upper, UpperBodyTargets, spec=spec, callback=lambda r: keep(
             {"topic": "cmd/upper", "seq": r.message.header.seq, "source": r.message.source,
              "position": r.message.position.tolist()}))
-        bus.subscriber(topics.state, RobotState, spec=spec, callback=lambda r: write(
+        bus.subscriber(topics.state, RobotState, spec=spec, callback=lambda r: keep(
             {"topic": "state", "seq": r.message.header.seq,
              "position": r.message.position[spec.upper_body_indices].tolist()}))
-        stop.wait()
+        bus.subscriber(topics.teleop_command, TeleopCommand, callback=lambda r: keep(
+            {"topic": "teleop/command", "seq": r.message.header.seq}))
+        while not stop.wait(0.05):
+            with lock:
+                records, pending[:] = list(pending), []
+            file.writelines(json.dumps(record) + "\n" for record in records)
+            file.flush()
 
 
 GUARD_TOKEN = "chorus/services/robot/guard"  # a key the workstation may see (chorus list does)
