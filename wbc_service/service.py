@@ -19,6 +19,7 @@ from services.bus import RECENT, Received, visible
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.service import Service
+from services.watchdog import Watchdog
 from wbc_service.controller import ControllerConfig, WholeBodyController
 from wbc_service.hands import WalkLimits
 from wbc_service.ik import ArmIK
@@ -41,6 +42,8 @@ class WbcParams(BaseModel):
     head_max_speed: float = Field(default=2.0, gt=0, le=10, description="rad/s")
     blend_s: float = Field(default=0.5, ge=0, le=5)
     watchdog_s: float = Field(default=0.2, gt=0, le=5)
+    state_watchdog_s: float = Field(default=0.2, gt=0, le=5, description="robot state older than this: publish "
+                                    "nothing, and start over from the next state")
     walk_dead_zone: float = Field(default=0.15, ge=0, lt=1)
     max_vx: float = Field(default=0.6, gt=0, le=2)
     max_vy: float = Field(default=0.3, gt=0, le=2)
@@ -87,6 +90,7 @@ class WbcService(Service):
         self.driver_restarts = 0
         self._state_seq: int | None = None
         self._started_from_ns = 0  # the stamp of the state the controller started from
+        self.state_watchdog = Watchdog(params.state_watchdog_s)
         self.bus.subscriber(topics.task_events, TaskEvent, callback=self._on_task_event)
         self.lower, self.upper = spec.limits()
 
@@ -160,12 +164,26 @@ class WbcService(Service):
             self.bus.reply_to(query, SourceState(header=self._header(), active=request.source,
                                                  previous=previous, switched=switched))
 
+    def _robot_state_fresh(self) -> bool:
+        """Whether the robot's state is fresh. Once it is stale (its driver died, or the link to it) the
+        controller is dropped and nothing is published: no target computed for the robot as it was may
+        reach it when it comes back (a restarted simulator in its start pose), and the controller starts
+        over from its next state."""
+        event = self.state_watchdog.update(self.age_s(self.state.latest()))
+        if event == "watchdog.tripped" and self.controller is not None:
+            self.initial_source = self.controller.mux.active
+            self.controller = None
+        if event is not None:
+            log_event(self.log, logging.WARNING if event == "watchdog.tripped" else logging.INFO, event,
+                      topic=self.topics.state)
+        return not self.state_watchdog.stale
+
     def step(self, tick: Tick) -> None:
         self._restart_on_new_episode()
+        if not self._robot_state_fresh():
+            return  # nothing to hold, or nothing to say: the robot holds its own last targets
         if self.controller is None:
             state = self.state.latest()
-            if state is None:
-                return  # nothing to hold yet: the robot holds its own last targets
             # Start from where the robot is, so that starting the controller moves nothing.
             self._started_from_ns = state.message.header.stamp_ns
             self.controller = WholeBodyController(self.spec, self.ik, self.config_, state.message.position,
@@ -185,12 +203,11 @@ class WbcService(Service):
         self.base_pub.publish(command=out.base, source=source)
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
+        restarts = {"episode_restarts": self.episodes_started, "driver_restarts": self.driver_restarts,
+                    "state_stale": self.state_watchdog.stale, "state_watchdog_trips": self.state_watchdog.trips}
         if self.controller is None:
-            return {"active_source": self.initial_source, "started": False}
+            return {"active_source": self.initial_source, "started": False, **restarts}
         c = self.controller
         return {"active_source": c.mux.active, "started": True, "stale": c.stale, "watchdog_trips": c.watchdog_trips,
                 "walking": c.joystick.walking, "head_mode": c.head.mode, "clamped_ticks": c.limiter.clamped,
-                "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches,
-                "episode_restarts": self.episodes_started, "driver_restarts": self.driver_restarts}
-
-
+                "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches, **restarts}
