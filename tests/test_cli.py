@@ -140,6 +140,7 @@ def test_services_stop_when_their_supervisor_is_killed(stack):
              10, what="orphaned services to stop")
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
 def test_services_still_importing_die_with_their_supervisor(tmp_path, endpoint):
     # The simulator imports MuJoCo and the controller pinocchio: a second on an idle machine, tens of
     # seconds on a loaded one, all before a service could watch its parent; the kernel's parent-death

@@ -73,7 +73,7 @@ def agent(net: TwoHosts, host: str, *args: str, **kwargs) -> subprocess.Popen:
     return net.popen(host, [sys.executable, "-m", "tests.netns_agents", *args], **kwargs)
 
 
-def targets(path: Path, topic: str = "cmd/upper") -> list[dict]:
+def watched(path: Path, topic: str = "cmd/upper") -> list[dict]:
     """What the watch agent has written so far of ``topic`` (complete lines only)."""
     text = path.read_text() if path.exists() else ""
     records = [json.loads(line) for line in text.splitlines(keepends=True) if line.endswith("\n")]
@@ -115,7 +115,8 @@ def logged_at(log: Path, event: str, after: float) -> float:
     raise AssertionError(f"{log.name} logged no {event} after the cut")
 
 
-def robot_services(net: TwoHosts) -> dict[str, dict]:
+def services_listed(net: TwoHosts) -> dict[str, dict]:
+    """`chorus list` on the robot: the live services of both hosts, by name."""
     listed = net.run("robot", [sys.executable, "-m", "services.cli", "list", "--connect", LOCAL, "--json"])
     assert listed.returncode == 0, listed.stderr
     return {row["name"]: row for row in json.loads(listed.stdout)}
@@ -135,9 +136,9 @@ def test_a_partition_mid_episode_holds_the_arms_within_the_watchdog_and_heals_wi
     agent(net, "robot", "watch", LOCAL, ROBOT, str(record))
     agent(net, "workstation", "operator", LOCAL, ROBOT)
     # Imports and model loading: seconds here, much longer on a loaded machine.
-    wait_for(lambda: moving_since(targets(record), time.monotonic() - 0.5), 180, interval=0.2,
+    wait_for(lambda: moving_since(watched(record), time.monotonic() - 0.5), 180, interval=0.2,
              what="the arm to follow the operator across the link")
-    before = robot_services(net)
+    before = services_listed(net)
     assert set(before) == {"sim", "wbc"}
 
     cut, cut_wall = time.monotonic(), time.time()
@@ -145,14 +146,14 @@ def test_a_partition_mid_episode_holds_the_arms_within_the_watchdog_and_heals_wi
     time.sleep(1.0)
     healed = time.monotonic()
     net.heal()
-    wait_for(lambda: moving_since(targets(record), healed), 60, interval=0.1, what="the arm to follow again")
+    wait_for(lambda: moving_since(watched(record), healed), 60, interval=0.1, what="the arm to follow again")
     time.sleep(0.5)
 
-    records = targets(record)
+    records = watched(record)
     assert len([r for r in records if cut < r["t"] < healed]) > 50, "the controller stopped publishing on the robot"
     held = held_from(records, cut, healed)
     hold_s = held - cut
-    last_command = [r for r in targets(record, "teleop/command") if r["t"] < held][-1]["t"]
+    last_command = [r for r in watched(record, "teleop/command") if r["t"] < held][-1]["t"]
     resumed_s = next(b["t"] for a, b in zip(records, records[1:]) if b["t"] > healed and a["position"] != b["position"]) - healed
     tripped_s = logged_at(tmp_path / "logs" / "robot" / "wbc.log", "watchdog.tripped", cut_wall) - cut_wall
     print(f"targets held {hold_s * 1000:.0f} ms after the cut, {(held - last_command) * 1000:.0f} ms after the last "
@@ -164,7 +165,7 @@ def test_a_partition_mid_episode_holds_the_arms_within_the_watchdog_and_heals_wi
 
     stats = wbc_stats(net)
     assert stats["watchdog_trips"] >= 1 and stats["stale"] is False
-    after = robot_services(net)
+    after = services_listed(net)
     assert {name: row["pid"] for name, row in after.items()} == {name: row["pid"] for name, row in before.items()}
     assert workstation.poll() is None
     for host in ("robot", "workstation"):
@@ -231,11 +232,15 @@ def test_the_secure_robot_admits_the_workstation_only_and_never_a_wildcard_acros
 def kill_and_wait_for_return(net: TwoHosts, name: str) -> tuple[float, float]:
     """kill -9 a running service (found with chorus list); (when it was killed, when its restart was
     running again), both on the monotonic clock."""
-    old = robot_services(net)[name]["pid"]
+    old = services_listed(net)[name]["pid"]
     killed = time.monotonic()
     os.kill(old, signal.SIGKILL)
-    wait_for(lambda: (lambda row: row and row["pid"] != old and row["loop_hz"])(robot_services(net).get(name)),
-             180, interval=0.5, what=f"{name} to be restarted and running")  # imports: long on a loaded machine
+
+    def running_again() -> bool:
+        row = services_listed(net).get(name)
+        return row is not None and row["pid"] != old and bool(row["loop_hz"])
+
+    wait_for(running_again, 180, interval=0.5, what=f"{name} to be restarted and running")  # imports: slow when loaded
     return killed, time.monotonic()
 
 
@@ -248,37 +253,39 @@ def test_chaos_kill_9_of_each_service_mid_episode_holds_the_robot_and_the_servic
     record = tmp_path / "watched.jsonl"
     agent(net, "robot", "watch", LOCAL, ROBOT, str(record))
     operator = agent(net, "workstation", "operator", LOCAL, ROBOT)
-    wait_for(lambda: moving_since(targets(record), time.monotonic() - 0.5), 180, interval=0.2,
+    wait_for(lambda: moving_since(watched(record), time.monotonic() - 0.5), 180, interval=0.2,
              what="the arm to follow the operator across the link")
-    wait_for(lambda: "monitor" in robot_services(net), 60, interval=0.5, what="the workstation's monitor")
+    wait_for(lambda: "monitor" in services_listed(net), 60, interval=0.5, what="the workstation's monitor")
     took: dict[str, float] = {}
 
     # The controller: the simulator holds its last targets; the new controller starts where the robot is.
     killed, back = kill_and_wait_for_return(net, "wbc")
     took["wbc"] = back - killed
-    last_old = [r for r in targets(record) if r["t"] < killed][-1]
-    first_new = next(r for r in targets(record) if r["t"] > killed and r["seq"] < last_old["seq"])
-    states = [r for r in targets(record, "state") if killed < r["t"] < first_new["t"]]
+    last_old = [r for r in watched(record) if r["t"] < killed][-1]
+    first_new = next(r for r in watched(record) if r["t"] > killed and r["seq"] < last_old["seq"])
+    states = [r for r in watched(record, "state") if killed < r["t"] < first_new["t"]]
     assert distance(states[-1]["position"], last_old["position"]) < 0.01  # held on the last targets
     assert distance(first_new["position"], states[-1]["position"]) < 1e-3  # and started from there: no jump
-    wait_for(lambda: moving_since(targets(record), back), 60, what="the arm to follow the operator again")
+    wait_for(lambda: moving_since(watched(record), back), 60, what="the arm to follow the operator again")
 
-    # The simulator: it comes back in its start pose, and the controller starts over from there instead
-    # of driving the robot to the targets it held for the dead one.
+    # The simulator: it comes back in its start pose. The controller, without fresh state, fell silent:
+    # no target meant for the robot as it was reaches the new one, which holds its start pose until the
+    # controller starts over from its state.
     killed, back = kill_and_wait_for_return(net, "sim")
     took["sim"] = back - killed
-    stale = [r for r in targets(record) if r["t"] < killed][-1]["position"]
-    last_seq = [r for r in targets(record, "state") if r["t"] < killed][-1]["seq"]
-    new_states = [r for r in targets(record, "state") if r["t"] > killed and r["seq"] < last_seq]
+    stale = [r for r in watched(record) if r["t"] < killed][-1]["position"]
+    last_seq = [r for r in watched(record, "state") if r["t"] < killed][-1]["seq"]
+    new_states = [r for r in watched(record, "state") if r["t"] > killed and r["seq"] < last_seq]
     start = new_states[0]
+    assert not [r for r in watched(record) if killed + 2 * WATCHDOG_S < r["t"] < start["t"]]
+    first_new = next(r for r in watched(record) if r["t"] > start["t"])
+    assert distance(first_new["position"], start["position"]) < 1e-3
+    drift = max(distance(s["position"], start["position"]) for s in new_states if s["t"] < first_new["t"])
+    assert drift < 1e-3  # it held its start pose until then
     stats = wbc_stats(net)
-    # Exactly one start-over, from the new simulator's state (a second, on its late episode_start, would
-    # be a jump of its own).
-    assert stats["driver_restarts"] == 1 and stats["episode_restarts"] == 0
-    # Until its state reaches the controller the new simulator still applies the old targets: a twitch,
-    # measured (not bounded) over its first 100 ms, in which the operator moves the arm < 0.01 rad.
-    twitch = max(distance(s["position"], start["position"]) for s in new_states if s["t"] < start["t"] + 0.1)
-    wait_for(lambda: moving_since(targets(record), back), 60, what="the arm to follow the operator again")
+    # One start-over, from the new simulator's state: its late episode_start changes nothing.
+    assert stats["state_watchdog_trips"] == 1 and stats["episode_restarts"] == 0
+    wait_for(lambda: moving_since(watched(record), back), 60, what="the arm to follow the operator again")
 
     # A service of the workstation.
     killed, back = kill_and_wait_for_return(net, "monitor")
@@ -290,16 +297,16 @@ def test_chaos_kill_9_of_each_service_mid_episode_holds_the_robot_and_the_servic
     operator.wait()
     dead = time.monotonic()
     time.sleep(1.0)
-    assert not moving_since(targets(record), dead + HOLD_WITHIN_S)
+    assert not moving_since(watched(record), dead + HOLD_WITHIN_S)
     assert wbc_stats(net)["watchdog_trips"] == trips + 1
     again = time.monotonic()
     agent(net, "workstation", "operator", LOCAL, ROBOT)
-    wait_for(lambda: moving_since(targets(record), again), 120, interval=0.2, what="the arm to follow the new device")
+    wait_for(lambda: moving_since(watched(record), again), 120, interval=0.2, what="the arm to follow the new device")
 
     out = {host: (tmp_path / "logs" / f"up-{host}.out").read_text() for host in ("robot", "workstation")}
     for host, name in (("robot", "wbc"), ("robot", "sim"), ("workstation", "monitor")):
         assert f"{name} exited with code -9" in out[host] and f"{name} restarted (restart 1)" in out[host]
     print("back, running, after kill -9: " + ", ".join(f"{name} {s:.1f} s" for name, s in took.items())
-          + f"; the restarted simulator twitched {twitch:.3f} rad toward targets {distance(stale, start['position']):.3f} "
-          f"rad away; "
+          + f"; the restarted simulator moved {drift:.4f} rad from its start pose before the controller's first "
+          f"target (the last before the kill: {distance(stale, start['position']):.3f} rad away); "
           f"load {os.getloadavg()[0]:.2f}")
