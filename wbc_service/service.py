@@ -19,6 +19,7 @@ from services.bus import RECENT, Received, visible
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.service import Service
+from services.watchdog import Watchdog
 from wbc_service.controller import ControllerConfig, WholeBodyController
 from wbc_service.hands import WalkLimits
 from wbc_service.ik import ArmIK
@@ -41,6 +42,8 @@ class WbcParams(BaseModel):
     head_max_speed: float = Field(default=2.0, gt=0, le=10, description="rad/s")
     blend_s: float = Field(default=0.5, ge=0, le=5)
     watchdog_s: float = Field(default=0.2, gt=0, le=5)
+    state_watchdog_s: float = Field(default=0.2, gt=0, le=5, description="robot state older than this: publish "
+                                    "nothing, and start over from the next state")
     walk_dead_zone: float = Field(default=0.15, ge=0, lt=1)
     max_vx: float = Field(default=0.6, gt=0, le=2)
     max_vy: float = Field(default=0.3, gt=0, le=2)
@@ -84,6 +87,10 @@ class WbcService(Service):
         # (with the same source) rather than driving the arms back to the last episode's targets.
         self._restart_after_ns: int | None = None
         self.episodes_started = 0
+        self.driver_restarts = 0
+        self._state_seq: int | None = None
+        self._started_from_ns = 0  # the stamp of the state the controller started from
+        self.state_watchdog = Watchdog(params.state_watchdog_s)
         self.bus.subscriber(topics.task_events, TaskEvent, callback=self._on_task_event)
         self.lower, self.upper = spec.limits()
 
@@ -113,16 +120,32 @@ class WbcService(Service):
             self._restart_after_ns = received.message.header.stamp_ns
 
     def _restart_on_new_episode(self) -> None:
-        """Once a state from the new episode is held, start over from it."""
+        """Start over from the robot's state once a state from a new episode is held, or as soon as the
+        robot's driver has restarted (its state's sequence numbers begin again; its episode_start may
+        have been published before any route to us existed): the robot is no longer where the last
+        targets put it, and driving it back there would be a motion toward stale commands."""
         state = self.state.latest()
-        if self._restart_after_ns is None or state is None or state.message.header.stamp_ns < self._restart_after_ns:
+        if state is None:
             return
-        self._restart_after_ns = None
-        if self.controller is not None:
-            self.initial_source = self.controller.mux.active
-            self.controller = None
+        header = state.message.header
+        driver_restarted = self._state_seq is not None and header.seq < self._state_seq
+        self._state_seq = header.seq
+        new_episode = self._restart_after_ns is not None and header.stamp_ns >= self._restart_after_ns
+        if new_episode:
+            # A controller that started from a state of this episode already is where it should be (a
+            # restarted driver's clock begins again, so its episode_start may come after that state).
+            new_episode = self._started_from_ns < self._restart_after_ns
+            self._restart_after_ns = None
+        if self.controller is None or not (new_episode or driver_restarted):
+            return
+        self.initial_source = self.controller.mux.active
+        self.controller = None
+        if driver_restarted:
+            self.driver_restarts += 1
+        else:
             self.episodes_started += 1
-            log_event(self.log, logging.INFO, "controller.restarted", reason="episode_start", source=self.initial_source)
+        log_event(self.log, logging.INFO, "controller.restarted",
+                  reason="state_restarted" if driver_restarted else "episode_start", source=self.initial_source)
 
     def _serve_switches(self) -> None:
         while (query := self.switch_requests.try_recv()) is not None:
@@ -141,13 +164,28 @@ class WbcService(Service):
             self.bus.reply_to(query, SourceState(header=self._header(), active=request.source,
                                                  previous=previous, switched=switched))
 
+    def _robot_state_fresh(self) -> bool:
+        """Whether the robot's state is fresh. Once it is stale (its driver died, or the link to it) the
+        controller is dropped and nothing is published: no target computed for the robot as it was may
+        reach it when it comes back (a restarted simulator in its start pose), and the controller starts
+        over from its next state."""
+        event = self.state_watchdog.update(self.age_s(self.state.latest()))
+        if event == "watchdog.tripped" and self.controller is not None:
+            self.initial_source = self.controller.mux.active
+            self.controller = None
+        if event is not None:
+            log_event(self.log, logging.WARNING if event == "watchdog.tripped" else logging.INFO, event,
+                      topic=self.topics.state)
+        return not self.state_watchdog.stale
+
     def step(self, tick: Tick) -> None:
         self._restart_on_new_episode()
+        if not self._robot_state_fresh():
+            return  # nothing to hold, or nothing to say: the robot holds its own last targets
         if self.controller is None:
             state = self.state.latest()
-            if state is None:
-                return  # nothing to hold yet: the robot holds its own last targets
             # Start from where the robot is, so that starting the controller moves nothing.
+            self._started_from_ns = state.message.header.stamp_ns
             self.controller = WholeBodyController(self.spec, self.ik, self.config_, state.message.position,
                                                   self.initial_source)
         self._serve_switches()
@@ -165,12 +203,11 @@ class WbcService(Service):
         self.base_pub.publish(command=out.base, source=source)
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
+        restarts = {"episode_restarts": self.episodes_started, "driver_restarts": self.driver_restarts,
+                    "state_stale": self.state_watchdog.stale, "state_watchdog_trips": self.state_watchdog.trips}
         if self.controller is None:
-            return {"active_source": self.initial_source, "started": False}
+            return {"active_source": self.initial_source, "started": False, **restarts}
         c = self.controller
         return {"active_source": c.mux.active, "started": True, "stale": c.stale, "watchdog_trips": c.watchdog_trips,
                 "walking": c.joystick.walking, "head_mode": c.head.mode, "clamped_ticks": c.limiter.clamped,
-                "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches,
-                "episode_restarts": self.episodes_started}
-
-
+                "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches, **restarts}
