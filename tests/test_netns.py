@@ -64,7 +64,7 @@ def chorus_up(net: TwoHosts, host: str, manifest: Path, logs: Path) -> subproces
     """`chorus up` for one host in its namespace; its output in logs/up-HOST.out."""
     logs.mkdir(parents=True, exist_ok=True)
     with open(logs / f"up-{host}.out", "w") as out:
-        return net.popen(host, [sys.executable, "-m", "services.cli", "up", str(manifest), "--host", host,
+        return net.popen(host, [sys.executable, "-m", "cli", "up", str(manifest), "--host", host,
                                 "--no-table", "--log-dir", str(logs / host)], stdout=out, stderr=subprocess.STDOUT,
                          env={**os.environ, "COLUMNS": "250"})
 
@@ -117,13 +117,13 @@ def logged_at(log: Path, event: str, after: float) -> float:
 
 def services_listed(net: TwoHosts) -> dict[str, dict]:
     """`chorus list` on the robot: the live services of both hosts, by name."""
-    listed = net.run("robot", [sys.executable, "-m", "services.cli", "list", "--connect", LOCAL, "--json"])
+    listed = net.run("robot", [sys.executable, "-m", "cli", "list", "--connect", LOCAL, "--json"])
     assert listed.returncode == 0, listed.stderr
     return {row["name"]: row for row in json.loads(listed.stdout)}
 
 
 def wbc_stats(net: TwoHosts) -> dict:
-    info = net.run("robot", [sys.executable, "-m", "services.cli", "info", "robot/wbc", "--connect", LOCAL, "--json"])
+    info = net.run("robot", [sys.executable, "-m", "cli", "info", "robot/wbc", "--connect", LOCAL, "--json"])
     assert info.returncode == 0, info.stderr
     return json.loads(info.stdout)["stats"]["custom"]
 
