@@ -42,7 +42,8 @@ ROUTER_WAIT_S = 120.0
 
 
 def tls_settings(directory: Path, name: str) -> dict:
-    """A session's mutual-TLS settings with ``name``'s certificate from ``directory`` (see deploy/tls.py)."""
+    """A session's mutual-TLS settings with ``name``'s certificate from ``directory`` (see deploy/tls.py); the
+    secure-deployment tests open their sessions with it too."""
     return {"transport/link/tls/root_ca_certificate": str(directory / "ca.pem"),
             "transport/link/tls/listen_certificate": str(directory / f"{name}.pem"),
             "transport/link/tls/listen_private_key": str(directory / f"{name}.key"),

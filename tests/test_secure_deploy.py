@@ -3,7 +3,6 @@ router, its own services over loopback TCP, the workstation and an intruder of t
 TLS (on loopback here; the manifest's addresses and certificate paths are replaced, its rules are not)."""
 
 import time
-from pathlib import Path
 
 import msgpack
 import pytest
@@ -15,19 +14,11 @@ from schemas.topics import Topics
 from services.bus import Bus, BusConfig
 from services.manifest import load_manifest
 from tests.conftest import chorus, free_port, wait_for
+from tests.netns_agents import tls_settings
 from tests.test_codec import header
 
 pytestmark = pytest.mark.integration
 TOPICS = Topics("robot1")
-
-
-def tls_settings(certs: Path, name: str) -> dict:
-    return {"transport/link/tls/root_ca_certificate": str(certs / "ca.pem"),
-            "transport/link/tls/listen_certificate": str(certs / f"{name}.pem"),
-            "transport/link/tls/listen_private_key": str(certs / f"{name}.key"),
-            "transport/link/tls/connect_certificate": str(certs / f"{name}.pem"),
-            "transport/link/tls/connect_private_key": str(certs / f"{name}.key"),
-            "transport/link/tls/enable_mtls": True}
 
 
 def beat(value: float) -> bytes:
