@@ -59,6 +59,9 @@ def collect_command(
         help="--in-process: instead of --seed/--episodes, play the seeds that succeeded in an earlier collection's "
              "report (collect_seed*.json) and are not yet in --out, e.g. to record with cameras the episodes a "
              "camera-less collection found good")] = None,
+    where: Annotated[Optional[list[str]], typer.Option(
+        help="--in-process: play only seeds (from --seed on, --episodes of them) whose scene draw meets KEY OP VALUE "
+             "(repeatable, all must hold), e.g. plate_y<-0.09 for plates at the right edge")] = None,
 ) -> None:
     """Run simulator, whole-body controller, scripted operator and recorder in lockstep; record N episodes."""
     from episodes.conductor import conduct
@@ -69,11 +72,11 @@ def collect_command(
     if in_process:
         _collect_in_process(task, episodes, out, seed, hand_eye, keep_failures, max_episode_s, cameras, resolution,
                             noise, noise_tau, workers, strategy or [], strategy_file, takeover_from,
-                            _seconds_window(takeover_window), seeds_from)
+                            _seconds_window(takeover_window), seeds_from, where or [])
         return
-    if noise or workers > 1 or strategy or strategy_file or takeover_from or seeds_from:
-        fail("--noise, --workers, --strategy, --takeover-from and --seeds-from need --in-process (the lockstep stack "
-             "records one episode at a time, clean, with drawn strategies, from the operator alone)")
+    if noise or workers > 1 or strategy or strategy_file or takeover_from or seeds_from or where:
+        fail("--noise, --workers, --strategy, --takeover-from, --seeds-from and --where need --in-process (the "
+             "lockstep stack records one episode at a time, clean, with drawn strategies, from the operator alone)")
     try:
         config = StackConfig(task=task, episodes=episodes, out=out, seed=seed, hand_eye=hand_eye,
                              keep_failures=keep_failures, kinematic_base=kinematic_base, max_episode_s=max_episode_s,
@@ -110,7 +113,7 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
                         max_episode_s: float | None, cameras: str | None, resolution: int, noise: float,
                         noise_tau: float, workers: int, strategy: list[str], strategy_file: Path | None,
                         takeover_from: Path | None, takeover_window: tuple[float, float],
-                        seeds_from: Path | None) -> None:
+                        seeds_from: Path | None, where: list[str]) -> None:
     from functools import partial
 
     from pydantic import ValidationError
@@ -118,12 +121,15 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
     from episodes.batch import DemoConfig, code_commit, record_demonstration, run_pool, summarize, timed
     from episodes.inprocess import camera_specs
     from episodes.noise import NoiseConfig
+    from episodes.scene_filter import matching_seeds, parse_condition
     from robots import default_spec
     from services.recording.episodes import DatasetError, DatasetWriter
     from sim_service.tasks import TASKS
 
     if episodes < 1:
         fail(f"--episodes must be at least 1, got {episodes}")
+    if seeds_from and where:
+        fail("--seeds-from and --where both choose the seeds; give one")
     pinned = _strategy_file(strategy_file) if strategy_file else {}
     for item in strategy:
         key, equals, value = item.partition("=")
@@ -143,7 +149,12 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
         if takeover_from is not None:
             _check_takeover_policy(takeover_from, config.cameras, resolution)
         DatasetWriter(out, default_spec())  # creates the dataset, or checks that it is one of this robot
-        seeds = _successful_seeds(seeds_from, out) if seeds_from else list(range(seed, seed + episodes))
+        if seeds_from:
+            seeds = _successful_seeds(seeds_from, out)
+        elif where:
+            seeds = matching_seeds(task, seed, episodes, [parse_condition(text) for text in where])
+        else:
+            seeds = list(range(seed, seed + episodes))
     except (ValueError, ValidationError, DatasetError) as error:
         fail(str(error).replace("\n", "; "))
     if not seeds:
@@ -166,7 +177,7 @@ def _collect_in_process(task: str, episodes: int, out: Path, seed: int, hand_eye
                    cameras=config.cameras, resolution=resolution, strategy=config.strategy,
                    takeover_from=str(takeover_from) if takeover_from else None,
                    takeover_window_s=list(takeover_window) if takeover_from else None,
-                   seeds_from=str(seeds_from) if seeds_from else None)
+                   seeds_from=str(seeds_from) if seeds_from else None, where=where or None)
     out.mkdir(parents=True, exist_ok=True)
     (out / f"collect_seed{seed}.json").write_text(json.dumps(summary, indent=2) + "\n")
     console.print(f"success {summary['successes']}/{episodes}; stages "
