@@ -46,8 +46,10 @@ def parse_condition(text: str) -> SceneCondition:
 
 
 def matching_seeds(task: str, first_seed: int, count: int, conditions: list[SceneCondition],
-                   max_scanned: int = 100_000) -> list[int]:
-    """The first ``count`` seeds from ``first_seed`` on whose scene draw meets every condition."""
+                   scans_per_seed: int = 1000) -> list[int]:
+    """The first ``count`` seeds from ``first_seed`` on whose scene draw meets every condition. A
+    condition met by fewer than one seed in ``scans_per_seed`` is taken for a mistake (a reset costs
+    about half a millisecond)."""
     from robots import DEFAULT_SPEC_PATH, default_spec
     from sim_service.simulation import Simulation
     from sim_service.tasks import TASKS
@@ -55,6 +57,7 @@ def matching_seeds(task: str, first_seed: int, count: int, conditions: list[Scen
     spec = default_spec()
     sim = Simulation(spec, DEFAULT_SPEC_PATH, TASKS[task].variant, TASKS[task](spec))
     seeds: list[int] = []
+    max_scanned = scans_per_seed * count
     for seed in range(first_seed, first_seed + max_scanned):
         scene = sim.reset(seed)
         unknown = [c.key for c in conditions if c.key not in scene]
@@ -66,4 +69,4 @@ def matching_seeds(task: str, first_seed: int, count: int, conditions: list[Scen
             if len(seeds) == count:
                 return seeds
     raise ValueError(f"--where {' '.join(map(str, conditions))}: only {len(seeds)} of seeds {first_seed}-"
-                     f"{first_seed + max_scanned - 1} match; {count} were asked for")
+                     f"{first_seed + max_scanned - 1} match, {count} asked for")

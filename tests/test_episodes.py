@@ -11,6 +11,7 @@ from PIL import Image
 
 from episodes.batch import DemoConfig, EvalConfig, evaluate_policy_episode, record_demonstration
 from episodes.noise import ExecutionNoise, NoiseConfig
+from episodes.scene_filter import SceneCondition, matching_seeds, parse_condition
 from policy_service.train import train
 from robots import default_spec
 from services.recording.episodes import DatasetReader
@@ -255,3 +256,34 @@ def test_seeds_from_an_earlier_report_records_only_its_successes_not_yet_in_the_
         assert refused.returncode != 0 and message in refused.stdout + refused.stderr
     on_bus = chorus("collect", "--seeds-from", str(report), "--out", str(tmp_path / "bad"))
     assert on_bus.returncode != 0 and "--in-process" in on_bus.stdout + on_bus.stderr
+
+
+def test_where_plays_only_the_seeds_whose_scene_draw_meets_every_condition(tmp_path):
+    out = tmp_path / "data"
+    common = ("--cameras", "none", "--max-episode-s", "0.5", "--keep-failures", "--out", str(out))
+    ran = chorus("collect", "--in-process", "--episodes", "2", "--seed", "10", "--where", "plate_y<-0.05",
+                 "--where", "plate_x>=0", *common)
+    assert ran.returncode == 0, ran.stdout + ran.stderr
+    reader = DatasetReader(out)
+    recorded = [reader.episode_meta(i) for i in reader.episode_indices()]
+    assert len(recorded) == 2 and all(meta.source["seed"] >= 10 for meta in recorded)
+    expected = matching_seeds("dishwasher", 10, 2, [parse_condition("plate_y<-0.05")])
+    assert sorted(meta.source["seed"] for meta in recorded) == expected
+    report = json.loads((out / f"collect_seed{expected[0]}.json").read_text())
+    assert report["where"] == ["plate_y<-0.05", "plate_x>=0"]
+    for bad, message in ((["--where", "plate_y"], "expected KEY OP VALUE"),
+                         (["--where", "bowl_y<0"], "draws no bowl_y"),
+                         (["--where", "plate_y<-1"], "only 0 of seeds"),
+                         (["--where", "plate_y<0", "--seeds-from", str(tmp_path / "r.json")], "give one")):
+        refused = chorus("collect", "--in-process", "--episodes", "1", *common, *bad)
+        assert refused.returncode != 0 and message in refused.stdout + refused.stderr, bad
+    on_bus = chorus("collect", "--where", "plate_y<0", "--out", str(tmp_path / "bad"))
+    assert on_bus.returncode != 0 and "--in-process" in on_bus.stdout + on_bus.stderr
+
+
+def test_a_scene_condition_parses_numbers_and_text():
+    assert parse_condition(" plate_y <= -0.09 ") == SceneCondition("plate_y", "<=", -0.09)
+    assert parse_condition("plate_colour==red").holds({"plate_colour": "red"})
+    assert not parse_condition("plate_x>0.5").holds({"plate_x": 0.47})
+    with pytest.raises(ValueError, match="compares only with == or !="):
+        parse_condition("plate_colour<red").holds({"plate_colour": "red"})
