@@ -42,7 +42,8 @@ def demo_command(
                                            help="wall-clock services as on a robot (needs a simulator that keeps "
                                                 "up with the wall clock), or the simulator as the clock")] = False,
     hand_eye: Annotated[bool, typer.Option("--hand-eye/--no-hand-eye", help="head tracks the working hand")] = True,
-    max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
+    max_episode_s: Annotated[float, typer.Option(
+        help="simulated seconds before an episode is cut (80: the scripted operator takes 45-55 s, a policy longer)")] = 80.0,
     resolution: Annotated[Optional[int], typer.Option(
         help="robot camera images are RESOLUTION x RESOLUTION (default: the driving policy's image size, as it "
              "was trained; 96 for the scripted operator)")] = None,

@@ -266,7 +266,8 @@ def evaluate(
     task: Annotated[str, typer.Option(help="the simulated task")] = "dishwasher",
     episodes: Annotated[int, typer.Option(help="episodes to play")] = 5,
     seed: Annotated[int, typer.Option(help="seed of the first episode (pick seeds the training data did not use)")] = 5000,
-    max_episode_s: Annotated[float, typer.Option(help="simulated seconds before an episode is cut")] = 60.0,
+    max_episode_s: Annotated[float, typer.Option(
+        help="simulated seconds before an episode is cut (80: the scripted operator takes 45-55 s, a policy longer)")] = 80.0,
     selection: Annotated[str, typer.Option(help="Choice: score, or an ablation (random, mean, head)")] = "score",
     head: Annotated[int, typer.Option(help="the proposal --selection head executes")] = 0,
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7462,
