@@ -34,7 +34,7 @@ def collect_command(
     cameras: Annotated[Optional[str], typer.Option(
         help="comma-separated cameras to record (default: all; 'none': no images, e.g. for a privileged policy)")] = None,
     resolution: Annotated[int, typer.Option(help="camera images are RESOLUTION x RESOLUTION")] = 128,
-    port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7460,
+    port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router (0: a free one)")] = 0,
     log_dir: Annotated[Optional[Path], typer.Option(help="where the manifest and each service's log go")] = None,
     in_process: Annotated[bool, typer.Option(
         "--in-process", help="simulator, controller and operator in one process per worker, no bus (several times "

@@ -48,7 +48,7 @@ def demo_command(
         help="robot camera images are RESOLUTION x RESOLUTION (default: the driving policy's image size, as it "
              "was trained; 96 for the scripted operator)")] = None,
     out: Annotated[Path, typer.Option(help="where demo.mp4, the dataset and the logs go")] = Path("demo"),
-    port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7461,
+    port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router (0: a free one)")] = 0,
     view: Annotated[bool, typer.Option("--view", help="open the Rerun viewer on the stack beside it (chorus view; "
                                                       "its log in OUT/logs/view.log)")] = False,
 ) -> None:
@@ -88,7 +88,8 @@ def demo_command(
         if view:
             from view.beside import start_view
 
-            viewer = start_view(f"tcp/127.0.0.1:{port}", ROBOT, out / "logs" / "view.log")
+            router = supervisor.manifest.hosts[HOST].zenoh.listen[0]  # the port drawn when --port is 0
+            viewer = start_view(router, ROBOT, out / "logs" / "view.log")
         shown_at = 0.0
 
         def refresh() -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import ClassVar, Iterator, Protocol
 
@@ -20,7 +20,7 @@ import yaml
 from robots import DEFAULT_SPEC_PATH
 from schemas.robot_spec import RobotSpec
 from schemas.topics import SERVICES, parse_service_token
-from services.bus import Bus, BusConfig, open_router
+from services.bus import Bus, BusConfig, EndpointInUse, free_tcp_port, open_router
 from services.manifest import load_manifest
 from services.supervisor import Supervisor
 from sim_service.tasks import TASKS
@@ -109,7 +109,7 @@ class StackConfig:
     max_episode_s: float | None = None  # None: the task's usual length, default_episode_s
     cameras: list[str] | None = None  # default: every camera of the robot
     camera_resolution: tuple[int, int] = (128, 128)
-    port: int = 7460
+    port: int = 0  # the router's local port; 0: a free one, drawn when the stack starts
     lockstep_timeout_s: float = 20.0
     timing: str = "lockstep"  # or "realtime": every service on its own wall clock, as on a robot
     # A free-standing task walks on the shipped locomotion policy; True: the base follows the walking
@@ -126,6 +126,8 @@ class StackConfig:
             self.max_episode_s = default_episode_s(self.task, self.kinematic_base)
         if not 0 < self.max_episode_s <= 3600:
             raise ValueError(f"--max-episode-s must be in (0, 3600], got {self.max_episode_s}")
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"--port must be in [0, 65535] (0: a free one), got {self.port}")
         if self.timing not in ("lockstep", "realtime"):
             raise ValueError(f"timing must be lockstep or realtime, not {self.timing!r}")
 
@@ -198,10 +200,17 @@ def running_stack(config: StackConfig, log_dir: Path) -> Iterator[tuple[Bus, Sup
     alive; yields a client of the router and the supervisor, and brings everything down on leaving."""
     log_dir.mkdir(parents=True, exist_ok=True)
     manifest_path = log_dir / "collect.yaml"
-    manifest_path.write_text(yaml.safe_dump(stack_manifest(config), sort_keys=False))
-    manifest = load_manifest(manifest_path)
     # Every verb that conducts episodes over a stack (collect, demo, policy eval) names its port --port.
-    router = open_router(manifest.router_config(HOST), "collect-router", "--port")
+    for attempt in range(3 if config.port == 0 else 1):
+        chosen = replace(config, port=config.port or free_tcp_port())
+        manifest_path.write_text(yaml.safe_dump(stack_manifest(chosen), sort_keys=False))
+        manifest = load_manifest(manifest_path)
+        try:
+            router = open_router(manifest.router_config(HOST), "collect-router", "--port")
+            break
+        except EndpointInUse:
+            if config.port or attempt == 2:  # a drawn port taken between the draw and the bind: draw again
+                raise
     supervisor = Supervisor(manifest, HOST, log_dir=log_dir)
     try:
         supervisor.start()

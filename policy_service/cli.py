@@ -270,7 +270,7 @@ def evaluate(
         help="simulated seconds before an episode is cut (80: the scripted operator takes 45-55 s, a policy longer)")] = 80.0,
     selection: Annotated[str, typer.Option(help="Choice: score, or an ablation (random, mean, head)")] = "score",
     head: Annotated[int, typer.Option(help="the proposal --selection head executes")] = 0,
-    port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router")] = 7462,
+    port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router (0: a free one)")] = 0,
     report: Annotated[Optional[Path], typer.Option(help="also write the summary here as JSON")] = None,
     in_process: Annotated[bool, typer.Option(
         "--in-process", help="simulator, controller and policy in one process per worker, no bus: the same "

@@ -482,6 +482,14 @@ def endpoint_in_use(endpoint: str) -> bool:
     return False
 
 
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A port no socket listens on now, chosen by the kernel. Another process may take it before the
+    router binds it; open_router then names it (EndpointInUse), and a caller may draw again."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind((host, 0))
+        return probe.getsockname()[1]
+
+
 def open_router(config: BusConfig, producer: str, option: str) -> Bus:
     """The router of a command that starts its own. A port already taken (two commands with the same
     default port, say) is an EndpointInUse naming the port and ``option``, the way to choose another,

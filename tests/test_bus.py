@@ -15,7 +15,7 @@ from schemas.codec import encode
 from schemas.messages import Heartbeat, RobotState, UpperBodyTargets
 from schemas.service_info import ServiceInfo
 from schemas.topics import Topics
-from services.bus import WRONG_KEY, BusConfig, EndpointInUse, open_router
+from services.bus import WRONG_KEY, BusConfig, EndpointInUse, endpoint_in_use, free_tcp_port, open_router
 from tests.conftest import ROOT, chorus, client, peer, wait_for
 from tests.test_codec import header, robot_state
 
@@ -198,6 +198,12 @@ def test_a_router_on_a_taken_port_is_a_one_line_error_naming_it(taken_port, endp
     assert f"port {taken_port} is already in use" in message and "--port" in message
     assert "\n" not in message and ".rs" not in message
     open_router(BusConfig(mode="router", listen=[endpoint]), "test-router", "--port").close()  # a free one opens
+
+
+def test_a_drawn_port_is_one_a_router_can_listen_on():
+    port = free_tcp_port()
+    assert 1024 <= port <= 65535 and not endpoint_in_use(f"tcp/127.0.0.1:{port}")
+    open_router(BusConfig(mode="router", listen=[f"tcp/127.0.0.1:{port}"]), "test-router", "--port").close()
 
 
 @pytest.mark.parametrize("command, option", [

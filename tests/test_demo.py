@@ -27,7 +27,7 @@ def tiny_run(tmp_path_factory):
 def test_a_trained_policy_drives_the_demo_and_leaves_video_dataset_and_outcome(tiny_run, tmp_path):
     out = tmp_path / "demo"
     result = chorus("demo", "--policy", str(tiny_run), "--max-episode-s", "2", "--out", str(out),
-                    "--port", str(free_port()), timeout=300)
+                    timeout=300)  # no --port: the router's is drawn
     assert result.returncode == 0, result.stdout + result.stderr
     summary = json.loads((out / "demo.json").read_text())
     assert summary["episodes"] == 1 and summary["outcomes"][0]["end"] == "time limit"
