@@ -265,9 +265,14 @@ class SwitchSource(Message):
 
 
 class SourceState(Message):
+    """The controller's answer to a SwitchSource: the source driving now and the one before the request.
+    ``refused`` says why the switch did not happen (the requested source sends no fresh commands); the
+    active source is then unchanged."""
+
     active: str
     previous: str
     switched: bool
+    refused: str | None = None
 
 
 class Heartbeat(Message):

@@ -196,7 +196,8 @@ def swap(
     connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None, json_output: JsonOption = False,
     timeout: TimeoutOption = 2.0,
 ) -> None:
-    """Switch the robot's command source at run time; the controller blends from the current targets."""
+    """Switch the robot's command source at run time; the controller blends from the current targets.
+    A source that sends no fresh commands is refused (exit code 1) and the active one stays."""
     endpoints = router_endpoints(connect, manifest)
     from pydantic import ValidationError
 
@@ -223,7 +224,9 @@ def swap(
     state = states[0]
     if json_output:
         print(json.dumps(state.model_dump(mode="json", exclude={"header"})))
-    else:
+    if state.refused is not None:
+        fail(f"{service}: refused {source}, still on {state.active}: {state.refused}", code=1)
+    if not json_output:
         verb = "switched" if state.switched else "already on"
         console.print(f"{service}: {verb} {state.active} (was {state.previous})", highlight=False)
 

@@ -1,6 +1,7 @@
 """Policies as processes over Zenoh, in lockstep with the simulator and the whole-body controller: two
-versions of a policy run side by side, `chorus swap` switches between them during a rollout, and a third
-runs in shadow mode, publishing nothing and measuring how far its actions are from the active one's."""
+versions of a policy run side by side, `chorus swap` switches between them during a rollout (and refuses a
+version that sends no commands), and a third runs in shadow mode, publishing nothing and measuring how far
+its actions are from the active one's."""
 
 import json
 
@@ -65,6 +66,13 @@ def test_swapping_versions_during_a_rollout_misses_no_controller_tick_and_never_
             assert json.loads(result.stdout)["active"] == f"policy:choice@{version}"
             # 0.8 s of robot time on the new version: past the 0.5 s blend
             wait_for(lambda: count(f"policy:choice@{version}") >= before + 80, 120, what=f"targets from {version}")
+        # No such version, and a shadow that publishes nothing: either would put the robot in hold.
+        for missing in ("v9", "v3"):
+            result = chorus("swap", "--to", f"choice@{missing}", "--connect", stack)
+            assert result.returncode == 1 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+            assert f"refused policy:choice@{missing}, still on policy:choice@v2" in result.stderr
+        before = count("policy:choice@v2")
+        wait_for(lambda: count("policy:choice@v2") >= before + 30, 120, what="targets from v2 after the refusals")
         received = [r.message for r in targets.drain()]
         [(_, wbc)] = bus.query("chorus/services/local/wbc/stats")
         [(_, shadow_stats)] = bus.query("chorus/services/local/policy_shadow/stats")
@@ -82,6 +90,7 @@ def test_swapping_versions_during_a_rollout_misses_no_controller_tick_and_never_
     steps = np.abs(np.diff(np.stack([m.position for m in received]), axis=0))
     assert (steps <= limit + 1e-9).all(), steps.max()
     assert wbc.custom["watchdog_trips"] == 0 and wbc.custom["source_switches"] == 3
+    assert wbc.custom["active_source"] == "policy:choice@v2"
     custom = shadow_stats.custom
     assert custom["shadow"] is True and custom["published"] == 0 and custom["compared"] > 0
     assert custom["action_rmse_rad"] > 0 and custom["action_max_abs_rad"] >= custom["action_rmse_rad"]

@@ -9,7 +9,7 @@ from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
 from schemas.messages import (BaseCommand, ControllerInput, PolicyCommand, Pose, TeleopButtons, TeleopCommand)
 from tests.test_codec import header
 from wbc_service.arms import ArmClutch
-from wbc_service.controller import ControllerConfig, WholeBodyController
+from wbc_service.controller import ControllerConfig, WholeBodyController, switch_refusal
 from wbc_service.hands import STAND, JoystickMode, WalkLimits, hand_targets, walk_command
 from wbc_service.head import HeadTracker, look_at
 from wbc_service.ik import ArmIK
@@ -113,6 +113,19 @@ def test_a_switch_blends_without_a_jump():
     outputs = [mux.blend(new, 0.01) for _ in range(60)]
     steps = np.abs(np.diff([current] + outputs, axis=0)).max()
     assert steps <= 0.02 + 1e-12 and np.allclose(outputs[-1], new) and not mux.blending
+
+
+def test_a_switch_to_a_source_without_fresh_commands_is_refused():
+    never = switch_refusal("policy:choice@v9", "policy:choice@v1", float("inf"), fresh_s=0.2)
+    assert never is not None and "no command from it yet" in never
+    stale = switch_refusal("teleop", "policy:choice@v1", 3.25, fresh_s=0.2)
+    assert stale is not None and "3.25 s old" in stale and "within 0.2 s" in stale
+    assert switch_refusal("policy:choice@v2", "policy:choice@v1", 0.05, fresh_s=0.2) is None
+    assert switch_refusal("policy:choice@v2", "policy:choice@v1", 0.2, fresh_s=0.2) is None  # the limit itself
+    # The active source asked for again changes nothing, fresh or not.
+    assert switch_refusal("policy:choice@v1", "policy:choice@v1", float("inf"), fresh_s=0.2) is None
+    with pytest.raises(ValueError, match="neither"):
+        switch_refusal("autopilot", "teleop", 0.0, fresh_s=0.2)
 
 
 def test_the_limiter_clamps_and_rate_limits():

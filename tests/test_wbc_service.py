@@ -1,7 +1,10 @@
 """The whole-body controller as a process over Zenoh, driving the simulator."""
 
 import json
+import threading
 import time
+from contextlib import contextmanager
+from typing import Iterator
 
 import numpy as np
 import pytest
@@ -74,8 +77,9 @@ def test_switching_to_a_policy_by_query_and_rejecting_its_bad_targets(stack):
     with client(stack, "operator") as bus:
         targets = bus.subscriber(TOPICS.cmd_upper, UpperBodyTargets, spec=SPEC, depth=10_000)
         wait_for(lambda: targets.latest(), 60, what="the controller's first targets")
-        [(_, reply)] = bus.request("chorus/services/local/wbc/source", SwitchSource(header=header(), source="policy:bc@1"))
-        assert isinstance(reply, SourceState) and reply.switched and reply.previous == "teleop"
+        switch = lambda: bus.request("chorus/services/local/wbc/source", SwitchSource(header=header(), source="policy:bc@1"))  # noqa: E731
+        [(_, refused)] = switch()  # bc@1 has sent nothing yet: the robot would go to hold
+        assert refused.refused is not None and not refused.switched and refused.active == "teleop"
         policy = bus.publisher(TOPICS.policy_command("bc", "1"), PolicyCommand)
         goal = SPEC.default_positions()[SPEC.upper_body_indices].copy()
         pitch = [SPEC.joint_names[i] for i in SPEC.upper_body_indices].index("head_pitch")
@@ -83,9 +87,16 @@ def test_switching_to_a_policy_by_query_and_rejecting_its_bad_targets(stack):
         crazy = goal.copy()
         crazy[pitch] = 3.0
         policy.publish(robot_spec_hash=SPEC.hash, policy="bc", version="1", upper_body=crazy)
+        time.sleep(0.05)
+        [(_, refused)] = switch()  # a rejected command is no command
+        assert refused.refused is not None and refused.active == "teleop"
         targets.drain()
-        for _ in range(40):
+        for i in range(40):
             policy.publish(robot_spec_hash=SPEC.hash, policy="bc", version="1", upper_body=goal)
+            if i == 2:
+                [(_, reply)] = switch()
+                assert isinstance(reply, SourceState) and reply.switched and reply.previous == "teleop"
+                assert reply.refused is None
             time.sleep(0.05)
         seen = [r.message for r in targets.drain()]
         assert all(m.source == "policy:bc@1" for m in seen[-10:])
@@ -96,13 +107,42 @@ def test_switching_to_a_policy_by_query_and_rejecting_its_bad_targets(stack):
         assert stats.rejected[TOPICS.policy_command("bc", "1")] == {"out_of_range": 1}
 
 
+@contextmanager
+def publishing_policy(bus, name: str, version: str) -> Iterator[None]:
+    """A policy version sending hold-still commands at 20 Hz, from a thread, for as long as the block runs."""
+    publisher = bus.publisher(TOPICS.policy_command(name, version), PolicyCommand)
+    hold = SPEC.default_positions()[SPEC.upper_body_indices]
+    stop = threading.Event()
+
+    def send() -> None:
+        while not stop.wait(0.05):
+            publisher.publish(robot_spec_hash=SPEC.hash, policy=name, version=version, upper_body=hold)
+
+    thread = threading.Thread(target=send, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
 def test_chorus_swap_switches_the_controller_and_refuses_nonsense(stack):
     with client(stack, "operator") as bus:
         wait_for(lambda: bus.query("chorus/services/local/wbc/stats"), 60, what="the controller")
-    result = chorus("swap", "policy:choice@v2", "--connect", stack, "--json")
-    assert result.returncode == 0, result.stderr
-    assert json.loads(result.stdout) == {"active": "policy:choice@v2", "previous": "teleop", "switched": True}
-    again = chorus("swap", "policy:choice@v2", "--connect", stack)
-    assert again.returncode == 0 and "already on policy:choice@v2" in again.stdout
+        with publishing_policy(bus, "choice", "v2"):
+            result = chorus("swap", "policy:choice@v2", "--connect", stack, "--json")
+            assert result.returncode == 0, result.stderr
+            assert json.loads(result.stdout) == {"active": "policy:choice@v2", "previous": "teleop", "switched": True,
+                                                 "refused": None}
+            again = chorus("swap", "policy:choice@v2", "--connect", stack)
+            assert again.returncode == 0 and "already on policy:choice@v2" in again.stdout
+            missing = chorus("swap", "--to", "choice@v9", "--connect", stack)
+            assert missing.returncode == 1 and missing.stdout == ""
+            assert missing.stderr.strip().splitlines() == [
+                "error: wbc: refused policy:choice@v9, still on policy:choice@v2: no command from it yet (is its "
+                "service running and publishing? see `chorus list`)"]
+            [(_, stats)] = bus.query("chorus/services/local/wbc/stats")
+            assert stats.custom["active_source"] == "policy:choice@v2" and stats.custom["source_switches"] == 1
     bad = chorus("swap", "autopilot", "--connect", stack)
     assert bad.returncode == 2 and "neither 'teleop' nor 'policy:NAME@VERSION'" in bad.stderr

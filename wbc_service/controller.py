@@ -4,6 +4,7 @@ tick. The service shell (service.py) feeds it from the bus and publishes what it
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,25 @@ class Output:
     upper_body: np.ndarray  # spec upper-body order
     base: BaseCommand
     events: list[str]
+
+
+def switch_refusal(requested: str, active: str, newest_command_age_s: float, fresh_s: float) -> str | None:
+    """Why a switch from ``active`` to ``requested`` must not happen (a reason that names neither), or None
+    when it may.
+
+    A source that has sent no command within ``fresh_s`` (the watchdog's limit) would trip the watchdog
+    on the first tick after the switch and put the robot in hold: a swap to a misspelt version, to one
+    whose service is not running yet, or to a shadow that publishes nothing. Such a switch is refused and
+    the active source keeps driving. ``newest_command_age_s`` is infinite when the source never sent one.
+    Asking for the active source is never refused: nothing changes."""
+    parse_source(requested)
+    if requested == active:
+        return None
+    if math.isinf(newest_command_age_s):
+        return "no command from it yet (is its service running and publishing? see `chorus list`)"
+    if newest_command_age_s > fresh_s:
+        return f"its newest command is {newest_command_age_s:.2f} s old; a source must have sent one within {fresh_s:g} s"
+    return None
 
 
 class PoseInterpolator:

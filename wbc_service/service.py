@@ -20,7 +20,7 @@ from services.logs import log_event
 from services.rate_loop import Tick
 from services.service import Service
 from services.watchdog import Watchdog
-from wbc_service.controller import ControllerConfig, WholeBodyController
+from wbc_service.controller import ControllerConfig, WholeBodyController, switch_refusal
 from wbc_service.hands import WalkLimits
 from wbc_service.ik import ArmIK
 from wbc_service.mux import TELEOP, parse_source
@@ -155,14 +155,27 @@ class WbcService(Service):
                 query.reply_err(f"bad source switch: {error}".encode())
                 continue
             previous = self.controller.mux.active if self.controller else self.initial_source
+            # The reply's header is the service's own: a cmd/upper sequence number spent here would look
+            # like a lost message on that topic.
+            refusal = switch_refusal(request.source, previous, self._newest_command_age_s(request.source),
+                                     self.params.watchdog_s)
+            if refusal is not None:
+                log_event(self.log, logging.WARNING, "source.switch_refused", active=previous,
+                          requested=request.source, reason=refusal)
+                self.bus.reply_to(query, SourceState(header=self._header(), active=previous, previous=previous,
+                                                     switched=False, refused=refusal))
+                continue
             switched = self.controller.switch_source(request.source) if self.controller else False
             if self.controller is None:
                 self.initial_source = request.source
             log_event(self.log, logging.INFO, "source.switch", previous=previous, active=request.source)
-            # The reply's header is the service's own: a cmd/upper sequence number spent here would look
-            # like a lost message on that topic.
             self.bus.reply_to(query, SourceState(header=self._header(), active=request.source,
                                                  previous=previous, switched=switched))
+
+    def _newest_command_age_s(self, source: str) -> float:
+        """How old the newest command of ``source`` held here is (infinite when it never sent one)."""
+        policy_key = parse_source(source)
+        return self.age_s(self.teleop.latest() if policy_key is None else self._policy_latest(policy_key))
 
     def _robot_state_fresh(self) -> bool:
         """Whether the robot's state is fresh. Once it is stale (its driver died, or the link to it) the
