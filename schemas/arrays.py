@@ -154,16 +154,43 @@ class ArraySpec:
         )
 
     def __get_pydantic_json_schema__(self, schema: core_schema.CoreSchema, handler: GetJsonSchemaHandler) -> dict:
+        return self.json_schema()
+
+    def json_schema(self) -> dict[str, Any]:
+        """The JSON form of an array of this field: ``data`` is base64 text. The msgpack form differs only
+        in ``data`` (see :func:`binary_array_data`); ``ARRAY_MARKER`` lets a schema be turned into it."""
+        size = {"type": "integer", "minimum": 0}
+        if self.shape is not None:
+            shape = {"type": "array", "prefixItems": [size if n is None else {"const": n} for n in self.shape],
+                     "minItems": len(self.shape), "maxItems": len(self.shape)}
+        else:
+            shape = {"type": "array", "items": size, "maxItems": 8}
+            if self.ndim is not None:
+                shape.update(minItems=self.ndim, maxItems=self.ndim)
         return {
             "type": "object",
-            "description": "n-d array: dtype name, shape, raw little-endian bytes (base64 in JSON)",
+            "description": "n-d array: dtype name, shape, raw little-endian bytes in C order (base64 in JSON)",
             "properties": {
                 "dtype": {"type": "string", "enum": list(self.dtypes)},
-                "shape": {"type": "array", "items": {"type": "integer", "minimum": 0}},
+                "shape": shape,
                 "data": {"type": "string", "contentEncoding": "base64"},
             },
             "required": ["dtype", "shape", "data"],
+            "additionalProperties": False,
+            ARRAY_MARKER: {"finite": self.finite},
         }
+
+
+# Marks an array map in a JSON schema (its value says whether NaN and infinity are refused).
+ARRAY_MARKER = "x-chorus-array"
+
+
+def binary_array_data() -> dict[str, Any]:
+    """The ``data`` of an array map in its msgpack form. JSON Schema has no bytes type: the msgpack type
+    is named in ``x-msgpack``, and ``type`` is left out so that a validator run over unpacked msgpack
+    accepts the bytes."""
+    return {"x-msgpack": "bin", "contentMediaType": "application/octet-stream",
+            "description": "product(shape) × the dtype's size bytes: the elements, little-endian, in C order"}
 
 
 def array_field(

@@ -47,6 +47,8 @@ class Message(Model):
 
 
 class Pose(Model):
+    """A rigid transform: position in metres, orientation a unit quaternion (w, x, y, z)."""
+
     position: Vector3
     orientation: Quaternion
 
@@ -120,6 +122,10 @@ IMAGE_LAYOUT = {  # encoding -> (dtype, channels or None for single-channel 2-d)
 
 
 class CameraFrame(Message):
+    """One raw image with its intrinsics and pose. ``encoding`` fixes the image's dtype and shape, with
+    height and width from the intrinsics: rgb8 uint8 (height, width, 3); depth32f float32 metres and
+    depth16mm uint16 millimetres, both (height, width)."""
+
     max_payload_bytes: ClassVar[int] = 64 * 1024 * 1024  # a 4K RGB-D frame is about 33 MB
 
     camera: str = Identifier

@@ -11,6 +11,9 @@ from schemas.messages import (BaseVelocity, CameraFrame, Clock, Heartbeat, LegTa
 
 ROOT = "chorus"
 SERVICES = f"{ROOT}/services"
+# Every message type's JSON schema, one key per type (chorus/schemas/RobotState); see schemas/self_description.py.
+SCHEMAS = f"{ROOT}/schemas"
+_NOT_ROBOT_IDS = ("services", "schemas")  # chunks under chorus/ that are not a robot's
 
 # Topic pattern (relative to chorus/<robot>) -> message type.
 _TOPIC_TYPES: tuple[tuple[str, type[Message]], ...] = (
@@ -42,6 +45,8 @@ class Topics:
 
     def __post_init__(self) -> None:
         check_chunk(self.robot, "robot id")
+        if self.robot in _NOT_ROBOT_IDS:
+            raise ValueError(f"robot id {self.robot!r} is taken: chorus/{self.robot}/ holds no robot's topics")
 
     @property
     def prefix(self) -> str:
@@ -101,11 +106,26 @@ class Topics:
     def heartbeat(self, name: str) -> str:
         return f"{self.prefix}/heartbeat/{check_chunk(name, 'heartbeat')}"
 
+    @property
+    def spec(self) -> str:
+        """Queryable of the robot's driver: the robot spec as JSON (joint names, order, groups, limits)."""
+        return f"{self.prefix}/spec"
+
+
+def schema_key(type_name: str) -> str:
+    """Key whose queryable answers a message type's JSON schema (all of them: ``chorus/schemas/**``)."""
+    return f"{SCHEMAS}/{check_chunk(type_name, 'message type')}"
+
+
+def topic_patterns_of(cls: type[Message]) -> list[str]:
+    """The key expressions, for any robot, that carry messages of ``cls`` (empty for request types)."""
+    return [f"{ROOT}/*/{pattern}" for pattern, carried in _TOPIC_TYPES if carried is cls]
+
 
 def message_type_of(key: str) -> type[Message] | None:
     """The message type a concrete key carries, whatever the robot id; None for keys outside the table."""
     parts = key.split("/", 2)
-    if len(parts) < 3 or parts[0] != ROOT or parts[1] == "services":
+    if len(parts) < 3 or parts[0] != ROOT or parts[1] in _NOT_ROBOT_IDS:
         return None
     relative = zenoh.KeyExpr(parts[2])
     for pattern, cls in _TOPIC_TYPES:

@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from robots import DEFAULT_SPEC_PATH, load_spec
 from schemas.config_files import ConfigError, problems_of, read_yaml
 from schemas.robot_spec import RobotSpec
+from schemas.topics import Topics
 from services.bus import BusConfig
 from services.registry import SERVICE_KINDS, service_class
 
@@ -95,6 +96,12 @@ class Manifest(BaseModel):
     hosts: dict[str, HostEntry] = Field(min_length=1)
     services: list[ServiceEntry] = []
     path: Path | None = Field(default=None, exclude=True)
+
+    @field_validator("robot")
+    @classmethod
+    def _robot_id(cls, robot: str) -> str:
+        Topics(robot)  # refuses the ids of the bus's own key spaces (chorus/services, chorus/schemas)
+        return robot
 
     @model_validator(mode="after")
     def _references(self) -> Manifest:

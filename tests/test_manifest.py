@@ -54,6 +54,7 @@ def test_routers_connect_to_the_other_hosts(tmp_path):
     (GOOD.replace("tcp/10.0.0.2:7447", "10.0.0.2"), "hosts.robot.zenoh.listen", "is not PROTOCOL/ADDRESS"),
     (GOOD.replace("robot: sim0", "robot: sim0\ncolour: blue"), "colour", "unknown field"),
     (GOOD.replace("robot: sim0", "robot: 'sim/0'"), "robot", "should match pattern"),
+    (GOOD.replace("robot: sim0", "robot: schemas"), "robot", "robot id 'schemas' is taken"),
     (GOOD + "  - {name: x, kind: signal_generator}\n", "services[2].host", "Field required"),
 ])
 def test_bad_manifests_name_file_field_and_what_is_allowed(tmp_path, edit, field, words):

@@ -1,7 +1,8 @@
 import pytest
 
 from schemas.messages import CameraFrame, PolicyCommand, RobotState
-from schemas.topics import Topics, message_type_of, parse_service_token, service_query, service_token
+from schemas.topics import (Topics, message_type_of, parse_service_token, schema_key, service_query, service_token,
+                            topic_patterns_of)
 
 
 def test_keys_live_under_the_robot_id():
@@ -35,3 +36,18 @@ def test_service_tokens_carry_name_version_host_pid_and_schema():
     assert key.startswith("chorus/services/robot-pc/wbc/")
     assert parse_service_token("chorus/services/robot-pc/wbc") is None
     assert service_query("*", "wbc", "stats") == "chorus/services/*/wbc/stats"
+
+
+@pytest.mark.parametrize("taken", ["services", "schemas"])
+def test_robot_ids_that_would_collide_with_the_buss_own_keys_are_refused(taken):
+    with pytest.raises(ValueError, match="is taken"):
+        Topics(taken)
+
+
+def test_the_self_description_keys():
+    assert Topics("robot7").spec == "chorus/robot7/spec"
+    assert schema_key("RobotState") == "chorus/schemas/RobotState"
+    assert message_type_of("chorus/schemas/RobotState") is None
+    assert topic_patterns_of(PolicyCommand) == ["chorus/*/policy/*/*/command"]
+    with pytest.raises(ValueError, match="cannot be a key chunk"):
+        schema_key("Robot/State")
