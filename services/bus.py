@@ -21,9 +21,9 @@ from typing import Any, Callable, Generic, Literal, TypeVar
 import zenoh
 
 from schemas.codec import DecodeError, decode, encode, encoding_of, type_name_from_encoding
-from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, Header, Message
+from schemas.messages import SCHEMA_VERSION, Header, Message
 from schemas.robot_spec import RobotSpec
-from schemas.service_info import INTROSPECTION_TYPES
+from schemas.self_description import BUS_TYPES
 from services.logs import RateLimitedLog, get_logger, log_event
 
 M = TypeVar("M", bound=Message)
@@ -367,6 +367,18 @@ class Bus:
 
         return self._keep(self.session.declare_queryable(key, on_query))
 
+    def documents_queryable(self, key: str, documents: dict[str, bytes]) -> Any:
+        """Answer every query whose key expression intersects a document's key with that document (JSON),
+        replied under the document's own key; ``key`` (wildcards allowed) covers every document."""
+        declared = [(zenoh.KeyExpr(document_key), payload) for document_key, payload in documents.items()]
+
+        def on_query(query: zenoh.Query) -> None:
+            for document_key, payload in declared:
+                if query.key_expr.intersects(document_key):
+                    query.reply(document_key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+
+        return self._keep(self.session.declare_queryable(key, on_query))
+
     def requests(self, key: str, capacity: int = 16) -> Any:
         """A queryable whose queries wait in a ring buffer for the owner's loop to take them with
         ``try_recv()`` and answer with ``reply_to``: for requests that must be served between two ticks
@@ -500,9 +512,4 @@ def open_router(config: BusConfig, producer: str, option: str) -> Bus:
 def message_class(encoding: str) -> type[Message] | None:
     """The message class named by a Zenoh encoding string (including introspection replies)."""
     name = type_name_from_encoding(encoding)
-    return _CLASSES_BY_NAME.get(name) if name is not None else None
-
-
-_CLASSES_BY_NAME: dict[str, type[Message]] = {
-    **MESSAGE_TYPES, **{cls.type_name(): cls for cls in INTROSPECTION_TYPES.values()},
-}
+    return BUS_TYPES.get(name) if name is not None else None

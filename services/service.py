@@ -3,8 +3,9 @@
 A service declares its parameters (a pydantic model), its named rates with defaults (``loop`` is the main
 loop), and implements ``setup`` (declare publishers and subscribers), ``step`` (one tick of the main
 loop) and optionally ``teardown`` and ``custom_stats``. The base provides the bus, a liveliness token,
-a queryable answering ``info``, ``stats`` and ``config``, the drift-free rate loop, SIGINT/SIGTERM
-handling, and a clean close on every exit path.
+a queryable answering ``info``, ``stats`` and ``config`` (and, for the robot's driver, the robot spec and
+the message schemas), the drift-free rate loop, SIGINT/SIGTERM handling, and a clean close on every exit
+path.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from pydantic import BaseModel, ConfigDict
 from schemas.messages import SCHEMA_VERSION, Header
 from schemas.robot_spec import RobotSpec
 from schemas.service_info import ServiceConfig, ServiceInfo, ServiceStats, schema_hash
-from schemas.topics import Topics, service_query, service_token
+from schemas.self_description import schema_documents, spec_document
+from schemas.topics import SCHEMAS, Topics, service_query, service_token
 from services.bus import Bus, BusConfig, Received
 from services.lockstep import ClockFollower
 from services.logs import get_logger, log_event
@@ -62,6 +64,10 @@ class Service:
     # In lockstep, "clock" keeps time for everyone (the simulator), "follow" steps on the clock and the
     # clock waits for it (controllers), "observe" runs on the wall clock and is never waited for.
     lockstep_role: ClassVar[Literal["clock", "follow", "observe"]] = "observe"
+    # The robot's driver (the simulator, or a real robot's driver with the same topics) answers the robot
+    # spec and every message type's schema on the bus: the process whose streams readers most want to
+    # decode, and one answer per key rather than one from every service.
+    describes_robot: ClassVar[bool] = False
 
     def __init__(self, context: ServiceContext) -> None:
         self.context = context
@@ -167,6 +173,9 @@ class Service:
             host, name = self.context.host, self.name
             for what, answer in (("info", self.info), ("stats", self.stats), ("config", self.config)):
                 self.bus.queryable(service_query(host, name, what), answer)
+            if self.describes_robot:
+                self.bus.documents_queryable(f"{SCHEMAS}/**", schema_documents())
+                self.bus.documents_queryable(self.topics.spec, {self.topics.spec: spec_document(self.spec)})
             self.setup()
             self.bus.declare_token(service_token(host, name, self.context.version, os.getpid(), schema_hash()))
             log_event(self.log, logging.INFO, "service.started", kind=self.kind, pid=os.getpid(),

@@ -72,6 +72,7 @@ class SimService(Service):
     Params = SimParams
     default_rates = {"loop": 100.0, "physics": 500.0, "state": 100.0, "camera": 20.0}
     lockstep_role = "clock"
+    describes_robot = True
 
     def setup(self) -> None:
         params = self.params
