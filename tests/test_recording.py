@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 from robots import default_spec
 from schemas.codec import encode, encoding_of
 from schemas.messages import SCHEMA_VERSION, CameraFrame, Header, Imu, Intrinsics, Pose, RobotState, TaskEvent
+from schemas.self_description import message_schema
 from services.recording.foxglove import export_foxglove
 from services.recording.mcap_log import (RECORDING_METADATA, STATS_METADATA, RecordingError, RecordingReader,
                                          RecordingWriter, recover)
@@ -75,7 +76,7 @@ def test_messages_are_written_as_received_and_read_back_exactly(tmp_path):
     assert summary.statistics.message_count == 20
     [schema] = summary.schemas.values()
     assert schema.name == "RobotState" and schema.encoding == "jsonschema"
-    assert json.loads(schema.data) == RobotState.model_json_schema()
+    assert json.loads(schema.data) == message_schema(RobotState)  # the msgpack form, as the bus answers it
     [channel] = summary.channels.values()
     assert channel.message_encoding == "msgpack" and channel.topic == "chorus/sim0/state"
     with pytest.raises(RecordingError, match="already exists"):

@@ -19,6 +19,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
+from schemas.arrays import ARRAY_MARKER
 from schemas.codec import DecodeError, decode
 from schemas.messages import MESSAGE_TYPES, CameraFrame, Message
 from services.recording.mcap_log import RecordingError, RecordingReader
@@ -89,16 +90,10 @@ def message_schema(cls: type[Message]) -> dict[str, Any]:
     return lists_schema(cls.model_json_schema())
 
 
-def _is_array_schema(schema: dict[str, Any]) -> bool:
-    properties = schema.get("properties")
-    return (isinstance(properties, dict) and properties.keys() == {"dtype", "shape", "data"}
-            and properties["data"].get("contentEncoding") == "base64")
-
-
 def lists_schema(schema: Any) -> Any:
     """A message's JSON schema with its array fields as (nested) lists of numbers, as ``jsonable`` writes them."""
     if isinstance(schema, dict):
-        if _is_array_schema(schema):
+        if ARRAY_MARKER in schema:
             return {"type": "array", "description": "n-d array as nested lists"}
         return {k: lists_schema(v) for k, v in schema.items()}
     if isinstance(schema, list):

@@ -25,6 +25,7 @@ from mcap.writer import CompressionType, Writer
 
 from schemas.codec import encoding_of
 from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, Message
+from schemas.self_description import message_schema
 
 MESSAGE_ENCODING = "msgpack"
 SCHEMA_ENCODING = "jsonschema"
@@ -60,7 +61,8 @@ class RecordedMessage:
 
 
 def json_schema_bytes(cls: type[Message]) -> bytes:
-    return json.dumps(cls.model_json_schema(), sort_keys=True).encode()
+    """The schema of the recorded (msgpack) form, the one the bus answers under chorus/schemas/<Type>."""
+    return json.dumps(message_schema(cls), sort_keys=True).encode()
 
 
 class RecordingWriter:
