@@ -79,6 +79,18 @@ hosts:
               messages: [query, reply, declare_queryable, liveliness_token, declare_liveliness_subscriber,
                          liveliness_query]
               key_exprs: ["chorus/services/**"]
+            # The bus's description (message schemas, robot spec): it may ask and hear the answers,
+            # never answer such queries itself.
+            - id: workstation_asks_descriptions
+              permission: allow
+              flows: [ingress]
+              messages: [query]
+              key_exprs: ["chorus/schemas/**", "chorus/*/spec"]
+            - id: workstation_hears_descriptions
+              permission: allow
+              flows: [egress]
+              messages: [reply, declare_queryable]
+              key_exprs: ["chorus/schemas/**", "chorus/*/spec"]
           subjects:
             - id: on_the_robot
               interfaces: [lo]
@@ -90,7 +102,8 @@ hosts:
             - rules: [on_the_robot]
               subjects: [on_the_robot]
             - rules: [workstation_commands, workstation_learns_command_subscribers, workstation_subscribes,
-                      workstation_receives, workstation_services]
+                      workstation_receives, workstation_services, workstation_asks_descriptions,
+                      workstation_hears_descriptions]
               subjects: [workstation]
 services:
   - name: signal

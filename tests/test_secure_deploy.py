@@ -10,7 +10,8 @@ import pytest
 from deploy import DEPLOY_DIR
 from schemas.codec import encode
 from schemas.messages import Heartbeat
-from schemas.topics import Topics
+from schemas.self_description import schema_documents
+from schemas.topics import SCHEMAS, Topics, schema_key
 from services.bus import Bus, BusConfig
 from services.manifest import load_manifest
 from tests.conftest import chorus, free_port, wait_for
@@ -45,6 +46,8 @@ def test_the_robot_admits_only_the_workstation_and_only_its_commands(tmp_path):
             (str(s.key_expr), msgpack.unpackb(s.payload.to_bytes())["value"])))
         on_robot.queryable("chorus/services/robot/sim/info", lambda: Heartbeat(header=header(), value=0.0))
         on_robot.session.declare_queryable(TOPICS.sim_reset, lambda query: query.reply(TOPICS.sim_reset, beat(0.0)))
+        on_robot.documents_queryable(f"{SCHEMAS}/**", schema_documents())
+        on_robot.documents_queryable(TOPICS.spec, {TOPICS.spec: b"{}"})
         remote = {}
         streams: dict[str, list[str]] = {}
         for name in ("workstation", "intruder"):
@@ -71,7 +74,9 @@ def test_the_robot_admits_only_the_workstation_and_only_its_commands(tmp_path):
 
         assert answers("workstation", "chorus/services/robot/sim/info") == 1  # chorus list / info / swap
         assert answers("workstation", TOPICS.sim_reset) == 0
+        assert answers("workstation", schema_key("RobotState")) == 1 and answers("workstation", TOPICS.spec) == 1
         assert answers("intruder", "chorus/services/robot/sim/info") == 0
+        assert answers("intruder", schema_key("RobotState")) == 0 and answers("intruder", TOPICS.spec) == 0
     finally:
         for session in reversed(sessions):
             session.close()
