@@ -155,10 +155,10 @@ class WbcService(Service):
                 query.reply_err(f"bad source switch: {error}".encode())
                 continue
             previous = self.controller.mux.active if self.controller else self.initial_source
-            # The reply's header is the service's own: a cmd/upper sequence number spent here would look
-            # like a lost message on that topic.
             refusal = switch_refusal(request.source, previous, self._newest_command_age_s(request.source),
                                      self.params.watchdog_s)
+            # Either reply's header is the service's own: a cmd/upper sequence number spent here would look
+            # like a lost message on that topic.
             if refusal is not None:
                 log_event(self.log, logging.WARNING, "source.switch_refused", active=previous,
                           requested=request.source, reason=refusal)
