@@ -77,7 +77,10 @@ def test_switching_to_a_policy_by_query_and_rejecting_its_bad_targets(stack):
     with client(stack, "operator") as bus:
         targets = bus.subscriber(TOPICS.cmd_upper, UpperBodyTargets, spec=SPEC, depth=10_000)
         wait_for(lambda: targets.latest(), 60, what="the controller's first targets")
-        switch = lambda: bus.request("chorus/services/local/wbc/source", SwitchSource(header=header(), source="policy:bc@1"))  # noqa: E731
+
+        def switch() -> list:
+            return bus.request("chorus/services/local/wbc/source", SwitchSource(header=header(), source="policy:bc@1"))
+
         [(_, refused)] = switch()  # bc@1 has sent nothing yet: the robot would go to hold
         assert refused.refused is not None and not refused.switched and refused.active == "teleop"
         policy = bus.publisher(TOPICS.policy_command("bc", "1"), PolicyCommand)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import operator
 import re
 import struct
 import sys
@@ -21,6 +22,8 @@ import zenoh
 
 # Element layout of each dtype name the schemas allow (every array on the bus is little-endian).
 STRUCT_CODES = {"bool": "?", "uint8": "B", "uint16": "H", "int32": "i", "int64": "q", "float32": "f", "float64": "d"}
+# JSON Schema's numeric bounds: keyword -> whether a value meets it.
+BOUNDS = {"minimum": operator.ge, "maximum": operator.le, "exclusiveMinimum": operator.gt, "exclusiveMaximum": operator.lt}
 
 
 class SchemaError(ValueError):
@@ -71,10 +74,8 @@ def decode(value: Any, schema: dict[str, Any], root: dict[str, Any], where: str 
         wanted = int if kind == "integer" else (int, float)
         if isinstance(value, bool) or not isinstance(value, wanted):
             raise SchemaError(f"{where}: must be {kind}, got {type(value).__name__}")
-        for bound, ok in (("minimum", value >= schema.get("minimum", value)), ("maximum", value <= schema.get("maximum", value)),
-                          ("exclusiveMinimum", value > schema.get("exclusiveMinimum", value - 1)),
-                          ("exclusiveMaximum", value < schema.get("exclusiveMaximum", value + 1))):
-            if not ok:
+        for bound, holds in BOUNDS.items():
+            if bound in schema and not holds(value, schema[bound]):
                 raise SchemaError(f"{where}: {value} breaks {bound} {schema[bound]}")
     if kind == "string":
         if "pattern" in schema and not re.search(schema["pattern"], value):
