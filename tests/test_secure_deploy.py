@@ -75,6 +75,7 @@ def test_the_robot_admits_only_the_workstation_and_only_its_commands(tmp_path):
         assert answers("workstation", "chorus/services/robot/sim/info") == 1  # chorus list / info / swap
         assert answers("workstation", TOPICS.sim_reset) == 0
         assert answers("workstation", schema_key("RobotState")) == 1 and answers("workstation", TOPICS.spec) == 1
+        assert answers("workstation", "chorus/**") == 0  # a wildcard reaches no queryable (sim/reset) through them
         assert answers("intruder", "chorus/services/robot/sim/info") == 0
         assert answers("intruder", schema_key("RobotState")) == 0 and answers("intruder", TOPICS.spec) == 0
     finally:
