@@ -118,8 +118,10 @@ def test_a_switch_blends_without_a_jump():
 def test_a_switch_to_a_source_without_fresh_commands_is_refused():
     never = switch_refusal("policy:choice@v9", "policy:choice@v1", float("inf"), fresh_s=0.2)
     assert never is not None and "no command from it yet" in never
-    stale = switch_refusal("teleop", "policy:choice@v1", 3.25, fresh_s=0.2)
+    stale = switch_refusal("policy:choice@v2", "policy:choice@v1", 3.25, fresh_s=0.2)
     assert stale is not None and "3.25 s old" in stale and "within 0.2 s" in stale
+    # Taking the robot back from a policy always works; with no operator sending, the robot holds.
+    assert switch_refusal("teleop", "policy:choice@v1", float("inf"), fresh_s=0.2) is None
     assert switch_refusal("policy:choice@v2", "policy:choice@v1", 0.05, fresh_s=0.2) is None
     assert switch_refusal("policy:choice@v2", "policy:choice@v1", 0.2, fresh_s=0.2) is None  # the limit itself
     # The active source asked for again changes nothing, fresh or not.

@@ -51,9 +51,10 @@ def switch_refusal(requested: str, active: str, newest_command_age_s: float, fre
     on the first tick after the switch and put the robot in hold: a swap to a misspelt version, to one
     whose service is not running yet, or to a shadow that publishes nothing. Such a switch is refused and
     the active source keeps driving. ``newest_command_age_s`` is infinite when the source never sent one.
-    Asking for the active source is never refused: nothing changes."""
+    Asking for the active source is never refused: nothing changes. Nor is a switch to teleop: it is how
+    a person takes a policy off the robot, and with no operator sending the robot holds, the safe state."""
     parse_source(requested)
-    if requested == active:
+    if requested in (active, TELEOP):
         return None
     if math.isinf(newest_command_age_s):
         return "no command from it yet (is its service running and publishing? see `chorus list`)"
