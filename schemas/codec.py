@@ -10,7 +10,7 @@ import msgpack
 from pydantic import ValidationError
 
 from schemas.config_files import field_path
-from schemas.messages import SCHEMA_VERSION, Message
+from schemas.messages import READABLE_SCHEMA_VERSIONS, SCHEMA_VERSION, Message
 from schemas.robot_spec import RobotSpec
 
 M = TypeVar("M", bound=Message)
@@ -45,6 +45,10 @@ def encoding_of(cls: type[Message]) -> str:
     return f"{ENCODING_PREFIX}{cls.type_name()}.v{SCHEMA_VERSION}"
 
 
+def readable_versions() -> str:
+    return ", ".join(str(v) for v in sorted(READABLE_SCHEMA_VERSIONS))
+
+
 def type_name_from_encoding(encoding: str) -> str | None:
     if not encoding.startswith(ENCODING_PREFIX):
         return None
@@ -62,9 +66,10 @@ def decode(payload: bytes, cls: type[M], spec: RobotSpec | None = None) -> M:
         raise DecodeError("malformed", f"expected a map at top level, got {type(data).__name__}")
     header = data.get("header")
     version = header.get("schema_version") if isinstance(header, dict) else None
-    if version != SCHEMA_VERSION:
+    if type(version) is not int or version not in READABLE_SCHEMA_VERSIONS:
         raise DecodeError(
-            "schema_version", f"{cls.type_name()} with schema_version {version!r}; this build speaks {SCHEMA_VERSION}"
+            "schema_version", f"{cls.type_name()} with schema_version {version!r}; this build speaks {SCHEMA_VERSION} "
+                              f"(and reads {readable_versions()})"
         )
     try:
         message = cls.model_validate(data)

@@ -10,7 +10,12 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from schemas.arrays import array_field
 
-SCHEMA_VERSION = 1
+# 2: headers carry a wall-clock time and a trace; RobotState reports the upper-body targets it applied.
+SCHEMA_VERSION = 2
+# What this build decodes: version 1 messages and recordings lack only the fields version 2 added, and
+# those have defaults.
+READABLE_SCHEMA_VERSIONS = frozenset({1, 2})
+MAX_TRACE_HOPS = 32
 
 Vector3 = array_field("float64", shape=(3,))
 Quaternion = array_field("float64", shape=(4,))  # w, x, y, z
@@ -24,11 +29,29 @@ class Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True, allow_inf_nan=False)
 
 
+class TraceHop(Model):
+    """One stage on the way from an observation to what was computed from it: the message at that stage
+    (its key, sequence number and header stamp), or the service that acted there (no sequence number),
+    and when, on the wall clock of the stage's host."""
+
+    stage: str = Field(pattern=r"^[a-z][a-z0-9_]{0,31}$", description="capture, policy_input, policy_command, "
+                                                                      "controller or applied")
+    key: str = Field(min_length=1, max_length=256, description="the message's topic key, or the acting service")
+    seq: int | None = Field(default=None, ge=0)
+    stamp_ns: int | None = Field(default=None, ge=0, description="that message's header stamp")
+    wall_ns: int = Field(ge=0, description="wall clock (time.time_ns) at that stage")
+
+
 class Header(Model):
     seq: int = Field(ge=0, description="per-publisher sequence number; gaps mean loss")
     stamp_ns: int = Field(ge=0, description="capture time in ns (sim time in simulation)")
     producer: str = Field(min_length=1, max_length=128, description="producing service")
     schema_version: int = Field(description="SCHEMA_VERSION of the producer")
+    wall_ns: int | None = Field(default=None, ge=0, description="wall clock (time.time_ns) when the content was "
+                                "captured or computed: stamp_ns is sim time in simulation; None before version 2")
+    trace: tuple[TraceHop, ...] = Field(default=(), max_length=MAX_TRACE_HOPS, description=(
+        "the observations this message was computed from (stage capture) and every stage since, oldest first; "
+        "empty for an observation"))
 
 
 class Message(Model):
@@ -92,6 +115,9 @@ class RobotState(RobotStateMixin, Message):
         description="fixed: mounted; floating: physics moves the base; kinematic: the base follows the "
                     "velocity command exactly (simulation without a locomotion policy)")
     ground_truth: BaseGroundTruth | None = None
+    upper_applied: tuple[TraceHop, ...] = Field(default=(), max_length=MAX_TRACE_HOPS, description=(
+        "the trace of the upper-body targets in force, ending with their stage 'applied' (when the simulator "
+        "or driver handed them to the joints); empty before the first"))
 
     @model_validator(mode="after")
     def _same_lengths(self) -> RobotState:

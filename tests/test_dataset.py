@@ -99,12 +99,20 @@ def test_another_schema_version_or_robot_spec_is_refused_naming_file_and_field(d
     meta = json.loads(meta_path.read_text())
     meta_path.write_text(json.dumps({**meta, "schema_version": SCHEMA_VERSION + 1}))
     with pytest.raises(DatasetError, match=rf"episode_000001/meta.json: schema_version: written with schema version "
-                                           rf"{SCHEMA_VERSION + 1}; this build reads version {SCHEMA_VERSION}"):
+                                           rf"{SCHEMA_VERSION + 1}; this build reads versions 1, 2"):
         DatasetReader(dataset).load(1)
     info_path = dataset / "dataset.json"
     info_path.write_text(json.dumps({**json.loads(info_path.read_text()), "schema_version": 0}))
     with pytest.raises(DatasetError, match="dataset.json: schema_version"):
         DatasetReader(dataset)
+
+
+def test_a_dataset_written_with_schema_version_1_still_loads(dataset):
+    """Version 2 added message fields only (traces): a dataset's arrays are the same."""
+    for path in (dataset / "dataset.json", dataset / "episode_000000" / "meta.json"):
+        path.write_text(json.dumps({**json.loads(path.read_text()), "schema_version": 1}))
+    reader = DatasetReader(dataset, SPEC)
+    assert reader.episode_meta(0).schema_version == 1 and reader.load(0).arrays["action"][9, 28] == 109.0
 
 
 def test_truncated_or_missing_arrays_and_broken_metadata_get_clear_errors(dataset):

@@ -6,12 +6,13 @@ import json
 import threading
 import time
 
+import msgpack
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 
 from robots import default_spec
-from schemas.codec import encode, encoding_of
+from schemas.codec import decode, encode, encoding_of
 from schemas.messages import SCHEMA_VERSION, CameraFrame, Header, Imu, Intrinsics, Pose, RobotState, TaskEvent
 from services.recording.foxglove import export_foxglove
 from services.recording.mcap_log import (RECORDING_METADATA, STATS_METADATA, RecordingError, RecordingReader,
@@ -157,6 +158,22 @@ def test_unusable_files_get_clear_errors(tmp_path):
     writer.close({})
     with pytest.raises(RecordingError, match=f"recorded with schema version {SCHEMA_VERSION + 1}; this build reads"):
         RecordingReader(other).check_usable()
+
+
+def test_a_recording_of_schema_version_1_still_reads_and_decodes(tmp_path):
+    """Version 1 messages lack only the header's wall time and trace, which default."""
+    path = tmp_path / "v1.mcap"
+    writer = RecordingWriter(path, {**metadata(), "schema_version": "1"})
+    data = msgpack.unpackb(encode(state(3, 1_000)))
+    data["header"] = {k: v for k, v in data["header"].items() if k not in ("wall_ns", "trace")} | {"schema_version": 1}
+    data.pop("upper_applied")
+    writer.write("chorus/sim0/state", RobotState, msgpack.packb(data), 5_000, 1_000, 3)
+    writer.close({})
+    reader = RecordingReader(path)
+    reader.check_usable()
+    [recorded] = list(reader.messages())
+    message = decode(recorded.payload, RobotState, SPEC)
+    assert message.header.schema_version == 1 and message.header.trace == () and message.upper_applied == ()
 
 
 def test_foxglove_export_uses_raw_images_and_plain_json(tmp_path):

@@ -31,7 +31,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from schemas.arrays import WIRE_DTYPES
 from schemas.config_files import problems_of
-from schemas.messages import SCHEMA_VERSION
+from schemas.codec import readable_versions
+from schemas.messages import READABLE_SCHEMA_VERSIONS, SCHEMA_VERSION
 from schemas.robot_spec import RobotSpec
 
 DATASET_FORMAT = "chorus.dataset"
@@ -153,8 +154,9 @@ def _read_model(model: type[BaseModel], path: Path) -> Any:
     if not isinstance(data, dict):
         raise DatasetError(path, "", f"expected a JSON object, got {type(data).__name__}")
     version = data.get("schema_version")
-    if version != SCHEMA_VERSION:
-        raise DatasetError(path, "schema_version", f"written with schema version {version!r}; this build reads version {SCHEMA_VERSION}")
+    if type(version) is not int or version not in READABLE_SCHEMA_VERSIONS:
+        raise DatasetError(path, "schema_version", f"written with schema version {version!r}; this build reads "
+                                                   f"versions {readable_versions()}")
     if data.get("format_version") != FORMAT_VERSION:
         raise DatasetError(path, "format_version", f"format version {data.get('format_version')!r}; this build reads version {FORMAT_VERSION}")
     try:

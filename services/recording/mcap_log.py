@@ -23,8 +23,8 @@ from mcap.records import Message as McapMessage
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import CompressionType, Writer
 
-from schemas.codec import encoding_of
-from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, Message
+from schemas.codec import encoding_of, readable_versions
+from schemas.messages import MESSAGE_TYPES, READABLE_SCHEMA_VERSIONS, SCHEMA_VERSION, Message
 
 MESSAGE_ENCODING = "msgpack"
 SCHEMA_ENCODING = "jsonschema"
@@ -232,8 +232,9 @@ class RecordingReader:
         if info is None:
             raise RecordingError(self.path, f"no {RECORDING_METADATA!r} metadata: not written by chorus record")
         version = info.get("schema_version")
-        if version != str(SCHEMA_VERSION):
-            raise RecordingError(self.path, f"recorded with schema version {version}; this build reads version {SCHEMA_VERSION}")
+        if version not in {str(v) for v in READABLE_SCHEMA_VERSIONS}:
+            raise RecordingError(self.path, f"recorded with schema version {version}; this build reads versions "
+                                            f"{readable_versions()}")
         return summary
 
 
