@@ -21,7 +21,7 @@ from typing import Any, Callable, Generic, Literal, TypeVar
 import zenoh
 
 from schemas.codec import DecodeError, decode, encode, encoding_of, type_name_from_encoding
-from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, Header, Message
+from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, Header, Message, TraceHop
 from schemas.robot_spec import RobotSpec
 from schemas.service_info import INTROSPECTION_TYPES
 from services.logs import RateLimitedLog, get_logger, log_event
@@ -145,16 +145,20 @@ class Publisher(Generic[M]):
         (a route exists: what is published now can arrive)."""
         return bool(self._publisher.matching_status.matching)
 
-    def header(self, stamp_ns: int | None = None) -> Header:
+    def header(self, stamp_ns: int | None = None, wall_ns: int | None = None, trace: tuple[TraceHop, ...] = ()) -> Header:
+        """A fresh header: the next sequence number, the clock's stamp and the wall clock now, unless
+        given (``wall_ns``: when the content was captured, if that was earlier)."""
         with self._lock:
             seq = self._seq
             self._seq += 1
         return Header(seq=seq, stamp_ns=self._clock_ns() if stamp_ns is None else stamp_ns,
-                      producer=self.producer, schema_version=SCHEMA_VERSION)
+                      producer=self.producer, schema_version=SCHEMA_VERSION,
+                      wall_ns=time.time_ns() if wall_ns is None else wall_ns, trace=trace)
 
-    def publish(self, stamp_ns: int | None = None, **fields: Any) -> M:
+    def publish(self, stamp_ns: int | None = None, wall_ns: int | None = None, trace: tuple[TraceHop, ...] = (),
+                **fields: Any) -> M:
         """Build a message from ``fields`` with a fresh header, send it, and return it."""
-        message = self.cls(header=self.header(stamp_ns), **fields)
+        message = self.cls(header=self.header(stamp_ns, wall_ns, trace), **fields)
         self.send(message)
         return message
 
