@@ -11,7 +11,7 @@ import numpy as np
 from policy_service.chunking import ActionChunker
 from policy_service.derived import VELOCITY_KEY, StateHistory
 from policy_service.policy import Policy
-from schemas.messages import BaseCommand
+from schemas.messages import BaseCommand, TraceHop
 from schemas.robot_spec import RobotSpec
 
 BASE_BOUND = 5.0  # BaseCommand's bounds on each velocity
@@ -30,19 +30,30 @@ class PolicyExecutor:
         lower, upper = spec.limits()
         self.lower, self.upper = lower[spec.upper_body_indices], upper[spec.upper_body_indices]
         self.history = StateHistory(rate_hz) if VELOCITY_KEY in policy.meta.state_dims else None
+        # The trace of the observation the newest chunk was predicted from: the targets of every step of
+        # a chunk come from that observation, however many ticks later they are executed.
+        self.planned_from: tuple[TraceHop, ...] = ()
 
     def reset(self) -> None:
         """Forget the pending chunk and the previous tick (a new episode, or inputs that went stale)."""
         self.chunker.reset()
+        self.planned_from = ()
         if self.history is not None:
             self.history.reset()
 
-    def step(self, observation: dict[str, np.ndarray],
-             predict: Callable[[dict[str, np.ndarray]], np.ndarray]) -> tuple[np.ndarray, BaseCommand | None]:
+    def step(self, observation: dict[str, np.ndarray], predict: Callable[[dict[str, np.ndarray]], np.ndarray],
+             observed: tuple[TraceHop, ...] = ()) -> tuple[np.ndarray, BaseCommand | None]:
         """This tick's (upper-body targets, base command or None); ``predict(inputs)`` -> chunk [T, A] is
-        called when a new chunk is due."""
+        called when a new chunk is due. ``observed`` is the observation's trace: the targets' trace is
+        ``planned_from`` afterwards (with temporal ensembling, the newest of the chunks averaged)."""
         inputs = observation if self.history is None else self.history.add(observation)
-        action = self.chunker.next(lambda: predict(inputs))
+
+        def plan() -> np.ndarray:
+            chunk = predict(inputs)
+            self.planned_from = observed
+            return chunk
+
+        action = self.chunker.next(plan)
         upper_body = np.clip(action[self.slices["action"]], self.lower, self.upper)
         if "action.base" not in self.slices:
             return upper_body, None

@@ -19,7 +19,8 @@ from policy_service.encoders import image_key
 from policy_service.policy import Policy
 from policy_service.config import SIMULATION_ONLY_PREFIX
 from policy_service.executor import PolicyExecutor
-from schemas.messages import CameraFrame, PolicyCommand, RobotState, SceneState, TaskEvent
+from schemas.messages import CameraFrame, PolicyCommand, RobotState, SceneState, TaskEvent, TraceHop
+from schemas.tracing import POLICY_INPUT, derived_trace, service_hop
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.recording.assembler import state_arrays
@@ -101,7 +102,9 @@ class PolicyService(Service):
         log_event(self.log, logging.INFO, "policy.loaded", policy=self.policy_name, version=self.version,
                   kind=config.policy, checkpoint=params.checkpoint, shadow=params.shadow, epoch=meta.epoch)
 
-    def _observation(self) -> dict[str, np.ndarray] | None:
+    def _observation(self) -> tuple[dict[str, np.ndarray], tuple[TraceHop, ...]] | None:
+        """This tick's inputs and their trace (each input's capture, then this policy taking them); None
+        when one is missing or stale."""
         state = self.state.latest()
         frames = {name: sub.latest() for name, sub in self.cameras.items()}
         scene = self.scene.latest() if self.scene is not None else None
@@ -115,7 +118,9 @@ class PolicyService(Service):
             if pose is None:
                 return None
             observation[key] = np.concatenate([pose.position, pose.orientation]).astype(np.float32)
-        return observation
+        observed = derived_trace(*((received.key, received.message) for received in inputs),
+                                 then=(service_hop(POLICY_INPUT, self.name, self.now_ns()),))
+        return observation, observed
 
     def _predict(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         started = time.perf_counter()
@@ -131,17 +136,19 @@ class PolicyService(Service):
             if event.message.kind == "episode_start":  # a new episode: no step of the old plan survives
                 self.executor.reset()
                 self.counts["episodes"] += 1
-        observation = self._observation()
-        if observation is None:
+        observed = self._observation()
+        if observed is None:
             self.counts["skipped_stale"] += 1
             self.executor.reset()  # act on fresh inputs only once they return
             return
-        upper_body, base = self.executor.step(observation, self._predict)
+        observation, trace = observed
+        upper_body, base = self.executor.step(observation, self._predict, trace)
         if self.active is not None:
             self._compare(upper_body)
         if self.publisher is not None:
             self.publisher.publish(robot_spec_hash=self.spec.hash, policy=self.policy_name, version=self.version,
-                                   upper_body=upper_body.astype(np.float64), base=base)
+                                   upper_body=upper_body.astype(np.float64), base=base,
+                                   trace=self.executor.planned_from)
             self.counts["published"] += 1
 
     def _compare(self, upper_body: np.ndarray) -> None:

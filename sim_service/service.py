@@ -15,8 +15,9 @@ import sim_service  # noqa: F401  (sets MUJOCO_GL before MuJoCo is imported)
 from robots import DEFAULT_SPEC_PATH
 from schemas.codec import DecodeError
 from schemas.messages import (BaseCommand, BaseGroundTruth, BaseVelocity, CameraFrame, Imu, Intrinsics, LegTargets,
-                              Pose, ResetRequest, RobotState, SceneState, TaskEvent, UpperBodyTargets)
+                              Pose, ResetRequest, RobotState, SceneState, TaskEvent, TraceHop, UpperBodyTargets)
 from schemas.robot_spec import CameraSpec
+from schemas.tracing import APPLIED, derived_trace, service_hop
 from services.lockstep import ClockLeader
 from services.logs import log_event
 from services.rate_loop import Tick
@@ -123,6 +124,7 @@ class SimService(Service):
         self.episode_success: bool | None = None
         self.out_of_distribution = params.out_of_distribution
         self._applied: dict[str, int] = {}
+        self._upper_applied: tuple[TraceHop, ...] = ()  # reported in RobotState: how the targets in force came
         self._pending_events = []
         self._progress: deque[tuple[float, int]] = deque(maxlen=400)
         if self.leader is None and params.autostart:
@@ -193,14 +195,16 @@ class SimService(Service):
                                            linear_velocity=linear, angular_velocity=angular)
         self.state_pub.publish(robot_spec_hash=self.spec.hash, position=position, velocity=velocity, effort=effort,
                                imu=Imu(angular_velocity=gyro, orientation=orientation, linear_acceleration=accel),
-                               base_mode=self.sim.base_mode, ground_truth=ground_truth)
+                               base_mode=self.sim.base_mode, ground_truth=ground_truth,
+                               upper_applied=self._upper_applied)
 
     def _publish_camera(self, camera) -> None:
+        captured_ns = time.time_ns()  # the scene as it is now: rendering it is part of the frame's latency
         rendered = self.sim.render_spec_camera(camera)
         intrinsics = Intrinsics(width=camera.width, height=camera.height, fx=rendered.fx, fy=rendered.fy,
                                 cx=camera.width / 2, cy=camera.height / 2)
         self.camera_pubs[camera.name].publish(
-            camera=camera.name, encoding="depth32f" if camera.kind == "depth" else "rgb8", image=rendered.image,
+            wall_ns=captured_ns, camera=camera.name, encoding="depth32f" if camera.kind == "depth" else "rgb8", image=rendered.image,
             intrinsics=intrinsics,
             world_T_camera=Pose(position=rendered.world_position, orientation=rendered.world_orientation))
 
@@ -213,6 +217,9 @@ class SimService(Service):
             if latest is not None and self._applied.get(name) is not latest:
                 self.sim.set_targets(indices, latest.message.position)
                 self._applied[name] = latest
+                if name == "upper":
+                    self._upper_applied = derived_trace((latest.key, latest.message),
+                                                        then=(service_hop(APPLIED, self.name, self.now_ns()),))
         if self.sim.kinematic_base:  # only a kinematic base follows cmd/base_velocity: no other has one to stop
             self._apply_base_command()
 

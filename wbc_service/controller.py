@@ -40,6 +40,8 @@ class Output:
     upper_body: np.ndarray  # spec upper-body order
     base: BaseCommand
     events: list[str]
+    # The command these targets follow (its trace goes on with them); None while holding (stale source).
+    followed: TeleopCommand | PolicyCommand | None = None
 
 
 class PoseInterpolator:
@@ -147,7 +149,7 @@ class WholeBodyController:
         wanted = self.mux.blend(self.q[self.upper_idx], dt)
         upper = self.limiter(wanted, dt)
         self.q[self.upper_idx] = upper
-        return Output(upper_body=upper, base=base, events=events)
+        return Output(upper_body=upper, base=base, events=events, followed=None if self.stale else command)
 
     def _pressed(self, command: TeleopCommand, button: str) -> bool:
         """Rising edge of a held button."""

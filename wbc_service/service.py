@@ -15,6 +15,7 @@ from schemas.codec import DecodeError
 from schemas.messages import (BaseVelocity, PolicyCommand, RobotState, SourceState, SwitchSource, TaskEvent,
                               TeleopCommand, UpperBodyTargets)
 from schemas.topics import service_query
+from schemas.tracing import derived_trace
 from services.bus import RECENT, Received, visible
 from services.logs import log_event
 from services.rate_loop import Tick
@@ -199,7 +200,9 @@ class WbcService(Service):
             level = logging.WARNING if event.startswith("watchdog.tripped") else logging.INFO
             log_event(self.log, level, event, source=self.controller.mux.active)
         source = self.controller.mux.active
-        self.upper_pub.publish(robot_spec_hash=self.spec.hash, source=source, position=out.upper_body)
+        followed = next((r for r in (teleop, policy) if r is not None and r.message is out.followed), None)
+        trace = derived_trace((followed.key, followed.message)) if followed is not None else ()
+        self.upper_pub.publish(robot_spec_hash=self.spec.hash, source=source, position=out.upper_body, trace=trace)
         self.base_pub.publish(command=out.base, source=source)
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
