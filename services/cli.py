@@ -331,6 +331,56 @@ def hz(
     console.print(table)
 
 
+# -- chorus trace -------------------------------------------------------------------------------------------
+
+def trace(
+    duration: Annotated[float, typer.Option(min=0.1, help="seconds to listen")] = 10.0,
+    robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
+    json_output: JsonOption = False,
+) -> None:
+    """Latency from capture to joint targets applied at the robot, hop by hop (p50/p90/p99), from the
+    traces the robot's state reports for the upper-body targets it applied."""
+    from schemas.messages import RobotState
+    from schemas.topics import Topics
+    from schemas.tracing import CLOCK
+    from services.inspect import LatencyMeter
+
+    endpoints = router_endpoints(connect, manifest)
+    key = Topics(robot).state
+    meter = LatencyMeter()
+    states = 0
+    with tool_bus(endpoints, producer="chorus-trace") as bus:
+        subscriber = bus.subscriber(key, RobotState, depth=100_000)
+        deadline = time.monotonic() + duration
+        try:
+            while time.monotonic() < deadline:
+                time.sleep(0.05)
+                for received in subscriber.drain():
+                    states += 1
+                    meter.add(received.message.upper_applied)
+        except KeyboardInterrupt:
+            pass
+    rows = meter.report()
+    if json_output:
+        print(json.dumps({"key": key, "duration_s": duration, "states": states, "traces": meter.traces,
+                          "clock": CLOCK, "rows": rows}))
+        return
+    if not rows:
+        console.print(f"no traced targets on {key} in {duration:g}s ({states} robot states): does a controller drive "
+                      "the robot, and do the simulator and controller speak schema version 2 or later?",
+                      highlight=False)
+        raise typer.Exit(1)
+    table = Table(title=f"{key}: {states} robot states over {duration:g}s")
+    for column in ("", "hop", "count", "p50 ms", "p90 ms", "p99 ms", "max ms"):
+        table.add_column(column)
+    titles = {"hop": "hop", "end_to_end": "end to end (first effect)", "age": "age of applied targets"}
+    for r in rows:
+        table.add_row(titles[r["kind"]], r["hop"], str(r["count"]),
+                      *(f"{r[name]:.1f}" for name in ("p50_ms", "p90_ms", "p99_ms", "max_ms")))
+    console.print(table)
+    console.print(f"clock: {CLOCK}", highlight=False)
+
+
 # -- chorus bench --------------------------------------------------------------------------------------------
 
 def certs(
@@ -404,5 +454,6 @@ def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.command()(swap)
     app.command()(echo)
     app.command()(hz)
+    app.command()(trace)
     app.command()(certs)
     bench_app.command("bus")(bench_bus)

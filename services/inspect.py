@@ -1,5 +1,5 @@
 """Transport-free helpers of the debugging verbs: printable summaries of messages (images and long
-vectors summarised) and a rate meter for ``chorus hz``."""
+vectors summarised), a rate meter for ``chorus hz`` and a latency meter for ``chorus trace``."""
 
 from __future__ import annotations
 
@@ -9,6 +9,9 @@ from typing import Any
 
 import numpy as np
 from pydantic import BaseModel
+
+from schemas.messages import TraceHop
+from schemas.tracing import APPLIED, CAPTURE
 
 MAX_LISTED_VALUES = 16
 
@@ -81,4 +84,69 @@ class RateMeter:
                 "size_mean_bytes": float(np.mean(stream.sizes)),
                 "bandwidth_kib_s": float(np.sum(stream.sizes)) / 1024 / span_s if span_s > 0 else 0.0,
             })
+        return rows
+
+
+TRACE_PERCENTILES = (50, 90, 99)
+
+
+def _short_key(key: str) -> str:
+    """A topic key without its ``chorus/<robot>/`` prefix (the robot is the same along a trace)."""
+    parts = key.split("/", 2)
+    return parts[2] if len(parts) == 3 and parts[0] == "chorus" else key
+
+
+def _hop_id(hop: TraceHop) -> tuple:
+    return hop.stage, hop.key, hop.seq, hop.wall_ns
+
+
+class LatencyMeter:
+    """Per-hop and end-to-end latencies from the traces of applied targets (``RobotState.upper_applied``).
+
+    A robot state repeats the trace of the targets in force until new ones are applied, and a controller
+    follows one policy command for several ticks, so each latency is taken at its first effect: a hop
+    from stage A to stage B once per message at A, the first time one at B came from it (capture →
+    policy input: when a frame was first used; policy command → controller: the first targets that
+    followed it). End to end likewise: from the oldest input a chain's observation had to the first
+    targets applied from it. The age of the applied targets is taken at every application: it grows
+    along a chunk, executed steps after the observation it was planned from."""
+
+    def __init__(self) -> None:
+        self.latencies_ms: dict[tuple[str, str], list[float]] = {}  # (kind, hop) -> latencies, in first-seen order
+        self._seen: set[tuple] = set()
+        self.traces = 0
+
+    def _add(self, kind: str, name: str, first: tuple, start: TraceHop, end: TraceHop) -> None:
+        if (kind, name, first) in self._seen:
+            return
+        self._seen.add((kind, name, first))
+        self.latencies_ms.setdefault((kind, name), []).append((end.wall_ns - start.wall_ns) / 1e6)
+
+    def add(self, trace: tuple[TraceHop, ...]) -> None:
+        """The trace of one robot state's applied targets; ignored unless it ends with their application."""
+        if not trace or trace[-1].stage != APPLIED:
+            return
+        self.traces += 1
+        captures = [hop for hop in trace if hop.stage == CAPTURE]
+        stages = [hop for hop in trace if hop.stage != CAPTURE]
+        for capture in captures:
+            self._add("hop", f"{CAPTURE} {_short_key(capture.key)} → {stages[0].stage}", _hop_id(capture),
+                      capture, stages[0])
+        for start, end in zip(stages, stages[1:]):
+            self._add("hop", f"{start.stage} → {end.stage}", _hop_id(start), start, end)
+        if captures:
+            oldest = min(captures, key=lambda hop: hop.wall_ns)
+            inputs = "+".join(sorted(_short_key(hop.key) for hop in captures))
+            self._add("end_to_end", f"{CAPTURE} {inputs} → {APPLIED}", tuple(map(_hop_id, captures)), oldest, trace[-1])
+            self._add("age", f"{CAPTURE} {inputs} → {APPLIED}", _hop_id(trace[-1]), oldest, trace[-1])
+
+    def report(self) -> list[dict[str, Any]]:
+        """One row per hop, then end to end, then age: count and latency percentiles in milliseconds."""
+        order = {"hop": 0, "end_to_end": 1, "age": 2}
+        rows = []
+        for (kind, name), values in sorted(self.latencies_ms.items(), key=lambda item: order[item[0][0]]):
+            latencies = np.array(values)
+            rows.append({"kind": kind, "hop": name, "count": len(values),
+                         **{f"p{p}_ms": float(np.percentile(latencies, p)) for p in TRACE_PERCENTILES},
+                         "max_ms": float(latencies.max())})
         return rows
