@@ -145,7 +145,8 @@ class Publisher(Generic[M]):
         (a route exists: what is published now can arrive)."""
         return bool(self._publisher.matching_status.matching)
 
-    def header(self, stamp_ns: int | None = None, wall_ns: int | None = None, trace: tuple[TraceHop, ...] = ()) -> Header:
+    def header(self, stamp_ns: int | None = None, wall_ns: int | None = None,
+               trace: tuple[TraceHop, ...] = ()) -> Header:
         """A fresh header: the next sequence number, the clock's stamp and the wall clock now, unless
         given (``wall_ns``: when the content was captured, if that was earlier)."""
         with self._lock:

@@ -136,9 +136,9 @@ class LatencyMeter:
             self._add("hop", f"{start.stage} → {end.stage}", _hop_id(start), start, end)
         if captures:
             oldest = min(captures, key=lambda hop: hop.wall_ns)
-            inputs = "+".join(sorted(_short_key(hop.key) for hop in captures))
-            self._add("end_to_end", f"{CAPTURE} {inputs} → {APPLIED}", tuple(map(_hop_id, captures)), oldest, trace[-1])
-            self._add("age", f"{CAPTURE} {inputs} → {APPLIED}", _hop_id(trace[-1]), oldest, trace[-1])
+            name = f"{CAPTURE} {'+'.join(sorted(_short_key(hop.key) for hop in captures))} → {APPLIED}"
+            self._add("end_to_end", name, tuple(map(_hop_id, captures)), oldest, trace[-1])
+            self._add("age", name, _hop_id(trace[-1]), oldest, trace[-1])
 
     def report(self) -> list[dict[str, Any]]:
         """One row per hop, then end to end, then age: count and latency percentiles in milliseconds."""

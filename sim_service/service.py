@@ -124,7 +124,7 @@ class SimService(Service):
         self.episode_success: bool | None = None
         self.out_of_distribution = params.out_of_distribution
         self._applied: dict[str, int] = {}
-        self._upper_applied: tuple[TraceHop, ...] = ()  # reported in RobotState: how the targets in force came
+        self._upper_applied: tuple[TraceHop, ...] = ()  # the trace of the upper-body targets in force
         self._pending_events = []
         self._progress: deque[tuple[float, int]] = deque(maxlen=400)
         if self.leader is None and params.autostart:
@@ -204,8 +204,8 @@ class SimService(Service):
         intrinsics = Intrinsics(width=camera.width, height=camera.height, fx=rendered.fx, fy=rendered.fy,
                                 cx=camera.width / 2, cy=camera.height / 2)
         self.camera_pubs[camera.name].publish(
-            wall_ns=captured_ns, camera=camera.name, encoding="depth32f" if camera.kind == "depth" else "rgb8", image=rendered.image,
-            intrinsics=intrinsics,
+            wall_ns=captured_ns, camera=camera.name, encoding="depth32f" if camera.kind == "depth" else "rgb8",
+            image=rendered.image, intrinsics=intrinsics,
             world_T_camera=Pose(position=rendered.world_position, orientation=rendered.world_orientation))
 
     def _apply_inputs(self) -> None:
