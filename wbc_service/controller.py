@@ -41,6 +41,8 @@ class Output:
     upper_body: np.ndarray  # spec upper-body order
     base: BaseCommand
     events: list[str]
+    # The command these targets follow (its trace goes on with them); None while holding (stale source).
+    followed: TeleopCommand | PolicyCommand | None = None
 
 
 def switch_refusal(requested: str, active: str, newest_command_age_s: float, fresh_s: float) -> str | None:
@@ -168,7 +170,7 @@ class WholeBodyController:
         wanted = self.mux.blend(self.q[self.upper_idx], dt)
         upper = self.limiter(wanted, dt)
         self.q[self.upper_idx] = upper
-        return Output(upper_body=upper, base=base, events=events)
+        return Output(upper_body=upper, base=base, events=events, followed=None if self.stale else command)
 
     def _pressed(self, command: TeleopCommand, button: str) -> bool:
         """Rising edge of a held button."""
