@@ -1,6 +1,7 @@
 # The dishwasher scene driven by a trained policy instead of the teleoperator: v1 is the shipped Choice
 # Policy (policy_service/policies/dishwasher_choice; paths are relative to where `chorus up` runs, the
-# repository root). Its cameras render at 96x96, the size of its training data.
+# repository root). The simulator renders the cameras it reads (head and both wrists) at 64x64, the size
+# of its training data.
 #   chorus up deploy/sim_policy.yaml
 # A second version runs beside the first once you have trained one (set enabled: true), e.g.
 #   chorus train --policy choice --data data/dishwasher --out runs/choice_v2
@@ -18,7 +19,7 @@ services:
     kind: sim
     host: local
     rates: {loop: 100, physics: 500, state: 100, camera: 20}
-    params: {task: dishwasher, seed: 0, cameras: [head_rgb, head_depth], camera_resolution: [96, 96]}
+    params: {task: dishwasher, seed: 0, cameras: [head_rgb, left_wrist_rgb, right_wrist_rgb], camera_resolution: [64, 64]}
   - name: wbc
     kind: wbc
     host: local

@@ -83,6 +83,7 @@ class Service:
         self.bus: Bus | None = None
         self.follower: ClockFollower | None = None
         self._introspection_seq = 0
+        self._set_up = False  # stats are queryable from the start; a service's own only after setup
 
     @property
     def lockstep(self) -> bool:
@@ -146,7 +147,7 @@ class Service:
         assert self.bus is not None
         return ServiceStats(
             header=self._header(), uptime_s=(time.time_ns() - self.started_ns) / 1e9, loop=self.loop.stats(),
-            custom=self.custom_stats(), **self.bus.stats.snapshot(),
+            custom=self.custom_stats() if self._set_up else {"setting_up": True}, **self.bus.stats.snapshot(),
         )
 
     def config(self) -> ServiceConfig:
@@ -177,6 +178,7 @@ class Service:
                 self.bus.documents_queryable(f"{SCHEMAS}/**", schema_documents())
                 self.bus.documents_queryable(self.topics.spec, {self.topics.spec: spec_document(self.spec)})
             self.setup()
+            self._set_up = True
             self.bus.declare_token(service_token(host, name, self.context.version, os.getpid(), schema_hash()))
             log_event(self.log, logging.INFO, "service.started", kind=self.kind, pid=os.getpid(),
                       rate_hz=self.rates["loop"], timing=self.context.timing)

@@ -14,7 +14,7 @@ import zenoh
 
 from robots import default_spec
 from schemas.codec import encode
-from schemas.messages import MESSAGE_TYPES, CameraFrame, RobotState
+from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, CameraFrame, RobotState
 from schemas.self_description import BUS_TYPES, message_schema
 from schemas.topics import Topics
 from tests.conftest import ROOT, client, start_service, wait_for, write_manifest
@@ -54,7 +54,7 @@ def test_the_schema_refuses_what_the_codec_refuses():
 def test_schemas_name_their_encoding_and_keys_and_every_bus_type_has_one():
     assert set(MESSAGE_TYPES) <= set(BUS_TYPES) and {"ServiceInfo", "ServiceStats", "ServiceConfig"} <= set(BUS_TYPES)
     state = message_schema(RobotState)
-    assert state["x-chorus-encoding"] == "application/msgpack;chorus.RobotState.v1"
+    assert state["x-chorus-encoding"] == f"application/msgpack;chorus.RobotState.v{SCHEMA_VERSION}"
     assert state["x-chorus-keys"] == ["chorus/*/state"]
     assert message_schema(CameraFrame)["x-chorus-keys"] == ["chorus/*/camera/*"]
     json.dumps(message_schema(CameraFrame))  # plain JSON: nothing Python-only left in it
@@ -93,7 +93,8 @@ def test_a_reader_with_only_zenoh_and_msgpack_decodes_state_and_images_from_the_
     assert set(read["types"]) == set(BUS_TYPES)
     assert read["spec"] == {"name": SPEC.name, "hash": SPEC.hash, "joint_names": list(SPEC.joint_names)}
     state = read["RobotState"]
-    assert state["key"] == TOPICS.state and state["encoding"] == "application/msgpack;chorus.RobotState.v1"
+    assert state["key"] == TOPICS.state
+    assert state["encoding"] == f"application/msgpack;chorus.RobotState.v{SCHEMA_VERSION}"
     ours = by_seq["RobotState"][state["seq"]]  # the same sample, as the project's own codec decoded it
     assert list(state["position"]) == list(SPEC.joint_names)
     assert np.array_equal(list(state["position"].values()), ours.position) and state["base_mode"] == ours.base_mode
