@@ -10,12 +10,14 @@ import pytest
 from PIL import Image
 
 from episodes.batch import DemoConfig, EvalConfig, evaluate_policy_episode, record_demonstration
+from episodes.grid import GridConfig
 from episodes.noise import ExecutionNoise, NoiseConfig
 from episodes.scene_filter import SceneCondition, matching_seeds, parse_condition
 from policy_service.train import train
 from robots import default_spec
+from schemas.config_files import load_yaml_model
 from services.recording.episodes import DatasetReader
-from tests.conftest import chorus
+from tests.conftest import ROOT, chorus
 from tests.policy_helpers import tiny_config
 
 SPEC = default_spec()
@@ -287,3 +289,9 @@ def test_a_scene_condition_parses_numbers_and_text():
     assert not parse_condition("plate_x>0.5").holds({"plate_x": 0.47})
     with pytest.raises(ValueError, match="compares only with == or !="):
         parse_condition("plate_colour<red").holds({"plate_colour": "red"})
+
+
+@pytest.mark.parametrize("grid_file", sorted((ROOT / "episodes" / "grids").glob("*.yaml")), ids=lambda p: p.name)
+def test_every_shipped_grid_file_is_a_valid_grid(grid_file):
+    grid = load_yaml_model(GridConfig, grid_file)
+    assert grid.episodes >= 30 and grid.policies  # the paper's tables: at least 30 held-out seeds a cell

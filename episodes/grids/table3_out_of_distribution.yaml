@@ -6,7 +6,6 @@ seed: 5000
 max_episode_s: 80
 execute_steps: 12
 policies:
-  choice: runs/fixedcam/choice
-  bc: runs/fixedcam/bc
-  diffusion: runs/fixedcam/diffusion
+  choice: runs/fixedcam_more/choice
+  bc: runs/fixedcam_more/bc
 conditions: [in_distribution, ood_colour, ood_position]
