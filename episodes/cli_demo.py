@@ -57,7 +57,7 @@ def demo_command(
     from episodes.demo import SideBySideVideo
     from episodes.stack import HOST, ROBOT, OperatorDriver, PolicyServiceDriver, StackConfig
     from schemas.topics import Topics
-    from services.status import poll_stats, status_table
+    from services.status import poll_stats, status_table, supervisor_rows
 
     setup_logging()
     if scripted and policy is not None:
@@ -96,7 +96,7 @@ def demo_command(
             nonlocal shown_at
             if time.monotonic() - shown_at > 1.0:
                 shown_at = time.monotonic()
-                live.update(status_table(supervisor, poll_stats(client, HOST), title), refresh=True)
+                live.update(status_table(supervisor_rows(supervisor), poll_stats(client, HOST), title), refresh=True)
 
         return refresh
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from schemas.agent import AGENT_TYPES
 from schemas.arrays import ARRAY_MARKER, binary_array_data
 from schemas.codec import encoding_of
 from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, Message
@@ -19,8 +20,10 @@ from schemas.robot_spec import RobotSpec
 from schemas.service_info import INTROSPECTION_TYPES
 from schemas.topics import schema_key, topic_patterns_of
 
-# Every type that travels with a chorus encoding: topics, requests and their replies, introspection.
-BUS_TYPES: dict[str, type[Message]] = {**MESSAGE_TYPES, **{cls.type_name(): cls for cls in INTROSPECTION_TYPES.values()}}
+# Every type that travels with a chorus encoding: topics, requests and their replies, introspection,
+# host agents.
+BUS_TYPES: dict[str, type[Message]] = {**MESSAGE_TYPES, **{cls.type_name(): cls for cls in INTROSPECTION_TYPES.values()},
+                                       **AGENT_TYPES}
 
 
 def message_schema(cls: type[Message]) -> dict[str, Any]:

@@ -13,7 +13,9 @@ ROOT = "chorus"
 SERVICES = f"{ROOT}/services"
 # Every message type's JSON schema, one key per type (chorus/schemas/RobotState); see schemas/self_description.py.
 SCHEMAS = f"{ROOT}/schemas"
-_NOT_ROBOT_IDS = ("services", "schemas")  # chunks under chorus/ that are not a robot's
+# Host agents (chorus agent): their presence, their requests, and the tokens of the commands that own services.
+AGENTS = f"{ROOT}/agents"
+_NOT_ROBOT_IDS = ("services", "schemas", "agents")  # chunks under chorus/ that are not a robot's
 
 # Topic pattern (relative to chorus/<robot>) -> message type.
 _TOPIC_TYPES: tuple[tuple[str, type[Message]], ...] = (
@@ -162,3 +164,37 @@ def parse_service_token(key: str) -> ServiceToken | None:
 def service_query(host: str, name: str, what: str) -> str:
     """Key of a service's introspection queryable: info, stats or config ('*' allowed for host)."""
     return f"{SERVICES}/{host}/{name}/{what}"
+
+
+# -- host agents ----------------------------------------------------------------------------------------------
+
+AGENT_VERBS = ("start", "stop", "status", "logs")
+
+
+def agent_token(host: str) -> str:
+    """Liveliness key of a host's agent: present while the agent runs."""
+    return f"{AGENTS}/{check_chunk(host, 'host')}/alive"
+
+
+def agent_request(host: str, verb: str) -> str:
+    """Key of a host agent's queryable for ``verb`` (start, stop, status, logs)."""
+    if verb not in AGENT_VERBS:
+        raise ValueError(f"agent verb {verb!r}: one of {', '.join(AGENT_VERBS)}")
+    return f"{AGENTS}/{check_chunk(host, 'host')}/request/{verb}"
+
+
+def owner_token(host: str, owner: str) -> str:
+    """Liveliness key of a command (`chorus up`) that owns services on ``host``: when it goes, the host's
+    agent stops them."""
+    return f"{AGENTS}/{check_chunk(host, 'host')}/owners/{check_chunk(owner, 'owner')}"
+
+
+def owner_tokens(host: str) -> str:
+    """Every owner token of ``host`` (what its agent watches)."""
+    return f"{AGENTS}/{check_chunk(host, 'host')}/owners/*"
+
+
+def owner_of_token(key: str) -> str | None:
+    """The owner named by a key of ``owner_token``'s form; None for other keys."""
+    parts = key.split("/")
+    return parts[4] if len(parts) == 5 and f"{parts[0]}/{parts[1]}" == AGENTS and parts[3] == "owners" else None

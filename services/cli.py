@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 import queue
 import signal
 import sys
@@ -16,57 +17,160 @@ from rich.live import Live
 from rich.table import Table
 
 from deploy import DEFAULT_MANIFEST
+from schemas.agent import MAX_LOG_BYTES, AgentService, LogRequest, StartServices, StopServices
 from schemas.codec import DecodeError, decode
 from schemas.config_files import ConfigError
-from schemas.service_info import ServiceInfo, ServiceStats
-from schemas.topics import SERVICES, message_type_of, parse_service_token, service_query
+from schemas.messages import SCHEMA_VERSION, Header
+from schemas.service_info import ServiceInfo, ServiceStats, schema_hash
+from schemas.topics import SERVICES, agent_token, message_type_of, owner_token, parse_service_token, service_query
+from services.agent import HostAgent
+from services.agent_bus import AgentServer, AgentUnreachable, agent_present, ask_agent
 from services.bus import Bus, BusConfig, EndpointInUse, message_class, open_router, zenoh_reason
-from services.cli_common import (ConnectOption, JsonOption, ManifestOption, RobotOption, TimeoutOption, console, fail,
-                                 interrupt, router_endpoints, tool_bus)
+from services.cli_common import (ConnectOption, JsonOption, ManifestOption, RobotOption, TimeoutOption, console, err,
+                                 fail, interrupt, router_endpoints, tool_bus)
 from services.inspect import RateMeter, summarize
 from services.logs import setup_logging
-from services.manifest import DEFAULT_ROUTER_ENDPOINT, load_manifest
-from services.status import poll_stats, status_table
+from services.manifest import DEFAULT_ROUTER_ENDPOINT, Manifest, load_manifest
+from services.status import poll_stats, status_table, supervisor_rows
 from services.supervisor import Supervisor
 
 def absolute_key(key: str, robot: str) -> str:
     return key if key.startswith("chorus/") else f"chorus/{robot}/{key}"
 
 
-# -- chorus up -----------------------------------------------------------------------------------------------
+# -- chorus up / agent / logs ---------------------------------------------------------------------------------
 
-def up(
-    manifest: Annotated[Path, typer.Argument(help="deployment manifest")] = DEFAULT_MANIFEST,
-    host: Annotated[Optional[str], typer.Option(help="which host of the manifest this machine is")] = None,
-    only: Annotated[Optional[str], typer.Option(help="comma-separated service names to start")] = None,
-    duration: Annotated[Optional[float], typer.Option(help="stop after this many seconds")] = None,
-    log_dir: Annotated[Optional[Path], typer.Option(help="where each service's log goes")] = None,
-    table: Annotated[Optional[bool], typer.Option(
-        "--table/--no-table", help="live status table (on by default when stdout is a terminal)", show_default=False)] = None,
-) -> None:
-    """Start this host's Zenoh router and services, supervise them, and show their status."""
-    setup_logging()
-    table = sys.stdout.isatty() if table is None else table
+def _load_host(manifest: Path, host: str | None) -> tuple[Manifest, str]:
     try:
         loaded = load_manifest(manifest)
-        host_name = loaded.local_host(host)
+        return loaded, loaded.local_host(host)
     except ConfigError as error:
         fail(str(error))
     except KeyError as error:
         fail(error.args[0])
+
+
+def _host_router(loaded: Manifest, host: str, manifest: Path) -> Bus:
     try:
-        router = open_router(loaded.router_config(host_name), f"router-{host_name}",
-                             f"the manifest's hosts.{host_name}.zenoh.listen ({manifest})")
+        return open_router(loaded.router_config(host), f"router-{host}",
+                           f"the manifest's hosts.{host}.zenoh.listen ({manifest})")
     except EndpointInUse as error:
         fail(str(error))
     except Exception as error:  # zenoh's ZError says why (a bad endpoint, say)
-        fail(f"cannot start the router of host {host_name} on {loaded.hosts[host_name].zenoh.listen}: "
-             f"{zenoh_reason(error)}")
+        fail(f"cannot start the router of host {host} on {loaded.hosts[host].zenoh.listen}: {zenoh_reason(error)}")
+
+
+def _chosen(loaded: Manifest, only: str | None) -> dict[str, list[str]]:
+    """Host -> the names of its services to start (all enabled ones, or those ``--only`` names)."""
+    names = only.split(",") if only else None
+    if names is not None:
+        unknown = sorted(set(names) - {e.name for e in loaded.services if e.enabled})
+        if unknown:
+            fail(f"--only names {unknown}, which the manifest does not run; its services are "
+                 f"{', '.join(e.name for e in loaded.services if e.enabled)}")
+    return {host: [e.name for e in loaded.services_on(host) if names is None or e.name in names]
+            for host in loaded.hosts}
+
+
+class RemoteHosts:
+    """The other hosts' part of a `chorus up`: their agents start the services and stop them when this
+    command stops, or when its owner tokens go with it (killed, or its host cut off)."""
+
+    def __init__(self, bus: Bus, loaded: Manifest, owner: str, agent_timeout_s: float) -> None:
+        self.bus, self.loaded, self.owner, self.agent_timeout_s = bus, loaded, owner, agent_timeout_s
+        self.owned: list[str] = []  # hosts whose agent runs services for this command
+        self.rows: dict[str, list[tuple[str, AgentService]]] = {}
+        self.unreachable: set[str] = set()
+
+    def start(self, host: str, names: list[str]) -> str:
+        """Ask ``host``'s agent to start ``names``; a line saying what happened. Fails the command when
+        no agent answers or it refuses."""
+        self.bus.declare_token(owner_token(host, self.owner))
+        deadline = time.monotonic() + self.agent_timeout_s
+        while not agent_present(self.bus, host, timeout=0.5):
+            if time.monotonic() > deadline:
+                raise AgentUnreachable(
+                    f"no agent of host {host} within {self.agent_timeout_s:g}s ({agent_token(host)}): start "
+                    f"`chorus agent --manifest {self.loaded.path} --host {host}` there (systemd: chorus-agent@{host}), "
+                    f"or `chorus up {self.loaded.path} --host {host}`")
+        status = ask_agent(self.bus, host, "status")
+        running = {s.name: s.owner for s in status.services if s.state in ("running", "restarting")}
+        already = [name for name in names if name in running]
+        missing = [name for name in names if name not in running]
+        line = ""
+        if already:  # that host's own `chorus up` runs them: not ours to start or stop
+            line = f"{host}: {', '.join(f'{n} (owner {running[n]})' for n in already)} already running there; "
+        if not missing:
+            return line + "nothing to start"
+        request = StartServices(header=_request_header(), owner=self.owner, manifest=self.loaded.path.read_text(),
+                                robot_spec_hash=self.loaded.spec.hash, schema_hash=schema_hash(), services=missing)
+        reply = ask_agent(self.bus, host, "start", request, timeout=30.0)
+        if reply.refused is not None:
+            raise AgentUnreachable(f"the agent of {host} refused: {reply.refused}")
+        self.owned.append(host)
+        return line + f"{host}: its agent started {', '.join(s.name for s in reply.services)}"
+
+    def poll(self) -> list[str]:
+        """Every remote host's services, for the status table; a line for an agent that stopped answering."""
+        happened = []
+        for host in self.owned:
+            try:
+                status = ask_agent(self.bus, host, "status", timeout=0.5)
+            except AgentUnreachable as error:
+                if host not in self.unreachable:
+                    happened.append(str(error))
+                self.unreachable.add(host)
+                continue
+            self.unreachable.discard(host)
+            self.rows[host] = [(host, s) for s in status.services]
+        return happened
+
+    def stop(self) -> list[str]:
+        happened = []
+        for host in self.owned:
+            try:
+                reply = ask_agent(self.bus, host, "stop", StopServices(header=_request_header(), owner=self.owner))
+                self.rows[host] = [(host, s) for s in reply.services]
+                happened.append(f"{host}: its agent stopped {', '.join(s.name for s in reply.services) or 'nothing'}")
+            except AgentUnreachable as error:
+                happened.append(f"{error} (its agent stops them itself once this command's token is gone)")
+        return happened
+
+
+def _request_header() -> Header:
+    return Header(seq=0, stamp_ns=time.time_ns(), producer="chorus-cli", schema_version=SCHEMA_VERSION)
+
+
+def up(
+    manifest: Annotated[Path, typer.Argument(help="deployment manifest")] = DEFAULT_MANIFEST,
+    host: Annotated[Optional[str], typer.Option(help="which host of the manifest this machine is")] = None,
+    only: Annotated[Optional[str], typer.Option(help="comma-separated service names to start (of any host)")] = None,
+    duration: Annotated[Optional[float], typer.Option(help="stop after this many seconds")] = None,
+    log_dir: Annotated[Optional[Path], typer.Option(help="where each service's log goes")] = None,
+    table: Annotated[Optional[bool], typer.Option(
+        "--table/--no-table", help="live status table (on by default when stdout is a terminal)", show_default=False)] = None,
+    local_only: Annotated[bool, typer.Option(
+        "--local-only", help="start this host's services only, not the other hosts' through their agents")] = False,
+    agent_timeout: Annotated[float, typer.Option(min=0.0, help="seconds to wait for each other host's agent")] = 30.0,
+) -> None:
+    """Start the services of every host (the others' through their agents), supervise them, show their status.
+
+    This host's router and services run here; every other host's agent (`chorus agent`) starts that host's.
+    Stopping this command stops them all; so does its vanishing: each agent stops what it started for it."""
+    setup_logging()
+    table = sys.stdout.isatty() if table is None else table
+    loaded, host_name = _load_host(manifest, host)
+    chosen = _chosen(loaded, only)
+    router = _host_router(loaded, host_name, manifest)
     try:
-        supervisor = Supervisor(loaded, host_name, only.split(",") if only else None, log_dir)
+        supervisor = Supervisor(loaded, host_name, chosen[host_name], log_dir)
     except KeyError as error:
         router.close()
         fail(error.args[0])
+    owner = f"{host_name}-{os.getpid()}"
+    agent = HostAgent(loaded, host_name, supervisor.log_dir)
+    agent.adopt(owner, supervisor)
+    remote = RemoteHosts(router, loaded, owner, agent_timeout)
 
     signal.signal(signal.SIGTERM, interrupt)
     endpoints = ", ".join(loaded.hosts[host_name].zenoh.listen)
@@ -75,30 +179,111 @@ def up(
                   "in another terminal: chorus list", highlight=False)
     started = time.monotonic()
     supervisor.start()
-    stats: dict[str, ServiceStats] = {}
-    last_query = 0.0
-    live = Live(status_table(supervisor, stats, title), console=console, auto_refresh=False) if table else None
+    server = AgentServer(router, agent, own_owner=owner)  # after the start: its first status shows them
+    stats: dict[tuple[str, str], ServiceStats] = {}
+
+    def rows() -> list[tuple[str, AgentService]]:
+        return supervisor_rows(supervisor, owner) + [row for h in remote.owned for row in remote.rows.get(h, [])]
+
+    live = None
     try:
+        for other in loaded.hosts:
+            if other != host_name and chosen[other] and not local_only:
+                console.print(remote.start(other, chosen[other]), highlight=False)
+        last_query = 0.0
+        live = Live(status_table(rows(), stats, title), console=console, auto_refresh=False) if table else None
         if live:
             live.start()
         while duration is None or time.monotonic() - started < duration:
-            for line in supervisor.poll():
+            for line in server.serve():
                 console.print(line, highlight=False)  # above the live table when there is one
             if time.monotonic() - last_query > 1.0:
-                stats = poll_stats(router, host_name)
+                for line in remote.poll():
+                    console.print(line, highlight=False)
+                stats = poll_stats(router)
                 last_query = time.monotonic()
                 if live:
-                    live.update(status_table(supervisor, stats, title), refresh=True)
-            time.sleep(0.1)
+                    live.update(status_table(rows(), stats, title), refresh=True)
+            time.sleep(0.05)
     except KeyboardInterrupt:
         pass
+    except AgentUnreachable as error:
+        err.print(f"[bold red]error:[/] {error}", highlight=False)
+        raise typer.Exit(1)
     finally:
         if live:
             live.stop()
         console.print("stopping services…")
-        supervisor.stop()
+        for line in remote.stop():
+            console.print(line, highlight=False)
+        server.close()
         router.close()
-        console.print(status_table(supervisor, stats, "final status"))
+        console.print(status_table(rows(), stats, "final status"))
+
+
+def agent(
+    manifest: Annotated[Path, typer.Option("--manifest", envvar="CHORUS_MANIFEST", help="deployment manifest")] = DEFAULT_MANIFEST,
+    host: Annotated[Optional[str], typer.Option(help="which host of the manifest this machine is")] = None,
+    log_dir: Annotated[Path, typer.Option(help="where the services' logs and the manifests received go")] = Path(".chorus") / "agent",
+) -> None:
+    """A host's agent: its router, and its services started for a `chorus up` on another host.
+
+    systemd runs it (deploy/systemd/chorus-agent@.service). It stops the services it started for a `chorus up`
+    when that command stops them or is gone."""
+    setup_logging()
+    loaded, host_name = _load_host(manifest, host)
+    router = _host_router(loaded, host_name, manifest)
+    server = AgentServer(router, HostAgent(loaded, host_name, log_dir))
+    signal.signal(signal.SIGTERM, interrupt)
+    console.print(f"chorus agent: host {host_name} of {loaded.path.name} · router "
+                  f"{', '.join(loaded.hosts[host_name].zenoh.listen)}; logs in {log_dir}", highlight=False)
+    try:
+        while True:
+            for line in server.serve():
+                console.print(line, highlight=False)
+            time.sleep(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+        router.close()
+
+
+def logs(
+    service: Annotated[str, typer.Argument(help="HOST/SERVICE, e.g. robot/wbc")],
+    follow: Annotated[bool, typer.Option("--follow", "-f", help="keep printing what the service writes")] = False,
+    tail: Annotated[int, typer.Option(min=1, max=MAX_LOG_BYTES, help="bytes of the log's end to print first")] = 16 * 1024,
+    connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
+    timeout: TimeoutOption = 2.0,
+) -> None:
+    """A service's log, from its host's agent (or the `chorus up` that runs it there)."""
+    host, slash, name = service.partition("/")
+    if not slash or not host or not name or "/" in name:
+        fail(f"{service!r}: give HOST/SERVICE, e.g. robot/wbc (`chorus list` shows hosts and services)")
+    endpoints = router_endpoints(connect, manifest)
+    offset, size = -1, tail
+    with tool_bus(endpoints) as bus:
+        try:
+            while True:
+                request = LogRequest(header=_request_header(), service=name, offset=offset, max_bytes=size)
+                try:
+                    chunk = ask_agent(bus, host, "logs", request, timeout)
+                except AgentUnreachable as error:
+                    fail(f"{error} (through {', '.join(endpoints)})", code=1)
+                except ValueError as error:  # a host name that cannot be a key chunk
+                    fail(str(error))
+                if chunk.size < offset:  # the log was replaced: from its start
+                    offset = 0
+                    continue
+                sys.stdout.write(chunk.text)
+                sys.stdout.flush()
+                if not follow:
+                    return
+                offset, size = chunk.next_offset, MAX_LOG_BYTES
+                if chunk.next_offset >= chunk.size:
+                    time.sleep(0.5)
+        except KeyboardInterrupt:
+            pass
 
 
 # -- chorus router -------------------------------------------------------------------------------------------
@@ -201,7 +386,7 @@ def swap(
     endpoints = router_endpoints(connect, manifest)
     from pydantic import ValidationError
 
-    from schemas.messages import SCHEMA_VERSION, Header, SourceState, SwitchSource
+    from schemas.messages import SourceState, SwitchSource
 
     if (source is None) == (to is None):
         fail("give the source (teleop or policy:NAME@VERSION) or --to NAME@VERSION, one of them")
@@ -401,6 +586,8 @@ def bench_bus(
 
 def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.command()(up)
+    app.command()(agent)
+    app.command()(logs)
     app.command()(router)
     app.command("list")(list_services)
     app.command()(info)

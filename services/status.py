@@ -1,14 +1,14 @@
-"""The live status table of a supervised stack: each service's process state, loop rate, misses and
+"""The live status table of a supervised stack, every host's services: each one's process state, loop rate, misses and
 rejections, and a few words of its own (an episode, a phase, a source)."""
 
 from __future__ import annotations
 
-import time
-
 from rich.table import Table
 
+from schemas.agent import AgentService
 from schemas.service_info import ServiceStats
 from schemas.topics import service_query
+from services.agent import service_row
 from services.bus import Bus
 from services.supervisor import Supervisor
 
@@ -35,25 +35,32 @@ def _highlight(kind: str, stats: ServiceStats | None) -> str:
     return " ".join(words)
 
 
-def status_table(supervisor: Supervisor, stats: dict[str, ServiceStats], title: str) -> Table:
+def supervisor_rows(supervisor: Supervisor, owner: str = "") -> list[tuple[str, AgentService]]:
+    """A supervisor's children as rows of the status table: (host, service)."""
+    return [(supervisor.host, service_row(owner, child)) for child in supervisor.children]
+
+
+def status_table(rows: list[tuple[str, AgentService]], stats: dict[tuple[str, str], ServiceStats], title: str) -> Table:
+    """Every service of ``rows`` (host, service as its agent reports it), with its stats where it answered."""
     table = Table(title=title, title_justify="left")
-    for column in ("service", "kind", "state", "pid", "restarts", "uptime", "loop Hz", "missed", "rejected", "status"):
+    for column in ("host", "service", "kind", "state", "pid", "restarts", "uptime", "loop Hz", "missed", "rejected",
+                   "status"):
         table.add_column(column, no_wrap=True)
-    now = time.monotonic()
-    for child in supervisor.children:
-        s = stats.get(child.entry.name)
+    for host, service in rows:
+        s = stats.get((host, service.name))
         loop = s.loop if s else None
-        state = {"running": "[green]running", "backoff": "[yellow]restarting", "failed": "[red]failed"}.get(
-            child.state, child.state)
+        state = {"running": "[green]running", "restarting": "[yellow]restarting", "failed": "[red]failed"}.get(
+            service.state, service.state)
         table.add_row(
-            child.entry.name, child.entry.kind, state, str(child.pid or "-"), str(child.restarts),
-            f"{child.uptime(now):.0f}s", f"{loop.measured_hz:.1f}/{loop.target_hz:g}" if loop else "-",
+            host, service.name, service.kind, state, str(service.pid or "-"), str(service.restarts),
+            f"{service.uptime_s:.0f}s", f"{loop.measured_hz:.1f}/{loop.target_hz:g}" if loop else "-",
             str(loop.missed_ticks) if loop else "-",
-            str(sum(sum(r.values()) for r in s.rejected.values())) if s else "-", _highlight(child.entry.kind, s),
+            str(sum(sum(r.values()) for r in s.rejected.values())) if s else "-", _highlight(service.kind, s),
         )
     return table
 
 
-def poll_stats(bus: Bus, host: str) -> dict[str, ServiceStats]:
-    return {key.split("/")[3]: msg for key, msg in bus.query(service_query(host, "*", "stats"), timeout=0.5)
+def poll_stats(bus: Bus, host: str = "*") -> dict[tuple[str, str], ServiceStats]:
+    """The stats of every service of ``host`` ('*': of every host), by (host, name)."""
+    return {tuple(key.split("/")[2:4]): msg for key, msg in bus.query(service_query(host, "*", "stats"), timeout=0.5)
             if isinstance(msg, ServiceStats)}

@@ -32,6 +32,7 @@ class Child:
     started_at: float = 0.0
     next_start_at: float = 0.0
     last_exit_code: int | None = None
+    stop_requested: bool = False  # stopped on its own (``stop(names=...)``): never restarted
     events: list[str] = field(default_factory=list)
 
     @property
@@ -93,7 +94,7 @@ class Supervisor:
                 if code is None:
                     continue
                 child.last_exit_code = code
-                if self.stopping:
+                if self.stopping or child.stop_requested:
                     child.state = "stopped"
                     continue
                 ran_for = now - child.started_at
@@ -108,6 +109,8 @@ class Supervisor:
                 else:
                     child.state = "exited" if code == 0 else "failed"
                     happened.append(f"{child.entry.name} exited with code {code}; policy {policy}: not restarting")
+            elif child.state == "backoff" and child.stop_requested:
+                child.state = "stopped"
             elif child.state == "backoff" and now >= child.next_start_at and not self.stopping:
                 child.restarts += 1
                 self._spawn(child, now)
@@ -117,9 +120,14 @@ class Supervisor:
             next(c for c in self.children if c.entry.name == name).events.append(line)
         return happened
 
-    def stop(self, grace_s: float = 3.0) -> None:
-        self.stopping = True
-        running = [c for c in self.children if c.process is not None and c.process.poll() is None]
+    def stop(self, grace_s: float = 3.0, names: list[str] | None = None) -> None:
+        """Stop every child, or only those ``names`` (the others keep running and restarting)."""
+        chosen = self.children if names is None else [c for c in self.children if c.entry.name in names]
+        if names is None:
+            self.stopping = True
+        for child in chosen:
+            child.stop_requested = True
+        running = [c for c in chosen if c.process is not None and c.process.poll() is None]
         for child in running:
             _signal_group(child.process, signal.SIGTERM)
         deadline = time.monotonic() + grace_s
@@ -130,7 +138,7 @@ class Supervisor:
                 _signal_group(child.process, signal.SIGKILL)
                 child.process.wait(timeout=2.0)
                 child.events.append("killed after the grace period")
-        for child in self.children:
+        for child in chosen:
             # The group may hold grandchildren that outlived their parent.
             if child.process is not None:
                 _signal_group(child.process, signal.SIGKILL)

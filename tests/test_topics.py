@@ -38,7 +38,7 @@ def test_service_tokens_carry_name_version_host_pid_and_schema():
     assert service_query("*", "wbc", "stats") == "chorus/services/*/wbc/stats"
 
 
-@pytest.mark.parametrize("taken", ["services", "schemas"])
+@pytest.mark.parametrize("taken", ["services", "schemas", "agents"])
 def test_robot_ids_that_would_collide_with_the_buss_own_keys_are_refused(taken):
     with pytest.raises(ValueError, match="is taken"):
         Topics(taken)
