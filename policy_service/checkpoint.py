@@ -8,6 +8,7 @@ Both are written to a temporary name and renamed, so a crash never leaves half a
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -84,6 +85,25 @@ def _unprefixed(prefix: str, tensors: dict[str, torch.Tensor]) -> dict[str, torc
 
 def save_policy(directory: Path, network: PolicyNetwork, meta: PolicyMeta) -> None:
     _write_atomically(network.state_dict(), meta.model_dump(mode="json"), directory, POLICY_FILE)
+
+
+def read_policy_meta(path: str | Path) -> PolicyMeta:
+    """The JSON half of a served policy (what it was trained for), without loading its weights."""
+    json_path = Path(path) / f"{POLICY_FILE}.json"
+    if not json_path.is_file():
+        raise CheckpointError(f"{json_path}: missing (expected a run directory of chorus train or an exported policy)")
+    try:
+        return PolicyMeta.model_validate(json.loads(json_path.read_text()))
+    except (json.JSONDecodeError, ValueError) as error:
+        raise CheckpointError(f"{json_path}: not a policy description: {str(error).splitlines()[0]}") from None
+
+
+def checkpoint_hash(path: str | Path) -> str:
+    """A short hash of a served policy's two files: two versions with the same hash are the same policy."""
+    digest = hashlib.sha256()
+    for suffix in ("safetensors", "json"):
+        digest.update((Path(path) / f"{POLICY_FILE}.{suffix}").read_bytes())
+    return digest.hexdigest()[:12]
 
 
 def load_policy(path: str | Path) -> tuple[PolicyNetwork, PolicyMeta]:

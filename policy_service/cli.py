@@ -10,12 +10,14 @@ from typing import Annotated, Any, Optional
 import typer
 from rich.table import Table
 
+from policy_service.cli_rollout import register as register_rollout
 from services.cli_common import console
 
 PolicyArgument = Annotated[Path, typer.Argument(help="a run directory or an exported policy")]
 DataOption = Annotated[Path, typer.Option(help="an episode dataset with the inputs the policy reads")]
 
-policy_app = typer.Typer(help="Trained policies: validation metrics, closed-loop evaluation, open-loop fit, curves, export.",
+policy_app = typer.Typer(help="Trained policies: validation metrics, closed-loop evaluation, open-loop fit, curves, export, "
+                                "roll-outs (deploy, rollback, versions).",
                          no_args_is_help=True)
 
 
@@ -472,6 +474,7 @@ def bench_choice_heads(
 
 def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.command("train")(train_command)
+    register_rollout(policy_app)
     app.add_typer(policy_app, name="policy")
     bench_app.command("policy")(bench_policy)
     bench_app.command("choice-heads")(bench_choice_heads)

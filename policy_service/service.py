@@ -14,6 +14,7 @@ import time
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from policy_service.checkpoint import checkpoint_hash
 from policy_service.choice import SELECTIONS
 from policy_service.encoders import image_key
 from policy_service.policy import Policy
@@ -98,6 +99,8 @@ class PolicyService(Service):
         self.shadow_errors: list[float] = []
         self.shadow_max = 0.0
         self.compared = 0
+        self.inputs_fresh = False  # whether the last step had fresh inputs: with a first prediction, warmed up
+        self.checkpoint_hash = checkpoint_hash(params.checkpoint)
         log_event(self.log, logging.INFO, "policy.loaded", policy=self.policy_name, version=self.version,
                   kind=config.policy, checkpoint=params.checkpoint, shadow=params.shadow, epoch=meta.epoch)
 
@@ -132,6 +135,7 @@ class PolicyService(Service):
                 self.executor.reset()
                 self.counts["episodes"] += 1
         observation = self._observation()
+        self.inputs_fresh = observation is not None
         if observation is None:
             self.counts["skipped_stale"] += 1
             self.executor.reset()  # act on fresh inputs only once they return
@@ -157,7 +161,8 @@ class PolicyService(Service):
     def custom_stats(self) -> dict[str, float | int | str | bool]:
         stats: dict[str, float | int | str | bool] = {
             "policy": self.policy_name, "version": self.version, "kind": self.policy.config.policy,
-            "shadow": self.params.shadow, "predictions": self.executor.chunker.predictions, **self.counts}
+            "shadow": self.params.shadow, "predictions": self.executor.chunker.predictions,
+            "inputs_fresh": self.inputs_fresh, "checkpoint_hash": self.checkpoint_hash, **self.counts}
         if self.inference_ms:
             stats.update({"inference_ms_mean": float(np.mean(self.inference_ms)),
                           "inference_ms_max": float(np.max(self.inference_ms))})

@@ -312,7 +312,8 @@ def router(
 
 # -- chorus list / info --------------------------------------------------------------------------------------
 
-def _services(bus: Bus, timeout: float) -> list[dict[str, Any]]:
+def live_services(bus: Bus, timeout: float) -> list[dict[str, Any]]:
+    """Every live service (its liveliness token) with its kind, uptime and loop rate where it answers."""
     tokens = [t for t in (parse_service_token(k) for k in bus.alive(f"{SERVICES}/**", timeout)) if t]
     infos = {(m.host, m.name): m for _, m in bus.query(service_query("*", "*", "info"), timeout) if isinstance(m, ServiceInfo)}
     stats = {tuple(k.split("/")[2:4]): m for k, m in bus.query(service_query("*", "*", "stats"), timeout)
@@ -335,7 +336,7 @@ def list_services(connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: Ma
     """The live services: name, version, host, pid, uptime, loop rate, schema hash."""
     endpoints = router_endpoints(connect, manifest)
     with tool_bus(endpoints) as bus:
-        rows = _services(bus, timeout)
+        rows = live_services(bus, timeout)
     if json_output:
         print(json.dumps(rows))
         return
