@@ -7,8 +7,9 @@
 # Services reach their own router over loopback TCP; only the router-to-router link crosses the network,
 # and it is TLS with mutual authentication. The robot's router denies by default: its own services
 # (loopback TCP) may do anything; the workstation's certificate may send teleop and policy commands (which
-# the robot's controller vets), read every stream and use the services' introspection and source switch,
-# never joint or base commands (cmd/**) or a reset; any other certificate, even of the same CA, nothing.
+# the robot's controller vets), read every stream, use the services' introspection and source switch, and
+# ask the robot's agent to start and stop the robot's services (`chorus up` on the workstation), never
+# joint or base commands (cmd/**) or a reset; any other certificate, even of the same CA, nothing.
 robot: robot1
 hosts:
   workstation:
@@ -91,6 +92,25 @@ hosts:
               flows: [egress]
               messages: [reply, declare_queryable]
               key_exprs: ["chorus/schemas/**", "chorus/*/spec"]
+            # The workstation's `chorus up` asks the robot's agent to start, stop and report the robot's
+            # services (and `chorus logs`, `chorus policy deploy`), and owns what it started with a
+            # liveliness token: when that goes, the agent stops them. No other certificate reaches the
+            # agent: its requests are denied here, before the agent sees them.
+            - id: workstation_asks_the_agent
+              permission: allow
+              flows: [ingress]
+              messages: [query, liveliness_query, declare_liveliness_subscriber]
+              key_exprs: ["chorus/agents/robot/**"]
+            - id: workstation_owns_robot_services
+              permission: allow
+              flows: [ingress]
+              messages: [liveliness_token]
+              key_exprs: ["chorus/agents/robot/owners/*"]
+            - id: workstation_hears_the_agent
+              permission: allow
+              flows: [egress]
+              messages: [reply, declare_queryable, liveliness_token, declare_liveliness_subscriber]
+              key_exprs: ["chorus/agents/robot/**"]
           subjects:
             - id: on_the_robot
               interfaces: [lo]
@@ -103,7 +123,8 @@ hosts:
               subjects: [on_the_robot]
             - rules: [workstation_commands, workstation_learns_command_subscribers, workstation_subscribes,
                       workstation_receives, workstation_services, workstation_asks_descriptions,
-                      workstation_hears_descriptions]
+                      workstation_hears_descriptions, workstation_asks_the_agent, workstation_owns_robot_services,
+                      workstation_hears_the_agent]
               subjects: [workstation]
 services:
   - name: signal

@@ -11,6 +11,8 @@ cannot open a session: ``python -m tests.netns_agents operator|watch|guard|send 
   rejected, as JSON.
 - ``send ENDPOINT ROBOT [--tls-dir DIR [--cert NAME]] [--wait-s S] KEY...``: a valid message on each key
   (on a wildcard key, one of each command type), then a JSON line saying whether the session opened.
+- ``ask ENDPOINT ROBOT HOST status|stop [SERVICE...] [--tls-dir DIR --cert NAME]``: a request to HOST's
+  agent, then a JSON line saying whether the session opened and whether (and what) the agent answered.
 
 Times are ``time.monotonic()``: one clock for every namespace of the machine, so the test compares them
 with its own.
@@ -174,9 +176,34 @@ def send(endpoint: str, robot: str, keys: list[str], tls_dir: Path | None, cert:
     print(json.dumps({"opened": True}), flush=True)
 
 
+def ask(endpoint: str, host: str, verb: str, services: list[str], tls_dir: Path | None, cert: str | None) -> None:
+    """A request to ``host``'s agent (status, or a stop of ``services``) with ``cert``'s certificate; a JSON
+    line saying whether the session opened and whether the agent answered, and with what."""
+    from schemas.agent import StopServices
+    from services.agent_bus import AgentUnreachable, ask_agent
+
+    overrides = tls_settings(tls_dir, cert) if tls_dir is not None and cert else {}
+    try:
+        bus = _client(endpoint, cert or "anonymous", overrides)
+    except Exception as error:  # zenoh says why it could not connect
+        print(json.dumps({"opened": False, "error": str(error)}), flush=True)
+        return
+    with bus:
+        time.sleep(1.0)  # the routes of the agent's queryables
+        header = Header(seq=1, stamp_ns=time.time_ns(), producer=cert or "anonymous", schema_version=SCHEMA_VERSION)
+        request = StopServices(header=header, services=services) if verb == "stop" else None
+        try:
+            reply = ask_agent(bus, host, verb, request, timeout=3.0)
+        except AgentUnreachable as error:
+            print(json.dumps({"opened": True, "answered": False, "error": str(error)}), flush=True)
+            return
+    print(json.dumps({"opened": True, "answered": True, "reply": reply.model_dump(mode="json", exclude={"header"})}),
+          flush=True)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m tests.netns_agents")
-    parser.add_argument("agent", choices=["operator", "watch", "guard", "send"])
+    parser.add_argument("agent", choices=["operator", "watch", "guard", "send", "ask"])
     parser.add_argument("endpoint")
     parser.add_argument("robot")
     parser.add_argument("rest", nargs="*")
@@ -190,6 +217,8 @@ def main(argv: list[str] | None = None) -> None:
         watch(args.endpoint, args.robot, Path(args.rest[0]))
     elif args.agent == "guard":
         guard(args.endpoint, args.robot)
+    elif args.agent == "ask":
+        ask(args.endpoint, args.rest[0], args.rest[1], args.rest[2:], args.tls_dir, args.cert)
     else:
         send(args.endpoint, args.robot, args.rest, args.tls_dir, args.cert, args.wait_s)
 
