@@ -1,8 +1,11 @@
-# A workstation and a robot's own computer. Run `chorus up deploy/two_hosts.yaml --host robot` on the
-# robot and `chorus up deploy/two_hosts.yaml --host workstation` on the workstation (or name the machines
-# like the hosts and leave --host out). Each host runs its Zenoh router; the routers connect to each
-# other (by default each connects to every other host's listen endpoints); each service is a peer of
-# its own host's router. Edit the addresses to your network.
+# A workstation and a robot's own computer. The robot runs its agent (`chorus agent --manifest
+# deploy/two_hosts.yaml --host robot`, at boot: deploy/systemd/chorus-agent@.service); on the workstation
+# `chorus up deploy/two_hosts.yaml --host workstation` starts the workstation's services and asks the
+# robot's agent for the robot's, and stopping it (or its vanishing) stops them all. (Or run `chorus up
+# ... --host robot` on the robot by hand and `--local-only` on the workstation.) Name the machines like the
+# hosts and --host can be left out. Each host runs its Zenoh router; the routers connect to each other
+# (by default each connects to every other host's listen endpoints); each service is a peer of its own
+# host's router. Edit the addresses to your network.
 robot: robot1
 hosts:
   workstation:

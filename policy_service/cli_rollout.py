@@ -82,11 +82,11 @@ def _load(manifest: Path | None) -> Any:
 def _log_end(bus: Any, host: str, service: str) -> str:
     """The last line of a service's log, for an error message."""
     from schemas.agent import LogRequest
-    from services.agent_bus import AgentUnreachable, ask_agent
+    from services.agent_bus import AgentError, ask_agent
 
     try:
         chunk = ask_agent(bus, host, "logs", LogRequest(header=_header(), service=service, max_bytes=4096), 2.0)
-    except AgentUnreachable:
+    except AgentError:
         return "(its log is out of reach)"
     lines = [line for line in chunk.text.splitlines() if line.strip()]
     return lines[-1][:300] if lines else "(its log is empty)"
@@ -94,11 +94,11 @@ def _log_end(bus: Any, host: str, service: str) -> str:
 
 def _stop(bus: Any, host: str, service: str) -> None:
     from schemas.agent import StopServices
-    from services.agent_bus import AgentUnreachable, ask_agent
+    from services.agent_bus import AgentError, ask_agent
 
     try:
         ask_agent(bus, host, "stop", StopServices(header=_header(), services=[service]))
-    except AgentUnreachable:
+    except AgentError:
         pass  # gone already, with its agent
 
 
@@ -122,7 +122,7 @@ def deploy(
     from policy_service.rollout import deploy_entry, manifest_with, parse_version, policy_source, spec_refusal, warmed_up
     from schemas.agent import StartServices
     from schemas.service_info import schema_hash
-    from services.agent_bus import AgentUnreachable, ask_agent
+    from services.agent_bus import AgentError, ask_agent
     from services.cli import live_services
     from services.manifest import ServiceEntry, validate_service_settings
 
@@ -143,7 +143,9 @@ def deploy(
     with tool_bus(endpoints) as bus:
         services = live_services(bus, 1.0)
         wbc_host, wbc_name, active = _controller(bus, wbc, endpoints)
-        controller = next(s for s in services if s["host"] == wbc_host and s["name"] == wbc_name)
+        controller = next((s for s in services if s["host"] == wbc_host and s["name"] == wbc_name), None)
+        if controller is None:
+            fail(f"the controller {wbc_host}/{wbc_name} answers but has no liveliness token: is it stopping?", code=1)
         if controller["schema_hash"] != schema_hash():
             fail(f"refused {as_}: the controller speaks message schemas {controller['schema_hash']}, this machine "
                  f"{schema_hash()}: run the same Chorus version on both")
@@ -168,7 +170,7 @@ def deploy(
                                 schema_hash=schema_hash(), services=[entry["name"]])
         try:
             reply = ask_agent(bus, target, "start", request, timeout=30.0)
-        except AgentUnreachable as error:
+        except AgentError as error:
             fail(str(error), code=1)
         if reply.refused is not None:
             fail(f"{target} refused {as_}: {reply.refused}", code=1)

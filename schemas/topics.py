@@ -172,8 +172,14 @@ AGENT_VERBS = ("start", "stop", "status", "logs")
 
 
 def agent_token(host: str) -> str:
-    """Liveliness key of a host's agent: present while the agent runs."""
+    """Liveliness key of a host's agent (`chorus agent`): present while it runs."""
     return f"{AGENTS}/{check_chunk(host, 'host')}/alive"
+
+
+def up_token(host: str) -> str:
+    """Liveliness key of a `chorus up` running on ``host`` itself: it answers agent requests for its host,
+    whose services are its own (no other host's `chorus up` starts them)."""
+    return f"{AGENTS}/{check_chunk(host, 'host')}/up"
 
 
 def agent_request(host: str, verb: str) -> str:

@@ -16,13 +16,14 @@ import zenoh
 
 from schemas.agent import AgentReply, AgentStatus, LogChunk, LogRequest, StartServices, StopServices
 from schemas.codec import DecodeError
-from schemas.topics import agent_request, agent_token, owner_of_token, owner_token, owner_tokens
+from schemas.topics import agent_request, agent_token, owner_of_token, owner_token, owner_tokens, up_token
 from services.agent import HostAgent
 from services.bus import Bus
 
 
 class AgentServer:
-    """``own_owner``: an owner that is always alive (the `chorus up` this agent runs inside)."""
+    """``own_owner``: the `chorus up` this agent runs inside, an owner always alive; it announces itself
+    with ``up_token`` instead of ``agent_token``."""
 
     def __init__(self, bus: Bus, agent: HostAgent, own_owner: str | None = None) -> None:
         self.bus = bus
@@ -33,7 +34,7 @@ class AgentServer:
         self._alive: set[str] = set()
         self._requests = {verb: bus.requests(agent_request(host, verb)) for verb in ("start", "stop", "status", "logs")}
         self._watch = bus.session.liveliness().declare_subscriber(owner_tokens(host), self._on_owner, history=True)
-        bus.declare_token(agent_token(host))
+        bus.declare_token(agent_token(host) if own_owner is None else up_token(host))
 
     def _on_owner(self, sample: zenoh.Sample) -> None:  # Zenoh's thread: hand over, never block
         owner = owner_of_token(str(sample.key_expr))
@@ -90,6 +91,9 @@ class AgentServer:
         except DecodeError as error:
             query.reply_err(f"bad {verb} request: {error}".encode())
             return f"refused a bad {verb} request: {error}"
+        except Exception as error:  # a request must never take the agent, and every service it runs, down
+            query.reply_err(f"{verb} failed on {self.agent.host}: {error!r}".encode())
+            return f"{verb} failed: {error!r}"
         self.bus.reply_to(query, reply)
         names = ", ".join(s.name for s in reply.services) or "nothing"
         if reply.refused is not None:
@@ -107,12 +111,12 @@ class AgentServer:
 
 # -- calls to an agent ------------------------------------------------------------------------------------
 
-class AgentUnreachable(RuntimeError):
-    """No agent answered on a host, or it answered with an error; the message says which and why."""
+class AgentError(RuntimeError):
+    """No agent answered on a host, or it refused or answered with an error; the message says which and why."""
 
 
 def ask_agent(bus: Bus, host: str, verb: str, request: Any = None, timeout: float = 10.0) -> Any:
-    """Send ``request`` (None for status) to ``host``'s agent; its reply. AgentUnreachable when none came."""
+    """Send ``request`` (None for status) to ``host``'s agent; its reply. AgentError when none came."""
     key = agent_request(host, verb)
     try:
         if request is None:
@@ -120,14 +124,20 @@ def ask_agent(bus: Bus, host: str, verb: str, request: Any = None, timeout: floa
         else:
             replies = bus.request(key, request, timeout)
     except RuntimeError as error:  # the agent's error reply
-        raise AgentUnreachable(f"agent of {host}: {str(error).split(': ', 1)[-1]}") from None
+        raise AgentError(f"agent of {host}: {str(error).split(': ', 1)[-1]}") from None
     expected = {"start": AgentReply, "stop": AgentReply, "status": AgentStatus, "logs": LogChunk}[verb]
     answers = [message for _, message in replies if isinstance(message, expected)]
     if not answers:
-        raise AgentUnreachable(f"no agent of host {host} answered on {key} within {timeout:g}s: is `chorus agent` "
+        raise AgentError(f"no agent of host {host} answered on {key} within {timeout:g}s: is `chorus agent` "
                                f"running there (systemctl status chorus-agent@{host}), and may this machine ask it?")
     return answers[0]
 
 
 def agent_present(bus: Bus, host: str, timeout: float = 1.0) -> bool:
+    """Whether ``host``'s agent (`chorus agent`) runs."""
     return bool(bus.alive(agent_token(host), timeout))
+
+
+def own_up_present(bus: Bus, host: str, timeout: float = 1.0) -> bool:
+    """Whether ``host`` runs a `chorus up` of its own (whose services no other host's starts)."""
+    return bool(bus.alive(up_token(host), timeout))

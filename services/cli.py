@@ -24,7 +24,7 @@ from schemas.messages import SCHEMA_VERSION, Header
 from schemas.service_info import ServiceInfo, ServiceStats, schema_hash
 from schemas.topics import SERVICES, agent_token, message_type_of, owner_token, parse_service_token, service_query
 from services.agent import HostAgent
-from services.agent_bus import AgentServer, AgentUnreachable, agent_present, ask_agent
+from services.agent_bus import AgentServer, AgentError, agent_present, ask_agent, own_up_present
 from services.bus import Bus, BusConfig, EndpointInUse, message_class, open_router, zenoh_reason
 from services.cli_common import (ConnectOption, JsonOption, ManifestOption, RobotOption, TimeoutOption, console, err,
                                  fail, interrupt, router_endpoints, tool_bus)
@@ -85,30 +85,23 @@ class RemoteHosts:
     def start(self, host: str, names: list[str]) -> str:
         """Ask ``host``'s agent to start ``names``; a line saying what happened. Fails the command when
         no agent answers or it refuses."""
-        self.bus.declare_token(owner_token(host, self.owner))
         deadline = time.monotonic() + self.agent_timeout_s
         while not agent_present(self.bus, host, timeout=0.5):
+            if own_up_present(self.bus, host, timeout=0.5):
+                return f"{host}: runs its own `chorus up`, which starts its services"
             if time.monotonic() > deadline:
-                raise AgentUnreachable(
+                raise AgentError(
                     f"no agent of host {host} within {self.agent_timeout_s:g}s ({agent_token(host)}): start "
                     f"`chorus agent --manifest {self.loaded.path} --host {host}` there (systemd: chorus-agent@{host}), "
                     f"or `chorus up {self.loaded.path} --host {host}`")
-        status = ask_agent(self.bus, host, "status")
-        running = {s.name: s.owner for s in status.services if s.state in ("running", "restarting")}
-        already = [name for name in names if name in running]
-        missing = [name for name in names if name not in running]
-        line = ""
-        if already:  # that host's own `chorus up` runs them: not ours to start or stop
-            line = f"{host}: {', '.join(f'{n} (owner {running[n]})' for n in already)} already running there; "
-        if not missing:
-            return line + "nothing to start"
+        self.bus.declare_token(owner_token(host, self.owner))
         request = StartServices(header=_request_header(), owner=self.owner, manifest=self.loaded.path.read_text(),
-                                robot_spec_hash=self.loaded.spec.hash, schema_hash=schema_hash(), services=missing)
+                                robot_spec_hash=self.loaded.spec.hash, schema_hash=schema_hash(), services=names)
         reply = ask_agent(self.bus, host, "start", request, timeout=30.0)
         if reply.refused is not None:
-            raise AgentUnreachable(f"the agent of {host} refused: {reply.refused}")
+            raise AgentError(f"the agent of {host} refused: {reply.refused}")
         self.owned.append(host)
-        return line + f"{host}: its agent started {', '.join(s.name for s in reply.services)}"
+        return f"{host}: its agent started {', '.join(s.name for s in reply.services)}"
 
     def poll(self) -> list[str]:
         """Every remote host's services, for the status table; a line for an agent that stopped answering."""
@@ -116,7 +109,7 @@ class RemoteHosts:
         for host in self.owned:
             try:
                 status = ask_agent(self.bus, host, "status", timeout=0.5)
-            except AgentUnreachable as error:
+            except AgentError as error:
                 if host not in self.unreachable:
                     happened.append(str(error))
                 self.unreachable.add(host)
@@ -132,7 +125,7 @@ class RemoteHosts:
                 reply = ask_agent(self.bus, host, "stop", StopServices(header=_request_header(), owner=self.owner))
                 self.rows[host] = [(host, s) for s in reply.services]
                 happened.append(f"{host}: its agent stopped {', '.join(s.name for s in reply.services) or 'nothing'}")
-            except AgentUnreachable as error:
+            except AgentError as error:
                 happened.append(f"{error} (its agent stops them itself once this command's token is gone)")
         return happened
 
@@ -207,7 +200,7 @@ def up(
             time.sleep(0.05)
     except KeyboardInterrupt:
         pass
-    except AgentUnreachable as error:
+    except AgentError as error:
         err.print(f"[bold red]error:[/] {error}", highlight=False)
         raise typer.Exit(1)
     finally:
@@ -268,7 +261,7 @@ def logs(
                 request = LogRequest(header=_request_header(), service=name, offset=offset, max_bytes=size)
                 try:
                     chunk = ask_agent(bus, host, "logs", request, timeout)
-                except AgentUnreachable as error:
+                except AgentError as error:
                     fail(f"{error} (through {', '.join(endpoints)})", code=1)
                 except ValueError as error:  # a host name that cannot be a key chunk
                     fail(str(error))

@@ -180,7 +180,7 @@ def ask(endpoint: str, host: str, verb: str, services: list[str], tls_dir: Path 
     """A request to ``host``'s agent (status, or a stop of ``services``) with ``cert``'s certificate; a JSON
     line saying whether the session opened and whether the agent answered, and with what."""
     from schemas.agent import StopServices
-    from services.agent_bus import AgentUnreachable, ask_agent
+    from services.agent_bus import AgentError, ask_agent
 
     overrides = tls_settings(tls_dir, cert) if tls_dir is not None and cert else {}
     try:
@@ -194,7 +194,7 @@ def ask(endpoint: str, host: str, verb: str, services: list[str], tls_dir: Path 
         request = StopServices(header=header, services=services) if verb == "stop" else None
         try:
             reply = ask_agent(bus, host, verb, request, timeout=3.0)
-        except AgentUnreachable as error:
+        except AgentError as error:
             print(json.dumps({"opened": True, "answered": False, "error": str(error)}), flush=True)
             return
     print(json.dumps({"opened": True, "answered": True, "reply": reply.model_dump(mode="json", exclude={"header"})}),

@@ -158,8 +158,8 @@ def test_a_policy_rolled_out_to_the_robot_and_rolled_back_misses_no_control_tick
 
     ticks, published, missed = controller_loop(net)
     # The controller published a target on every tick of its loop through both switches (a tick without
-    # one would be a hold); its loop skipped no 100 Hz grid point beyond what a loaded machine costs.
-    assert published - published_before == ticks - ticks_before
+    # one would be a hold). Each snapshot may catch a tick between its count and its target: one each.
+    assert abs((published - published_before) - (ticks - ticks_before)) <= 2
     records = [r for r in watched(record) if r["source"].startswith("policy:")]
     records = records[next(i for i, r in enumerate(records) if r["source"] == "policy:choice@v1"):]
     seqs = np.array([r["seq"] for r in records])
