@@ -24,7 +24,7 @@ from schemas.messages import SCHEMA_VERSION, Header
 from schemas.service_info import ServiceInfo, ServiceStats, schema_hash
 from schemas.topics import SERVICES, agent_token, message_type_of, owner_token, parse_service_token, service_query
 from services.agent import HostAgent
-from services.agent_bus import AgentServer, AgentError, agent_present, ask_agent, own_up_present
+from services.agent_bus import AgentError, AgentServer, agent_present, ask_agent, own_up_present
 from services.bus import Bus, BusConfig, EndpointInUse, message_class, open_router, zenoh_reason
 from services.cli_common import (ConnectOption, JsonOption, ManifestOption, RobotOption, TimeoutOption, console, err,
                                  fail, interrupt, router_endpoints, tool_bus)
