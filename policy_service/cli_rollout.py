@@ -241,7 +241,8 @@ def versions(
     wbc: WbcOption = "wbc", manifest: ManifestOption = None, connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT,
     json_output: JsonOption = False,
 ) -> None:
-    """The running policy versions: host, service, checkpoint hash, which one drives, inference time."""
+    """The running policy versions: host, service, checkpoint hash, which one drives, inference time, and the
+    distance of each one's actions to the version it was compared with when deployed."""
     from policy_service.rollout import policy_source
     from services.cli import live_services
 
@@ -256,7 +257,7 @@ def versions(
             rows.append({"version": source.removeprefix("policy:"), "host": service["host"], "service": service["name"],
                          "checkpoint_hash": custom.get("checkpoint_hash"), "active": source == active,
                          "shadow": custom.get("shadow"), "inference_ms_mean": custom.get("inference_ms_mean"),
-                         "action_rmse_rad": custom.get("action_rmse_rad")})
+                         "compare_with": custom.get("compare_with"), "action_rmse_rad": custom.get("action_rmse_rad")})
     if json_output:
         print(json.dumps(rows))
         return
@@ -264,13 +265,13 @@ def versions(
         console.print(f"no policy service runs (through {', '.join(endpoints)})", highlight=False)
         return
     table = Table(title=f"policy versions; the controller runs {active}")
-    for column in ("version", "host", "service", "checkpoint", "drives", "inference ms", "RMSE to active (rad)"):
+    for column in ("version", "host", "service", "checkpoint", "drives", "inference ms", "action RMSE (rad) to"):
         table.add_column(column)
     for r in rows:
         rmse = r["action_rmse_rad"]
         table.add_row(r["version"], r["host"], r["service"], r["checkpoint_hash"] or "?", "yes" if r["active"] else "",
                       f"{r['inference_ms_mean']:.1f}" if r["inference_ms_mean"] is not None else "-",
-                      f"{rmse:.4f}" if rmse is not None and rmse >= 0 else "-")
+                      f"{rmse:.4f} to {r['compare_with']}" if rmse is not None and rmse >= 0 else "-")
     console.print(table)
 
 
