@@ -172,11 +172,11 @@ class Service:
         self.bus = Bus(bus_config, producer=self.name, clock_ns=self.now_ns)
         try:
             host, name = self.context.host, self.name
-            for what, answer in (("info", self.info), ("stats", self.stats), ("config", self.config)):
-                self.bus.queryable(service_query(host, name, what), answer)
-            if self.describes_robot:
+            if self.describes_robot:  # before info answers: a service that answers describes itself already
                 self.bus.documents_queryable(f"{SCHEMAS}/**", schema_documents())
                 self.bus.documents_queryable(self.topics.spec, {self.topics.spec: spec_document(self.spec)})
+            for what, answer in (("info", self.info), ("stats", self.stats), ("config", self.config)):
+                self.bus.queryable(service_query(host, name, what), answer)
             self.setup()
             self._set_up = True
             self.bus.declare_token(service_token(host, name, self.context.version, os.getpid(), schema_hash()))
