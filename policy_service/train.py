@@ -38,7 +38,7 @@ class TrainResult:
 
 
 def learning_rate(step: int, total: int, config: PolicyConfig) -> float:
-    """Linear warm-up, then cosine decay to zero at the last step."""
+    """Linear warm-up, then cosine decay to zero at the last step, ``total``."""
     train = config.train
     if step < train.warmup_steps:
         return train.lr * (step + 1) / train.warmup_steps
@@ -147,7 +147,11 @@ def train(data_dir: str | Path, out: str | Path, config: PolicyConfig | None = N
     # Every offset's share of the windows is cut to the shortest, so that no epoch runs out of batches.
     per_epoch = len(windows) // stride
     batches = math.ceil(per_epoch / config.train.batch_size)
-    total_steps = batches * config.train.epochs
+    # The steps already taken plus this call's: a run resumed on a grown dataset took fewer batches an
+    # epoch before, and a total of batches x epochs would leave its rate where it never decays to zero.
+    total_steps = step + batches * (config.train.epochs - first_epoch)
+    if first_epoch:
+        log(f"the learning rate goes on from {learning_rate(step, total_steps, config):.2e} to zero at step {total_steps}")
     out.mkdir(parents=True, exist_ok=True)
     repeats = f", {len(windows)} visits an epoch with the starts repeated" if config.train.start_repeat > 1 else ""
     log(f"{config.policy}: {len(data.train_episodes)} training episodes ({len(np.unique(windows))} of {len(data.train)} "

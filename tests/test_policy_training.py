@@ -13,7 +13,7 @@ from policy_service.checkpoint import CheckpointError, export_policy, load_polic
 from policy_service.modes import proposals_by_strategy
 from policy_service.policy import Policy
 from policy_service.synthetic import expected_action, write_two_mode_dataset
-from policy_service.train import train
+from policy_service.train import learning_rate, train
 from robots import default_spec
 from services.recording.episodes import DatasetError, DatasetReader, DatasetWriter
 from tests.conftest import chorus
@@ -96,6 +96,19 @@ def test_a_seed_makes_training_deterministic_and_resume_continues_exactly(small,
     assert [r["epoch"] for r in rows] == [1, 2] and rows[1]["val_loss"] == full.metrics[1]["val_loss"]
     with pytest.raises(FileExistsError, match="already holds a run"):
         train(small, tmp_path / "full", config, log=quiet, progress=False)
+
+
+def test_a_run_extended_on_a_grown_dataset_still_decays_its_rate_to_zero(small, tmp_path):
+    config = tiny_config("choice", cameras=CAMERAS, train={"warmup_steps": 0, "epochs": 1})
+    train(small, tmp_path / "run", config, log=quiet, progress=False)
+    grown = write_two_mode_dataset(tmp_path / "grown", SPEC, episodes=12, steps=6, cameras=CAMERAS, image_size=64)
+    lines = []
+    train(grown, tmp_path / "run", resume=True, epochs=3, log=lines.append, progress=False)
+    state = json.loads((tmp_path / "run" / "checkpoint.json").read_text())
+    last_rate = state["optimizer"]["param_groups"][0]["lr"]
+    # The cosine's last step, where the run ends, not a rate left mid-way by a schedule of 3 grown epochs.
+    assert last_rate == pytest.approx(learning_rate(state["step"] - 1, state["step"], config))
+    assert any(line.startswith("the learning rate goes on from") for line in lines)
 
 
 def test_validation_reports_each_proposal_its_wins_and_the_score_quality(small, tmp_path):
