@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -80,6 +81,21 @@ def start_service(manifest: Path, name: str, stdin=None) -> subprocess.Popen:
     """One service of a manifest as its own process, the way the supervisor starts it."""
     return subprocess.Popen([sys.executable, "-m", "services.runner", str(manifest), name], cwd=ROOT, stdin=stdin,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@contextmanager
+def services_running(manifest: Path, names: tuple[str, ...]) -> Iterator[dict[str, subprocess.Popen]]:
+    """The manifest's services ``names`` as processes, started in that order; on leaving, all stopped
+    together, and none may have printed a traceback."""
+    processes = {name: start_service(manifest, name) for name in names}
+    try:
+        yield processes
+    finally:
+        for process in processes.values():
+            process.terminate()
+        for name, process in processes.items():
+            out, _ = process.communicate(timeout=30)
+            assert "Traceback" not in out, f"{name}:\n{out}"
 
 
 def stop_service(process: subprocess.Popen) -> str:

@@ -13,7 +13,7 @@ from policy_service.train import train
 from robots import default_spec
 from schemas.messages import PolicyCommand, UpperBodyTargets
 from schemas.topics import Topics
-from tests.conftest import chorus, client, start_service, wait_for, write_manifest
+from tests.conftest import chorus, client, services_running, wait_for, write_manifest
 from tests.policy_helpers import tiny_config
 
 pytestmark = pytest.mark.integration
@@ -39,15 +39,8 @@ def stack(tmp_path, router):
         policy("policy_shadow", "v3", "run_b", shadow=True, compare_with="choice@v1"),
     ])
     manifest.write_text(manifest.read_text() + "timing: {mode: lockstep, control_hz: 100, lockstep_timeout_s: 30}\n")
-    processes = {name: start_service(manifest, name) for name in ("wbc", "policy_v1", "policy_v2", "policy_shadow", "sim")}
-    try:
+    with services_running(manifest, ("wbc", "policy_v1", "policy_v2", "policy_shadow", "sim")):
         yield router
-    finally:
-        for process in processes.values():
-            process.terminate()
-        for name, process in processes.items():
-            out, _ = process.communicate(timeout=30)
-            assert "Traceback" not in out, f"{name}:\n{out}"
 
 
 def test_swapping_versions_during_a_rollout_misses_no_controller_tick_and_never_jumps(stack):

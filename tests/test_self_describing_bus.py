@@ -17,7 +17,7 @@ from schemas.codec import encode
 from schemas.messages import MESSAGE_TYPES, SCHEMA_VERSION, CameraFrame, RobotState
 from schemas.self_description import BUS_TYPES, message_schema
 from schemas.topics import Topics
-from tests.conftest import ROOT, client, start_service, wait_for, write_manifest
+from tests.conftest import ROOT, client, services_running, wait_for, write_manifest
 from tests.test_codec import one_of_each
 from tests.third_party_reader import Array, SchemaError, decode
 
@@ -67,13 +67,8 @@ def simulator(tmp_path, router):
     manifest = write_manifest(tmp_path / "sim.yaml", router, [
         {"name": "sim", "kind": "sim", "params": {"task": "none", "cameras": ["head_rgb"], "camera_resolution": [32, 24]}},
     ])
-    process = start_service(manifest, "sim")
-    try:
+    with services_running(manifest, ("sim",)):
         yield router
-    finally:
-        process.terminate()
-        out, _ = process.communicate(timeout=30)
-        assert "Traceback" not in out, out
 
 
 @pytest.mark.integration

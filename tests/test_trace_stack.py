@@ -12,7 +12,7 @@ from policy_service.train import train
 from robots import default_spec
 from schemas.messages import RobotState
 from schemas.topics import Topics
-from tests.conftest import chorus, client, start_service, wait_for, write_manifest
+from tests.conftest import chorus, client, services_running, wait_for, write_manifest
 from tests.policy_helpers import tiny_config
 
 pytestmark = pytest.mark.integration
@@ -34,15 +34,8 @@ def stack(tmp_path, router):
         {"name": "policy_v1", "kind": "policy", "version": "v1",
          "params": {"checkpoint": str(tmp_path / "run"), "name": "choice", "threads": 1}},
     ])
-    processes = {name: start_service(manifest, name) for name in ("sim", "wbc", "policy_v1")}
-    try:
+    with services_running(manifest, ("sim", "wbc", "policy_v1")):
         yield router
-    finally:
-        for process in processes.values():
-            process.terminate()
-        for name, process in processes.items():
-            out, _ = process.communicate(timeout=30)
-            assert "Traceback" not in out, f"{name}:\n{out}"
 
 
 def test_chorus_trace_prints_every_hop_from_capture_to_applied_targets(stack):
