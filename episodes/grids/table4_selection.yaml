@@ -7,5 +7,5 @@ seed: 5000
 max_episode_s: 80
 execute_steps: 12
 policies:
-  choice: runs/fixedcam_more/choice
+  choice: runs/fixedcam_wide/choice
 conditions: [in_distribution, select_random, select_mean, head_best, head_worst]
