@@ -119,12 +119,13 @@ def deploy(
     Refused before it starts when it was trained for another robot spec, when the host's message schemas differ,
     or when the version already runs. The previous version keeps running, for `chorus policy rollback`."""
     from policy_service.checkpoint import CheckpointError, read_policy_meta
-    from policy_service.rollout import deploy_entry, manifest_with, parse_version, policy_source, spec_refusal, warmed_up
+    from policy_service.rollout import deploy_entry, manifest_with, parse_version, spec_refusal, warmed_up
     from schemas.agent import StartServices
     from schemas.service_info import schema_hash
     from services.agent_bus import AgentError, ask_agent
     from services.cli import live_services
     from services.manifest import ServiceEntry, validate_service_settings
+    from wbc_service.mux import policy_source
 
     try:
         name, version = parse_version(as_)
@@ -243,7 +244,7 @@ def versions(
 ) -> None:
     """The running policy versions: host, service, checkpoint hash, which one drives, inference time, and the
     distance of each one's actions to the version it was compared with when deployed."""
-    from policy_service.rollout import policy_source
+    from wbc_service.mux import policy_source
     from services.cli import live_services
 
     endpoints = router_endpoints(connect, manifest)

@@ -26,20 +26,15 @@ def parse_version(text: str) -> tuple[str, str]:
     return name, version
 
 
-def policy_source(name: str, version: str) -> str:
-    """The controller's name for a policy version's commands."""
-    return f"policy:{name}@{version}"
-
-
 def service_name(name: str, version: str) -> str:
     """The service that runs a version (a key chunk: policy names and versions allow only its characters)."""
     return f"policy_{name}_{version}"[:64]
 
 
-def spec_refusal(meta: PolicyMeta, spec: RobotSpec, run: Path) -> str | None:
+def spec_refusal(meta: PolicyMeta, spec: RobotSpec, run: Path | str) -> str | None:
     """Why a checkpoint cannot drive this robot (trained for another robot spec), or None."""
     if meta.robot_spec_hash != spec.hash:
-        return (f"{run} was trained for robot spec {meta.robot_name} {meta.robot_spec_hash}; this robot is "
+        return (f"{run}: trained for robot spec {meta.robot_name} {meta.robot_spec_hash}; this robot is "
                 f"{spec.name} {spec.hash}")
     return None
 

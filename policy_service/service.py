@@ -20,6 +20,7 @@ from policy_service.encoders import image_key
 from policy_service.policy import Policy
 from policy_service.config import SIMULATION_ONLY_PREFIX
 from policy_service.executor import PolicyExecutor
+from policy_service.rollout import spec_refusal
 from schemas.messages import CameraFrame, PolicyCommand, RobotState, SceneState, TaskEvent, TraceHop
 from schemas.tracing import POLICY_INPUT, derived_trace, service_hop
 from services.logs import log_event
@@ -71,9 +72,9 @@ class PolicyService(Service):
                                   sampler=params.sampler, sampler_steps=params.sampler_steps, seed=params.seed,
                                   device=params.device)
         meta = self.policy.meta
-        if meta.robot_spec_hash != self.spec.hash:
-            raise ValueError(f"{params.checkpoint}: trained for robot spec {meta.robot_name} {meta.robot_spec_hash}; "
-                             f"this robot is {self.spec.name} {self.spec.hash}")
+        refusal = spec_refusal(meta, self.spec, params.checkpoint)
+        if refusal is not None:
+            raise ValueError(refusal)
         config = meta.config
         self.policy_name = params.name or config.policy
         self.version = self.context.version
