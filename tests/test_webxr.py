@@ -174,6 +174,39 @@ def test_server_serves_page_and_survives_bad_messages(cert: tuple[Path, Path]) -
         device.close()
 
 
+def test_two_headsets_connecting_at_once_get_one_slot(cert: tuple[Path, Path]) -> None:
+    """The slot is taken at the handshake's check, so simultaneous handshakes cannot both pass it."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    cert_path, key_path = cert
+    tls = ssl.create_default_context(cafile=str(cert_path))
+    device = WebXRDevice(cert_path, key_path, host="127.0.0.1", port=0)
+    origin = f"https://127.0.0.1:{device.server.port}"
+    url = f"wss://127.0.0.1:{device.server.port}/ws?pair={device.server.pairing_code}"
+
+    def attempt(_: int) -> object:
+        try:
+            return connect(url, ssl=tls, origin=origin, open_timeout=30)
+        except InvalidStatus as refused:
+            return refused.response.status_code
+
+    try:
+        for _ in range(5):
+            with ThreadPoolExecutor(4) as pool:
+                outcomes = list(pool.map(attempt, range(4)))
+            opened = [o for o in outcomes if not isinstance(o, int)]
+            assert len(opened) == 1 and sorted(o for o in outcomes if isinstance(o, int)) == [409] * 3
+            assert device.server.snapshot().clients == 1
+            with opened[0]:  # leaving closes it
+                pass
+            wait_for(lambda: device.server.snapshot().clients == 0, what="disconnect")
+    finally:
+        device.close()
+
+
 # --- the real path: headless Chromium → page → wss → server → Device.poll ---------------------------
 
 # What the XR frame callback would pass: XRRigidTransform-like poses (quaternion x, y, z, w) and Gamepad-like

@@ -68,6 +68,7 @@ class WebXRServer:
         self._message: StateMessage | None = None
         self._received_at = float("-inf")
         self._clients = self._received = self._rejected = self._refused = 0
+        self._reserved: set[int] = set()  # id() of connections holding the one operator slot
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Future[None] | None = None
@@ -136,6 +137,7 @@ class WebXRServer:
         self._thread = None
         with self._lock:
             self._clients = 0
+            self._reserved.clear()
 
     def __enter__(self) -> WebXRServer:
         self.start()
@@ -153,6 +155,7 @@ class WebXRServer:
     async def _serve(self, started: threading.Event) -> None:
         self._stop = asyncio.get_running_loop().create_future()
         async with serve(self._handle, self.host, self.port, ssl=self._ssl, process_request=self._http,
+                         process_response=self._after_handshake,
                          max_size=MAX_MESSAGE_BYTES, ping_interval=5, ping_timeout=5) as server:
             self.port = server.sockets[0].getsockname()[1]
             log_event(self._log, logging.INFO, "webxr.listening", url=self.url)
@@ -164,17 +167,8 @@ class WebXRServer:
     # --- connections --------------------------------------------------------------------------------
 
     async def _handle(self, ws: ServerConnection) -> None:
-        with self._lock:
-            busy = self._clients > 0  # two handshakes that passed the check together: the second goes
-            if busy:
-                self._refused += 1
-            else:
-                self._clients += 1
-        if busy:
-            log_event(self._log, logging.WARNING, "webxr.refused", peer=ws.remote_address,
-                      reason="another headset is driving")
-            await ws.close(code=1013, reason="another headset is driving")
-            return
+        # The handshake's check reserved this connection's slot (``_refusal``), so no second headset
+        # can pass the check while this one is between its handshake and this handler.
         log_event(self._log, logging.INFO, "webxr.connected", peer=ws.remote_address)
         try:
             async for text in ws:
@@ -182,15 +176,25 @@ class WebXRServer:
         except ConnectionClosed:
             pass
         finally:
-            with self._lock:
-                self._clients = max(0, self._clients - 1)
+            self._release(ws)
             log_event(self._log, logging.INFO, "webxr.disconnected", peer=ws.remote_address)
+
+    def _release(self, connection: ServerConnection) -> None:
+        with self._lock:
+            if id(connection) in self._reserved:
+                self._reserved.discard(id(connection))
+                self._clients = max(0, self._clients - 1)
+
+    def _after_handshake(self, connection: ServerConnection, request: Request, response: Response) -> None:
+        """A reserved handshake that did not end in 101 never reaches the handler: free its slot here."""
+        if response.status_code != HTTPStatus.SWITCHING_PROTOCOLS:
+            self._release(connection)
 
     def _http(self, connection: ServerConnection, request: Request) -> Response | None:
         """Plain HTTPS requests get the static page; the websocket path goes on to the handshake."""
         path = urlsplit(request.path).path
         if path == WS_PATH:
-            refusal = self._refusal(request)
+            refusal = self._refusal(connection, request)
             if refusal is None:
                 return None
             status, reason = refusal
@@ -210,8 +214,7 @@ class WebXRServer:
                            ("Cache-Control", "no-store"), ("Connection", "close")])
         return Response(HTTPStatus.OK.value, HTTPStatus.OK.phrase, headers, body)
 
-
-    def _refusal(self, request: Request) -> tuple[HTTPStatus, str] | None:
+    def _refusal(self, connection: ServerConnection, request: Request) -> tuple[HTTPStatus, str] | None:
         """Why a websocket request may not drive the robot, or None."""
         origin = request.headers.get("Origin")
         # Only our own page: not a cross-origin page in the same browser, nor a script without a browser.
@@ -220,10 +223,11 @@ class WebXRServer:
         code = parse_qs(urlsplit(request.path).query).get("pair", [""])[0]
         if not hmac.compare_digest(code.encode(), self.pairing_code.encode()):
             return HTTPStatus.FORBIDDEN, "websocket refused: pairing code missing or wrong (open the address the terminal printed)"
-        with self._lock:
-            busy = self._clients > 0
-        if busy:
-            return HTTPStatus.CONFLICT, "websocket refused: another headset is driving"
+        with self._lock:  # check and reserve in one step: two handshakes at once cannot both pass
+            if self._clients > 0:
+                return HTTPStatus.CONFLICT, "websocket refused: another headset is driving"
+            self._clients += 1
+            self._reserved.add(id(connection))
         return None
 
 
