@@ -5,7 +5,10 @@ steps on it and publishes its outputs, then ``clock/done/<name>`` listing the se
 published. Zenoh does not promise an order between different keys, so nobody trusts arrival order: the
 simulator waits until it holds the outputs every TickDone announced before it applies them, and each
 clock announces what the simulator published for that tick and what the services published at the
-previous one, so a service likewise waits until it holds the inputs it consumes. A service at rate r acts on every (control rate / r)-th tick.
+previous one, so a service likewise waits until it holds the inputs it consumes. A service at rate r acts
+on every (control rate / r)-th tick, on everything announced since its last step: without that, a camera
+rendered on another phase of the period would reach it early or late as the machine's load decides, and
+two runs of one episode would part.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ class ClockFollower:
         self._done = bus.publisher(topics.clock_done(name), TickDone)
         self._outputs: dict[str, int] = {}
         self._horizon: dict[tuple[str, str], int] = {}  # everything the clock has announced so far
+        self._since_last_step: dict[str, dict[str, int]] = {}  # what the clocks announced since the last step
 
     def run(self, step: Callable[[Tick], None], stop: threading.Event) -> None:
         while not stop.is_set():
@@ -58,12 +62,19 @@ class ClockFollower:
             if received is None:
                 continue
             clock = received.message
+            if clock.tick > self.last_tick:
+                # Outputs announced on the ticks this service skips (a camera on another phase of the
+                # period, an episode's first event) are inputs of its next step all the same.
+                for producer, outputs in clock.expect.items():
+                    announced = self._since_last_step.setdefault(producer, {})
+                    announced.update({key: max(seq, announced.get(key, -1)) for key, seq in outputs.items()})
             if clock.tick % self.every:
                 continue
             if clock.tick > self.last_tick:
-                await_outputs(self._bus, clock.expect, self.timeout_s, clock.tick)
-                for producer, outputs in clock.expect.items():
+                await_outputs(self._bus, self._since_last_step, self.timeout_s, clock.tick)
+                for producer, outputs in self._since_last_step.items():
                     self._horizon.update({(key, producer): seq for key, seq in outputs.items()})
+                self._since_last_step = {}
                 self._bus.horizon = self._horizon
                 self.sim_time_ns = clock.sim_time_ns
                 before = {p.key: p.last_seq for p in self._bus.publishers}
