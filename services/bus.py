@@ -224,6 +224,7 @@ class Subscriber(Generic[M]):
         self._bus = bus
         self._cond = threading.Condition()
         self._last_seq: dict[tuple[str, str], int] = {}
+        self._handled_seq: dict[tuple[str, str], int] = {}
         self.dropped = 0
         self._subscriber = bus.session.declare_subscriber(key, self._on_sample)
 
@@ -264,12 +265,18 @@ class Subscriber(Generic[M]):
                 self._stats.count_rejected(key, "handler_error")
                 self._rejections.log((key, "handler_error"), logging.ERROR, "handler.error",
                                      topic=key, error=repr(error))
+        with self._cond:
+            # Held only once its handler has run: in lockstep a service that waits for this message
+            # then steps on what the handler made of it, not on the state before it.
+            self._handled_seq[stream] = header.seq
+            self._cond.notify_all()
 
     def wait_for_seq(self, key: str, producer: str, seq: int, timeout: float) -> bool:
         """Block until a message with sequence number >= ``seq`` from ``producer`` on ``key`` has been
-        received (lockstep: "I hold the outputs of that tick"). False on timeout."""
+        received and its callback, if any, has run (lockstep: "I hold the outputs of that tick"). False on
+        timeout."""
         with self._cond:
-            return self._cond.wait_for(lambda: self._last_seq.get((key, producer), -1) >= seq, timeout)
+            return self._cond.wait_for(lambda: self._handled_seq.get((key, producer), -1) >= seq, timeout)
 
     def latest(self) -> Received[M] | None:
         """The newest message received (it stays available), or None. In lockstep, the newest one the

@@ -127,6 +127,7 @@ class SimService(Service):
         self._applied: dict[str, int] = {}
         self._upper_applied: tuple[TraceHop, ...] = ()  # the trace of the upper-body targets in force
         self._pending_events = []
+        self._episode_first_tick = False
         self._progress: deque[tuple[float, int]] = deque(maxlen=400)
         if self.leader is None and params.autostart:
             self._start_episode(params.seed)  # in lockstep ``drive`` starts it, once every follower listens
@@ -143,6 +144,9 @@ class SimService(Service):
             self.sim.task.out_of_distribution = self.out_of_distribution
         info = self.sim.reset(seed)
         self.episode += 1
+        # Every camera renders on an episode's first tick, so that no service's first look at the new
+        # episode is an image of the last one (whose end depends on when the reset came).
+        self._episode_first_tick = True
         self.episode_success: bool | None = None  # unknown until the task succeeds or fails
         event = self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_start",
                                        detail={k: v for k, v in info.items() if isinstance(v, (bool, int, float, str))},
@@ -179,8 +183,9 @@ class SimService(Service):
                 self.scene_pub.publish(task=self.task_name, episode=self.episode, objects={
                     name: Pose(position=p, orientation=q) for name, (p, q) in self.sim.scene_poses().items()})
         for camera in self.cameras:
-            if tick % self.camera_every == self.camera_phase[camera.name]:
+            if tick % self.camera_every == self.camera_phase[camera.name] or self._episode_first_tick:
                 self._publish_camera(camera)
+        self._episode_first_tick = False
         for event in self._pending_events if self.episode >= 0 else ():
             self.event_pub.publish(episode=self.episode, task=self.task_name, kind=event.kind, stage=event.stage,
                                    success=True if event.kind == "success" else None, detail=event.detail)

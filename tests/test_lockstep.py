@@ -50,3 +50,20 @@ def test_a_follower_waits_for_outputs_announced_on_the_ticks_it_skips(router):
             stop.set()
             runner.join(timeout=5)
         assert seen == [(0, []), (1, ["episode_start"])]
+
+
+def test_a_message_counts_as_held_only_once_its_callback_has_run(router):
+    """A service that waits for an announced message then steps on what its callback made of it."""
+    with client(router, "producer") as producer, client(router, "consumer") as consumer:
+        handled: list[str] = []
+
+        def slow_handler(received) -> None:
+            time.sleep(0.3)  # Zenoh's thread is still in the handler when the sample is already buffered
+            handled.append(received.message.kind)
+
+        events = consumer.subscriber(TOPICS.task_events, TaskEvent, callback=slow_handler)
+        publisher = producer.publisher(TOPICS.task_events, TaskEvent)
+        wait_for(lambda: publisher.has_subscribers, 10, what="a route to the consumer")
+        publisher.publish(episode=0, task="dishwasher", kind="episode_start")
+        assert events.wait_for_seq(TOPICS.task_events, publisher.producer, publisher.last_seq, timeout=10)
+        assert handled == ["episode_start"]

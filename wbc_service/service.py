@@ -207,6 +207,11 @@ class WbcService(Service):
         teleop = self.teleop.latest()
         policy_key = self.controller.active_policy
         policy = self._policy_latest(policy_key) if policy_key else None
+        if policy is not None and self.lockstep and policy.message.header.stamp_ns < self._started_from_ns:
+            # Planned before this controller started from the robot's state (the last episode's): not
+            # followed. Only in lockstep, where every stamp is sim time; across hosts' wall clocks a skew
+            # could hide every command.
+            policy = None
         out = self.controller.step(dt, teleop.message if teleop else None, self.age_s(teleop),
                                    policy.message if policy else None, self.age_s(policy))
         for event in out.events:
