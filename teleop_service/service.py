@@ -1,5 +1,7 @@
 """The teleop service: a device's state turned into TeleopCommand at 20 Hz. While the device is
 disconnected nothing is published, and the whole-body controller's watchdog holds the robot.
+With the headset, the service also shows the operator the robot's head camera (subscribed on the bus,
+relayed to the page as it arrives) and the status of the clutches and the head mode (each tick).
 
 ``ScriptedTeleopService`` is the same shell around the scripted operator: in lockstep it steps on the
 simulator's clock (a person's device runs on the wall clock and is never waited for)."""
@@ -14,11 +16,15 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from robots import DEFAULT_SPEC_PATH
-from schemas.messages import ControllerInput, Pose, TeleopButtons, TeleopCommand
+from schemas.codec import DecodeError
+from schemas.messages import CameraFrame, ControllerInput, Pose, TeleopButtons, TeleopCommand
+from services.bus import Received
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.service import Service
 from teleop_service.devices.base import ControllerState, Device, DeviceState
+from teleop_service.operator_status import OperatorStatusTracker
+from teleop_service.webxr.camera import CameraImage, CameraLimits
 
 class TeleopParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -29,6 +35,10 @@ class TeleopParams(BaseModel):
     webxr_pairing_code: str | None = Field(
         default=None, min_length=12, pattern=r"^[A-Za-z0-9_-]+$",
         description="the code the headset page must carry (?pair=); default: a fresh random one each start, in the log")
+    webxr_camera: str | None = Field(default="head_rgb", pattern=r"^[A-Za-z0-9_.\-]{1,64}$",
+                                     description="the rgb camera shown in the headset; None: none")
+    webxr_camera_fps: float = Field(default=30.0, gt=0, le=120, description="frames a second sent to the headset at most")
+    webxr_camera_width: int = Field(default=640, ge=16, le=4096, description="wider frames are scaled down to this")
 
 
 def open_device(params: TeleopParams) -> Device:
@@ -47,7 +57,8 @@ def open_device(params: TeleopParams) -> Device:
     if not (certfile.exists() and keyfile.exists()):
         certfile, keyfile = make_certificate(params.certificate_dir, lan_addresses())
     return WebXRDevice(certfile, keyfile, host=params.webxr_host, port=params.webxr_port,
-                       pairing_code=params.webxr_pairing_code)
+                       pairing_code=params.webxr_pairing_code,
+                       camera_limits=CameraLimits(max_fps=params.webxr_camera_fps, max_width=params.webxr_camera_width))
 
 
 def controller_input(state: ControllerState) -> ControllerInput:
@@ -79,6 +90,17 @@ class TeleopService(Service):
         self.publisher = self.bus.publisher(self.topics.teleop_command, TeleopCommand)
         self.connected = False
         self.disconnects = 0
+        self.headset = self.device if self.params.device == "webxr" else None
+        self.operator_status = OperatorStatusTracker()
+        if self.headset is not None and self.params.webxr_camera is not None:
+            self.bus.subscriber(self.topics.camera(self.params.webxr_camera), CameraFrame, check=_rgb_only,
+                                callback=self._show_camera)
+
+    def _show_camera(self, received: Received[CameraFrame]) -> None:
+        """In Zenoh's thread: hands the frame over and returns (the server encodes it when it sends it)."""
+        frame = received.message
+        captured = frame.header.wall_ns if frame.header.wall_ns is not None else received.received_ns
+        self.headset.show_camera(CameraImage(frame.camera, frame.header.seq, frame.header.stamp_ns, captured, frame.image))
 
     def step(self, tick: Tick) -> None:
         state = self.device.poll()
@@ -90,13 +112,26 @@ class TeleopService(Service):
                       "device.connected" if self.connected else "device.disconnected", device=self.device.name)
         if state is not None:
             self.publisher.publish(**command_fields(state, self.device.name))
+        if self.headset is not None:
+            self.headset.show_status(self.operator_status.update(state))
 
     def teardown(self) -> None:
         if hasattr(self, "device"):
             self.device.close()
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
-        return {"device": self.params.device, "connected": self.connected, "disconnects": self.disconnects}
+        stats = {"device": self.params.device, "connected": self.connected, "disconnects": self.disconnects}
+        if self.headset is not None:
+            snap = self.headset.server.snapshot()
+            stats |= {"camera_frames_offered": snap.frames_offered, "camera_frames_sent": snap.frames_sent,
+                      "camera_frames_skipped": snap.frames_skipped}
+        return stats
+
+
+def _rgb_only(frame: CameraFrame) -> None:
+    """The headset shows colour: a depth stream named as its camera is refused (counted), not drawn."""
+    if frame.encoding != "rgb8":
+        raise DecodeError("wrong_encoding", f"camera {frame.camera}: the headset shows rgb8 frames, got {frame.encoding}")
 
 
 class ScriptedTeleopParams(BaseModel):
@@ -121,6 +156,7 @@ class ScriptedTeleopService(TeleopService):
         self.publisher = self.bus.publisher(self.topics.teleop_command, TeleopCommand)
         self.connected = False
         self.disconnects = 0
+        self.headset = None
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
         if not hasattr(self, "device"):

@@ -14,7 +14,10 @@ import numpy as np
 import pytest
 from cryptography import x509
 
+from teleop_service.devices.base import ControllerState, DeviceState
 from teleop_service.devices.webxr import WebXRDevice, fresh_state
+from teleop_service.operator_status import OperatorStatusTracker
+from teleop_service.webxr.camera import CameraImage, CameraLimits, encode_jpeg, frame_packet, parse_frame_packet
 from teleop_service.webxr.certs import make_certificate
 from teleop_service.webxr.protocol import parse_state, to_device_state
 from teleop_service.webxr.server import Snapshot
@@ -124,6 +127,52 @@ def test_certificate_names_and_key_mode(cert: tuple[Path, Path]) -> None:
     assert key_path.stat().st_mode & 0o777 == 0o600
 
 
+def solid(rgb: tuple[int, int, int], width: int = 64, height: int = 48) -> np.ndarray:
+    return np.broadcast_to(np.array(rgb, np.uint8), (height, width, 3)).copy()
+
+
+def camera_image(seq: int, rgb: tuple[int, int, int], width: int = 64, height: int = 48) -> CameraImage:
+    return CameraImage("head_rgb", seq, stamp_ns=seq * 50_000_000, capture_wall_ns=time.time_ns(),
+                       image=solid(rgb, width, height))
+
+
+def test_frames_are_scaled_to_the_limit_and_packed_with_their_header() -> None:
+    from io import BytesIO
+
+    from PIL import Image
+
+    limits = CameraLimits(max_width=320, jpeg_quality=80)
+    jpeg, width, height = encode_jpeg(solid((200, 30, 40), 1280, 720), limits)
+    assert (width, height) == (320, 180)  # aspect kept
+    header, body = parse_frame_packet(frame_packet(camera_image(7, (0, 0, 0)), jpeg, width, height, age_ms=12.5))
+    assert header == {"camera": "head_rgb", "seq": 7, "stamp_ns": 350_000_000, "width": 320, "height": 180,
+                      "age_ms": 12.5}
+    decoded = np.asarray(Image.open(BytesIO(body)))
+    assert decoded.shape == (180, 320, 3) and np.abs(decoded.astype(int) - [200, 30, 40]).max() < 8
+    assert encode_jpeg(solid((1, 2, 3), 200, 100), limits)[1:] == (200, 100)  # narrower: as it is
+    with pytest.raises(ValueError, match="rgb8"):
+        encode_jpeg(np.zeros((4, 4), np.float32), limits)
+    with pytest.raises(ValueError, match="claims"):
+        parse_frame_packet(b"\x00\x00\x01\x00{}")
+
+
+def test_operator_status_follows_the_controllers_rules() -> None:
+    tracker = OperatorStatusTracker()
+    pressed = DeviceState(left=ControllerState(trigger=0.6), right=ControllerState(trigger=0.4), head_track_right=True)
+    status = tracker.update(pressed)
+    assert (status.left_clutch, status.right_clutch, status.head, status.walking) == (True, False, "right", False)
+    # Held buttons act on their rising edge only: head off, pressed while right is still held, wins.
+    status = tracker.update(DeviceState(head_track_right=True, head_track_off=True,
+                                        left=ControllerState(joystick_pressed=True)))
+    assert (status.head, status.walking, status.left_clutch) == ("off", True, False)
+    status = tracker.update(DeviceState(left=ControllerState(connected=False, trigger=1.0)))
+    assert not status.left_clutch and status.walking and status.head == "off"  # a lost controller engages nothing
+    gone = tracker.update(None)
+    assert not gone.connected and not gone.left_clutch and gone.walking
+    assert gone.as_message() == {"type": "status", "left": {"clutch": False}, "right": {"clutch": False},
+                                 "head": "off", "walking": True, "connected": False}
+
+
 # --- the server over a real websocket (no browser) ------------------------------------------------
 
 
@@ -170,6 +219,38 @@ def test_server_serves_page_and_survives_bad_messages(cert: tuple[Path, Path]) -
             time.sleep(0.6)
             assert device.poll() is None  # stale: the robot holds
         wait_for(lambda: device.server.snapshot().clients == 0, what="disconnect")
+    finally:
+        device.close()
+
+
+def test_server_pushes_the_newest_frame_and_status(cert: tuple[Path, Path]) -> None:
+    from websockets.sync.client import connect
+
+    cert_path, key_path = cert
+    tls = ssl.create_default_context(cafile=str(cert_path))
+    device = WebXRDevice(cert_path, key_path, host="127.0.0.1", port=0, camera_limits=CameraLimits(max_fps=10))
+    origin = f"https://127.0.0.1:{device.server.port}"
+    try:
+        device.server.offer_frame(camera_image(0, (255, 0, 0)))  # before the page: sent when it connects
+        device.server.set_status({"type": "status", "head": "left"})
+        with connect(f"wss://127.0.0.1:{device.server.port}/ws?pair={device.server.pairing_code}", ssl=tls,
+                     origin=origin) as ws:
+            received = [ws.recv(timeout=10), ws.recv(timeout=10)]
+            assert json.loads(next(r for r in received if isinstance(r, str))) == {"type": "status", "head": "left"}
+            header, _ = parse_frame_packet(next(r for r in received if isinstance(r, bytes)))
+            assert header["seq"] == 0 and header["age_ms"] >= 0
+            # Far faster than 10 a second: the page gets the newest, the ones between are skipped, not queued.
+            for seq in range(1, 21):
+                device.server.offer_frame(camera_image(seq, (0, 0, 255)))
+            seqs = [0]
+            while seqs[-1] != 20:
+                packet = ws.recv(timeout=10)
+                if isinstance(packet, bytes):
+                    seqs.append(parse_frame_packet(packet)[0]["seq"])
+            assert seqs == sorted(seqs) and len(seqs) < 21
+            # counted once the socket took the frame, which may be just after the page has it
+            snap = wait_for(lambda: (s := device.server.snapshot()).frames_sent == len(seqs) and s, what="the count")
+            assert snap.frames_offered == 21 and snap.frames_sent + snap.frames_skipped == 21
     finally:
         device.close()
 
@@ -272,6 +353,54 @@ def test_browser_to_device_and_reconnect(cert: tuple[Path, Path]) -> None:
                 assert state.head_track_off and not state.head_track_left and not state.takeover
                 assert state.left.connected and state.left.trigger == pytest.approx(0.9)
                 page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=5_000)
+                assert errors == []
+            finally:
+                browser.close()
+    finally:
+        device.close()
+
+
+@pytest.mark.timeout(60)
+def test_browser_shows_the_camera_panel(cert: tuple[Path, Path]) -> None:
+    """Frames offered to the server reach the page's panel (its pixels change with them), with a latency,
+    and the operator's status arrives beside them."""
+    if not CHROMIUM.exists():
+        pytest.skip("needs Debian's chromium at /usr/bin/chromium: apt-get install chromium")
+    playwright_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright (a pinned dependency)")
+
+    cert_path, key_path = cert
+    device = WebXRDevice(cert_path, key_path, host="127.0.0.1", port=0)
+    try:
+        with playwright_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
+            try:
+                page = browser.new_context(ignore_https_errors=True).new_page()
+                errors: list[str] = []
+                page.on("pageerror", lambda err: errors.append(str(err)))
+                page.goto(device.url)
+                page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=10_000)
+                device.server.offer_frame(camera_image(3, (220, 20, 20), width=160, height=120))
+                page.wait_for_function("() => chorusTest.camera().seq === 3", timeout=10_000)
+                shown = page.evaluate("chorusTest.camera()")
+                assert (shown["name"], shown["width"], shown["height"]) == ("head_rgb", 160, 120)
+                assert shown["latencyMs"] >= 0 and shown["operator"] is None
+                red = page.evaluate("chorusTest.panelPixel(0.5, 0.4)")
+                assert red[0] > 180 and max(red[1:]) < 60, red
+
+                device.show_status(OperatorStatusTracker().update(
+                    DeviceState(left=ControllerState(trigger=1.0), head_track_left=True)))
+                page.wait_for_function("() => chorusTest.camera().operator !== null", timeout=10_000)
+                assert page.evaluate("chorusTest.camera().operator") == {
+                    "type": "status", "left": {"clutch": True}, "right": {"clutch": False}, "head": "left",
+                    "walking": False, "connected": True}
+                for seq in range(4, 12):  # a stream: the panel follows it and counts its rate
+                    device.server.offer_frame(camera_image(seq, (20, 20, 220), width=160, height=120))
+                    time.sleep(0.05)
+                page.wait_for_function("() => chorusTest.camera().seq === 11", timeout=10_000)
+                blue = page.evaluate("chorusTest.panelPixel(0.5, 0.4)")
+                assert blue[2] > 180 and max(blue[:2]) < 60, blue
+                shown = page.evaluate("chorusTest.camera()")
+                assert shown["frames"] >= 2 and shown["fps"] > 0 and shown["latencyMs"] >= 0
                 assert errors == []
             finally:
                 browser.close()

@@ -8,9 +8,12 @@ import numpy as np
 
 from geometry.rotations import quat_to_matrix
 
+# A trigger pressed this far (0..1) engages its arm; the headset's status panel reads it too.
+TRIGGER_ENGAGE = 0.5
+
 
 class ArmClutch:
-    def __init__(self, robot_R_device: np.ndarray, scale: float = 1.0, engage_at: float = 0.5) -> None:
+    def __init__(self, robot_R_device: np.ndarray, scale: float = 1.0, engage_at: float = TRIGGER_ENGAGE) -> None:
         self.robot_R_device = np.asarray(robot_R_device, dtype=float)
         self.scale = scale
         self.engage_at = engage_at

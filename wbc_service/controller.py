@@ -13,7 +13,7 @@ from geometry.rotations import matrix_to_quat, quat_to_matrix, slerp
 from schemas.messages import BaseCommand, PolicyCommand, TeleopCommand
 from schemas.robot_spec import RobotSpec
 from services.watchdog import Watchdog
-from wbc_service.arms import ArmClutch
+from wbc_service.arms import TRIGGER_ENGAGE, ArmClutch
 from wbc_service.hands import STAND, JoystickMode, WalkLimits, hand_targets, walk_command
 from wbc_service.head import HeadTracker
 from wbc_service.ik import ArmIK
@@ -27,7 +27,7 @@ SIDES = ("left", "right")
 class ControllerConfig:
     robot_R_device: np.ndarray = field(default_factory=lambda: np.eye(3))  # controller frame -> robot base frame
     arm_motion_scale: float = 1.0
-    trigger_engage: float = 0.5
+    trigger_engage: float = TRIGGER_ENGAGE
     head_max_speed: float = 2.0  # rad/s
     blend_s: float = 0.5  # source switch
     watchdog_s: float = 0.2

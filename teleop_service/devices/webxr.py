@@ -6,6 +6,7 @@ The device serves the WebXR page over HTTPS and receives the controllers' state 
 
 ``poll()`` returns the newest state, or None while no page is connected or the newest state is older than
 ``max_age_s`` (0.5 s: the headset is off, asleep, or out of the XR session), so the robot holds.
+``show_camera`` and ``show_status`` send the robot's camera and the operator's status to the page.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from pathlib import Path
 from typing import Callable
 
 from teleop_service.devices.base import DeviceState
+from teleop_service.operator_status import OperatorStatus
+from teleop_service.webxr.camera import CameraImage, CameraLimits
 from teleop_service.webxr.protocol import to_device_state
 from teleop_service.webxr.server import DEFAULT_PORT, Snapshot, WebXRServer
 
@@ -33,10 +36,11 @@ class WebXRDevice:
 
     def __init__(self, certfile: Path, keyfile: Path, host: str = "0.0.0.0", port: int = DEFAULT_PORT,
                  max_age_s: float = MAX_AGE_S, clock: Callable[[], float] = time.monotonic,
-                 pairing_code: str | None = None) -> None:
+                 pairing_code: str | None = None, camera_limits: CameraLimits = CameraLimits()) -> None:
         self.max_age_s = max_age_s
         self._clock = clock  # must be the server's clock (monotonic); replaceable for tests
-        self.server = WebXRServer(certfile, keyfile, host=host, port=port, pairing_code=pairing_code)
+        self.server = WebXRServer(certfile, keyfile, host=host, port=port, pairing_code=pairing_code,
+                                  camera_limits=camera_limits)
         self.server.start()
 
     @property
@@ -45,6 +49,12 @@ class WebXRDevice:
 
     def poll(self) -> DeviceState | None:
         return fresh_state(self.server.snapshot(), self._clock(), self.max_age_s)
+
+    def show_camera(self, frame: CameraImage) -> None:
+        self.server.offer_frame(frame)
+
+    def show_status(self, status: OperatorStatus) -> None:
+        self.server.set_status(status.as_message())
 
     def close(self) -> None:
         self.server.stop()

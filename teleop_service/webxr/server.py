@@ -9,6 +9,11 @@ Pairing: the server makes a one-time code when it starts and logs the page's add
 the websocket. A websocket without the code, from another origin or without an Origin header (not a
 browser page), or while another headset is connected, is refused, counted and logged. One operator at
 a time.
+
+The robot's camera (``offer_frame``, from any thread) and the operator's status (``set_status``) go the
+other way, to the connected page: each kept as the newest one only, so a page that reads slowly gets
+fewer frames, never older ones. Frames are JPEG-encoded off the event loop, at most
+``CameraLimits.max_fps`` a second and ``max_width`` wide (``camera.py`` has the message's layout).
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
 from services.logs import RateLimitedLog, get_logger, log_event
+from teleop_service.webxr.camera import CameraImage, CameraLimits, encode_jpeg, frame_packet
 from teleop_service.webxr.protocol import StateMessage, parse_state
 
 STATIC_DIR = Path(__file__).parent / "static"
@@ -52,11 +58,15 @@ class Snapshot:
     received: int  # valid messages so far
     rejected: int  # invalid messages so far
     refused: int = 0  # websocket connections refused (no or a wrong pairing code, another origin, busy)
+    frames_offered: int = 0  # camera frames handed to the server
+    frames_sent: int = 0  # camera frames sent to a page
+    frames_skipped: int = 0  # frames replaced by a newer one before a connected page could take them
 
 
 class WebXRServer:
     def __init__(self, certfile: Path, keyfile: Path, host: str = "0.0.0.0", port: int = DEFAULT_PORT,
-                 static_dir: Path = STATIC_DIR, pairing_code: str | None = None) -> None:
+                 static_dir: Path = STATIC_DIR, pairing_code: str | None = None,
+                 camera_limits: CameraLimits = CameraLimits()) -> None:
         self.host, self.port = host, port  # port 0 picks a free one; ``port`` is the bound one after start
         self.pairing_code = pairing_code or secrets.token_urlsafe(12)
         self.static_dir = Path(static_dir).resolve()
@@ -69,6 +79,13 @@ class WebXRServer:
         self._received_at = float("-inf")
         self._clients = self._received = self._rejected = self._refused = 0
         self._reserved: set[int] = set()  # id() of connections holding the one operator slot
+        self.camera_limits = camera_limits
+        # What goes to the page: the newest of each, with a count that tells a sender what is new.
+        self._frame: CameraImage | None = None
+        self._frames_offered = self._frames_sent = self._frames_skipped = 0
+        self._status: dict | None = None
+        self._status_version = 0
+        self._wakeups: set[asyncio.Event] = set()  # one per connection's sender, set when something is new
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Future[None] | None = None
@@ -78,7 +95,35 @@ class WebXRServer:
     def snapshot(self) -> Snapshot:
         with self._lock:
             return Snapshot(self._message, self._received_at, self._clients, self._received, self._rejected,
-                            self._refused)
+                            self._refused, self._frames_offered, self._frames_sent, self._frames_skipped)
+
+    def offer_frame(self, frame: CameraImage) -> None:
+        """Hand over the newest camera frame (any thread; quick: the encoding happens when it is sent)."""
+        with self._lock:
+            self._frame = frame
+            self._frames_offered += 1
+        self._wake_senders()
+
+    def set_status(self, status: dict) -> None:
+        """The operator's status for the page (any thread); sent when it changes."""
+        with self._lock:
+            if status == self._status:
+                return
+            self._status = status
+            self._status_version += 1
+        self._wake_senders()
+
+    def _wake_senders(self) -> None:
+        loop = self._loop
+        if loop is None or loop.is_closed():
+            return
+        with self._lock:
+            wakeups = list(self._wakeups)
+        for wakeup in wakeups:
+            try:
+                loop.call_soon_threadsafe(wakeup.set)
+            except RuntimeError:  # the loop closed meanwhile: the server is stopping
+                return
 
     def ingest(self, text: str | bytes) -> dict:
         """Validate and keep one message; return the reply for the page. Never raises on bad input."""
@@ -170,14 +215,63 @@ class WebXRServer:
         # The handshake's check reserved this connection's slot (``_refusal``), so no second headset
         # can pass the check while this one is between its handshake and this handler.
         log_event(self._log, logging.INFO, "webxr.connected", peer=ws.remote_address)
+        wakeup = asyncio.Event()
+        with self._lock:
+            self._wakeups.add(wakeup)
+        sender = asyncio.create_task(self._send_to_page(ws, wakeup))
         try:
             async for text in ws:
                 await ws.send(json.dumps(self.ingest(text)))
         except ConnectionClosed:
             pass
         finally:
+            with self._lock:
+                self._wakeups.discard(wakeup)
+            sender.cancel()
             self._release(ws)
             log_event(self._log, logging.INFO, "webxr.disconnected", peer=ws.remote_address)
+
+    async def _send_to_page(self, ws: ServerConnection, wakeup: asyncio.Event) -> None:
+        """Push the newest status and camera frame to one page whenever they change; a frame comes at
+        most every 1/max_fps s, and while one is being sent newer ones replace each other unsent."""
+        sent_status, sent_frame, last_sent_at, offered_at_send = 0, None, float("-inf"), 0
+        period = 1.0 / self.camera_limits.max_fps
+        wakeup.set()  # what is there already goes out at once
+        try:
+            while True:
+                await wakeup.wait()
+                wakeup.clear()
+                with self._lock:
+                    status, status_version = self._status, self._status_version
+                if status is not None and status_version != sent_status:
+                    sent_status = status_version
+                    await ws.send(json.dumps(status))
+                with self._lock:
+                    frame = self._frame
+                if frame is None or frame is sent_frame:
+                    continue
+                wait = last_sent_at + period - time.monotonic()
+                if wait > 0:
+                    await asyncio.sleep(wait)
+                    wakeup.set()  # look again: a newer frame may have come meanwhile
+                    continue
+                with self._lock:
+                    frame, offered = self._frame, self._frames_offered
+                    if sent_frame is not None:  # every frame since the last one sent, but this one, was skipped
+                        self._frames_skipped += max(0, offered - offered_at_send - 1)
+                offered_at_send = offered
+                sent_frame, last_sent_at = frame, time.monotonic()
+                try:
+                    jpeg, width, height = await asyncio.to_thread(encode_jpeg, frame.image, self.camera_limits)
+                except ValueError as err:
+                    self._bad_log.log("frame", logging.WARNING, "webxr.bad_frame", camera=frame.camera, reason=str(err))
+                    continue
+                age_ms = (time.time_ns() - frame.capture_wall_ns) / 1e6
+                await ws.send(frame_packet(frame, jpeg, width, height, age_ms))
+                with self._lock:
+                    self._frames_sent += 1
+        except ConnectionClosed:
+            pass
 
     def _release(self, connection: ServerConnection) -> None:
         with self._lock:

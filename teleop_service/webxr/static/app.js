@@ -7,8 +7,15 @@
 // Button meaning (the server maps it): X = head tracks left hand, A = right hand, Y or B = head off,
 // Y and B together = takeover.
 //
+// The other way, the server sends the robot's head camera (binary: length-prefixed JSON header, then a JPEG;
+// see teleop_service/webxr/camera.py) and the operator's status (JSON "status": each arm's clutch, the head
+// mode, walking). Both are drawn on one canvas, the panel: shown on the page, and in VR as a textured quad
+// in front of the operator. Latency shown = the frame's age when the server sent it + half the ack round
+// trip + this page's decode and draw, so no clock needs to agree with the robot's.
+//
 // Test hook: window.chorusTest.sendControllers(snapshot) sends a synthetic snapshot through sendSnapshot(),
-// the same function the XR frame callback uses (WebXR cannot run in a headless browser).
+// the same function the XR frame callback uses (WebXR cannot run in a headless browser);
+// chorusTest.camera() and chorusTest.panelPixel(x, y) read back what the panel shows.
 "use strict";
 
 const BTN = { TRIGGER: 0, SQUEEZE: 1, STICK_PRESS: 3, PRIMARY: 4, SECONDARY: 5 };
@@ -44,10 +51,13 @@ const PAIRING_CODE = new URLSearchParams(location.search).get("pair") || "";
 function connect() {
   const scheme = location.protocol === "https:" ? "wss:" : "ws:";
   const sock = new WebSocket(`${scheme}//${location.host}/ws?pair=${encodeURIComponent(PAIRING_CODE)}`);
+  sock.binaryType = "arraybuffer";
   ws = sock;
   sock.onopen = () => { attempt = 0; lastAckMs = null; showConnected(); };
   sock.onmessage = (event) => {
+    if (event.data instanceof ArrayBuffer) { onCameraPacket(event.data, performance.now()); return; }
     const reply = JSON.parse(event.data);
+    if (reply.type === "status") { operator = reply; drawPanel(); return; }
     if (reply.type === "ack") { lastAckMs = performance.now() - reply.t; lastError = null; }
     else if (reply.type === "error") { lastError = reply.reason; }
     // Repaint at most 5 times a second: the page sends at the XR frame rate.
@@ -104,9 +114,145 @@ function sendSnapshot(snapshot) {
   return true;
 }
 
+// --- the camera panel: the robot's head camera and the operator's status ------------------------------
+
+const panel = document.getElementById("panel");
+const panelCtx = panel.getContext("2d");
+const STATUS_BAR_PX = 44;
+const FPS_WINDOW_MS = 1000;
+let operator = null;       // the newest "status" message
+let picture = null;        // the newest decoded frame (ImageBitmap)
+let decoding = false;      // one JPEG decodes at a time; packets arriving meanwhile replace each other
+let pendingPacket = null;
+const camera = { frames: 0, seq: null, name: null, width: 0, height: 0, latencyMs: null, fps: 0, drawnAt: [] };
+let panelVersion = 0;      // bumped on each draw, so VR uploads the texture only when it changed
+
+function onCameraPacket(buffer, receivedAt) {
+  if (decoding) { pendingPacket = { buffer, receivedAt }; return; }
+  decoding = true;
+  const length = new DataView(buffer).getUint32(0);
+  const header = JSON.parse(new TextDecoder().decode(new Uint8Array(buffer, 4, length)));
+  const jpeg = new Blob([new Uint8Array(buffer, 4 + length)], { type: "image/jpeg" });
+  createImageBitmap(jpeg).then((bitmap) => {
+    if (picture) picture.close();
+    picture = bitmap;
+    const drawnAt = performance.now();
+    camera.frames += 1;
+    Object.assign(camera, { seq: header.seq, name: header.camera, width: header.width, height: header.height });
+    camera.latencyMs = header.age_ms + (lastAckMs === null ? 0 : lastAckMs / 2) + (drawnAt - receivedAt);
+    camera.drawnAt.push(drawnAt);
+    while (camera.drawnAt[0] < drawnAt - FPS_WINDOW_MS) camera.drawnAt.shift();
+    const span = drawnAt - camera.drawnAt[0];
+    camera.fps = span > 0 ? (camera.drawnAt.length - 1) * 1000 / span : 0;
+    drawPanel();
+  }).catch((err) => { lastError = `camera frame: ${err}`; }).finally(() => {
+    decoding = false;
+    if (pendingPacket) { const next = pendingPacket; pendingPacket = null; onCameraPacket(next.buffer, next.receivedAt); }
+  });
+}
+
+function clutchText(side, label) {
+  const engaged = operator && operator[side].clutch;
+  return { text: `${label} arm ${engaged ? "engaged" : "free"}`, color: engaged ? "#4ade80" : "#9ca3af" };
+}
+
+function drawPanel() {
+  const width = picture ? picture.width : panel.width;
+  const height = (picture ? picture.height : panel.height - STATUS_BAR_PX) + STATUS_BAR_PX;
+  if (panel.width !== width || panel.height !== height) { panel.width = width; panel.height = height; }
+  const ctx = panelCtx;
+  ctx.fillStyle = "#000";
+  ctx.fillRect(0, 0, width, height);
+  if (picture) ctx.drawImage(picture, 0, 0);
+  else { ctx.fillStyle = "#888"; ctx.font = "20px system-ui, sans-serif"; ctx.fillText("waiting for the robot's camera", 16, 32); }
+  const barTop = height - STATUS_BAR_PX;
+  ctx.fillStyle = "#1f2937";
+  ctx.fillRect(0, barTop, width, STATUS_BAR_PX);
+  ctx.font = "bold 17px system-ui, sans-serif";
+  ctx.textBaseline = "middle";
+  let x = 10;
+  const head = operator ? { off: "head fixed", left: "head tracks left hand", right: "head tracks right hand" }[operator.head] : "head ?";
+  const parts = [clutchText("left", "L"), clutchText("right", "R"), { text: head, color: "#93c5fd" }];
+  if (operator && operator.walking) parts.push({ text: "walking", color: "#fbbf24" });
+  for (const part of parts) {
+    ctx.fillStyle = part.color;
+    ctx.fillText(part.text, x, barTop + STATUS_BAR_PX / 2);
+    x += ctx.measureText(part.text).width + 18;
+  }
+  if (picture) {
+    const info = `${camera.name} · ${camera.fps.toFixed(0)} fps · ${camera.latencyMs.toFixed(0)} ms`;
+    ctx.font = "16px monospace";
+    ctx.textBaseline = "top";
+    const w = ctx.measureText(info).width;
+    ctx.fillStyle = "rgba(0, 0, 0, 0.6)";
+    ctx.fillRect(width - w - 16, 4, w + 12, 22);
+    ctx.fillStyle = "#fff";
+    ctx.fillText(info, width - w - 10, 7);
+  }
+  panelVersion += 1;
+}
+
 // --- WebXR -------------------------------------------------------------------------------------------
 
 let gl = null;
+// The panel in VR: a quad PANEL_WIDTH_M wide, its centre PANEL_AT in the reference space (local-floor:
+// metres, y up, -z ahead of where the session started).
+const PANEL_WIDTH_M = 1.0;
+const PANEL_AT = [0, 1.4, -1.3];
+let quad = null;           // {program, buffer, texture, uploaded, locations}
+
+function makeQuad() {
+  const vs = `attribute vec2 corner; uniform mat4 projection, view; uniform vec3 centre; uniform vec2 size;
+    varying vec2 uv;
+    void main() { uv = vec2(corner.x + 0.5, 0.5 - corner.y);
+      gl_Position = projection * view * vec4(centre + vec3(corner * size, 0.0), 1.0); }`;
+  const fs = `precision mediump float; uniform sampler2D image; varying vec2 uv;
+    void main() { gl_FragColor = texture2D(image, uv); }`;
+  const program = gl.createProgram();
+  for (const [type, source] of [[gl.VERTEX_SHADER, vs], [gl.FRAGMENT_SHADER, fs]]) {
+    const shader = gl.createShader(type);
+    gl.shaderSource(shader, source);
+    gl.compileShader(shader);
+    gl.attachShader(program, shader);
+  }
+  gl.linkProgram(program);
+  const buffer = gl.createBuffer();
+  gl.bindBuffer(gl.ARRAY_BUFFER, buffer);
+  gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-0.5, -0.5, 0.5, -0.5, -0.5, 0.5, 0.5, 0.5]), gl.STATIC_DRAW);
+  const texture = gl.createTexture();
+  gl.bindTexture(gl.TEXTURE_2D, texture);
+  for (const [name, value] of [[gl.TEXTURE_MIN_FILTER, gl.LINEAR], [gl.TEXTURE_MAG_FILTER, gl.LINEAR],
+                               [gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE], [gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE]]) {
+    gl.texParameteri(gl.TEXTURE_2D, name, value);
+  }
+  const at = (name) => gl.getUniformLocation(program, name);
+  return { program, buffer, texture, uploaded: -1, corner: gl.getAttribLocation(program, "corner"),
+           projection: at("projection"), view: at("view"), centre: at("centre"), size: at("size") };
+}
+
+function drawPanelInXR(frame, layer) {
+  const pose = frame.getViewerPose(frame.session.chorusRefSpace);
+  if (!pose) return;
+  quad = quad || makeQuad();
+  gl.useProgram(quad.program);
+  gl.bindTexture(gl.TEXTURE_2D, quad.texture);
+  if (quad.uploaded !== panelVersion) {
+    gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, panel);
+    quad.uploaded = panelVersion;
+  }
+  gl.bindBuffer(gl.ARRAY_BUFFER, quad.buffer);
+  gl.enableVertexAttribArray(quad.corner);
+  gl.vertexAttribPointer(quad.corner, 2, gl.FLOAT, false, 0, 0);
+  gl.uniform3fv(quad.centre, PANEL_AT);
+  gl.uniform2f(quad.size, PANEL_WIDTH_M, PANEL_WIDTH_M * panel.height / panel.width);
+  for (const view of pose.views) {
+    const viewport = layer.getViewport(view);
+    gl.viewport(viewport.x, viewport.y, viewport.width, viewport.height);
+    gl.uniformMatrix4fv(quad.projection, false, view.projectionMatrix);
+    gl.uniformMatrix4fv(quad.view, false, view.transform.inverse.matrix);
+    gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
+  }
+}
 
 function onXRFrame(time, frame) {
   const session = frame.session;
@@ -128,6 +274,7 @@ function onXRFrame(time, frame) {
   gl.bindFramebuffer(gl.FRAMEBUFFER, layer.framebuffer);
   gl.clearColor(0.07, 0.07, 0.1, session.chorusMode === "immersive-ar" ? 0 : 1);
   gl.clear(gl.COLOR_BUFFER_BIT);
+  drawPanelInXR(frame, layer);
 }
 
 async function startSession(mode) {
@@ -159,7 +306,15 @@ window.chorusTest = {
   sendControllers: (snapshot) => sendSnapshot(snapshot),
   buildMessage: (snapshot) => buildMessage(snapshot),
   status: () => statusEl.textContent,
+  // What the panel shows: frames drawn, the newest one's sequence number, size and latency, the rate,
+  // and the operator's status as received.
+  camera: () => ({ frames: camera.frames, seq: camera.seq, name: camera.name, width: camera.width,
+                   height: camera.height, latencyMs: camera.latencyMs, fps: camera.fps, operator }),
+  // One pixel of the panel, at (x, y) as fractions of its width and height: [r, g, b].
+  panelPixel: (x, y) => Array.from(panelCtx.getImageData(Math.floor(x * (panel.width - 1)),
+                                                         Math.floor(y * (panel.height - 1)), 1, 1).data.slice(0, 3)),
 };
 
+drawPanel();
 connect();
 setupXR();
