@@ -1,5 +1,6 @@
 """The teleop service: keyboard mapping, the command it builds, and the service as a process over Zenoh
-with the keyboard (through a pseudo-terminal) and with the headset page in a real headless Chromium."""
+with the keyboard (through a pseudo-terminal) and with the headset page in a real headless Chromium
+(controllers to the bus; the robot's head camera and the operator's status back to the page)."""
 
 import os
 import pty
@@ -8,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from schemas.messages import TeleopCommand
+from schemas.messages import CameraFrame, Intrinsics, Pose, TeleopCommand
 from schemas.topics import Topics
 from teleop_service.devices.base import ControllerState, DeviceState
 from teleop_service.devices.keyboard import KeyboardMapper
@@ -96,6 +97,10 @@ def test_headset_page_to_bus(tmp_path, router):
         "webxr_pairing_code": "test-pairing-code"}}])
     with client(router, "robot") as bus:
         commands = bus.subscriber(TOPICS.teleop_command, TeleopCommand)
+        head_camera = bus.publisher(TOPICS.camera("head_rgb"), CameraFrame)
+        depth_camera = bus.publisher(TOPICS.camera("head_rgb"), CameraFrame)  # misnamed: the headset refuses it
+        green = np.broadcast_to(np.array([30, 200, 40], np.uint8), (96, 128, 3)).copy()
+        intrinsics = Intrinsics(width=128, height=96, fx=100.0, fy=100.0, cx=64.0, cy=48.0)
         teleop = start_service(manifest, "teleop")
         try:
             with sync_playwright() as pw:
@@ -115,6 +120,24 @@ def test_headset_page_to_bus(tmp_path, router):
                     assert commands.latest() is None  # nothing is sent before the headset sends
                     page.evaluate(FRAME_LOOP, {"left": LEFT, "right": RIGHT})
                     wait_for(lambda: commands.latest(), 10, what="a command from the page")
+                    # The robot's head camera, at 20 Hz, reaches the page's panel through the service.
+                    depth_camera.publish(camera="head_rgb", encoding="depth32f", image=np.ones((96, 128), np.float32),
+                                         intrinsics=intrinsics, world_T_camera=Pose.identity())
+                    for _ in range(10):
+                        head_camera.publish(camera="head_rgb", encoding="rgb8", image=green, intrinsics=intrinsics,
+                                            world_T_camera=Pose.identity())
+                        time.sleep(0.05)
+                    page.wait_for_function("() => chorusTest.camera().seq === 9", timeout=10_000)
+                    shown = page.evaluate("chorusTest.camera()")
+                    assert (shown["name"], shown["width"], shown["height"]) == ("head_rgb", 128, 96)
+                    assert shown["frames"] >= 2 and shown["latencyMs"] > 0
+                    pixel = page.evaluate("chorusTest.panelPixel(0.5, 0.4)")
+                    assert pixel[1] > 160 and max(pixel[0], pixel[2]) < 80, pixel
+                    # LEFT holds its trigger: the left arm's clutch is engaged. LEFT's X and RIGHT's B rose
+                    # on the same tick: as in the controller, "off" is applied after "left".
+                    operator = shown["operator"]
+                    assert operator["left"]["clutch"] and not operator["right"]["clutch"]
+                    assert operator["head"] == "off" and operator["connected"]
                 finally:
                     browser.close()
             command = commands.latest().message
@@ -128,3 +151,4 @@ def test_headset_page_to_bus(tmp_path, router):
             teleop.terminate()
             out, _ = teleop.communicate(timeout=20)
     assert "device.disconnected" in out
+    assert "wrong_encoding" in out  # the depth frame: refused and logged, the service went on
