@@ -72,6 +72,31 @@ def cert(
     typer.echo(f"wrote {certfile} and {keyfile}")
 
 
+@teleop_app.command()
+def screenshot(
+    out: Annotated[Path, typer.Argument(help="the .png to write (docs/images/headset_camera.png in the README)")],
+    task: Annotated[str, typer.Option(help="the scene the head camera looks at: dishwasher, wiping or reach")] = "dishwasher",
+    seed: Annotated[int, typer.Option(help="the scene's seed")] = 0,
+    chromium: Annotated[Path, typer.Option(help="the Chromium to drive, headless")] = Path("/usr/bin/chromium"),
+) -> None:
+    """Screenshot the headset page with the robot's head camera on its panel (simulated scene, headless Chromium)."""
+    if out.suffix.lower() != ".png":
+        fail(f"{out}: the screenshot is a .png")
+    if not out.parent.is_dir():
+        fail(f"{out.parent}: no such directory")
+    if not chromium.is_file():
+        fail(f"--chromium {chromium}: not found (Debian: apt-get install chromium)")
+    from sim_service.tasks import TASKS
+    from teleop_service.webxr.screenshot import headset_screenshot
+
+    if task not in TASKS:
+        fail(f"--task: unknown task {task!r}; choose from {', '.join(TASKS)}")
+
+    shot = headset_screenshot(out, task, seed, chromium=chromium)
+    typer.echo(f"wrote {out}: the page drew {shot.frames} frames at {shot.fps:.1f} fps, "
+               f"latency {shot.latency_ms:.0f} ms")
+
+
 @teleop_app.command("scripted-eval")
 def scripted_eval(
     task: Annotated[str, typer.Option(help="a task with a scripted operator")] = "dishwasher",

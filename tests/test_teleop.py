@@ -152,3 +152,20 @@ def test_headset_page_to_bus(tmp_path, router):
             out, _ = teleop.communicate(timeout=20)
     assert "device.disconnected" in out
     assert "wrong_encoding" in out  # the depth frame: refused and logged, the service went on
+
+
+@pytest.mark.parametrize("args, says", [
+    (["shot.jpg"], "the screenshot is a .png"),
+    (["missing/shot.png"], "missing: no such directory"),
+    (["shot.png", "--chromium", "/nonexistent/chromium"], "--chromium /nonexistent/chromium: not found"),
+    (["shot.png", "--task", "juggling", "--chromium", "/bin/sh"], "unknown task 'juggling'"),
+])
+def test_screenshot_refuses_bad_arguments(tmp_path, monkeypatch, args, says):
+    from typer.testing import CliRunner
+
+    from teleop_service.cli import teleop_app
+
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(teleop_app, ["screenshot", *args])
+    assert result.exit_code == 2 and says in " ".join(result.output.split()), result.output
+    assert not list(tmp_path.iterdir())

@@ -20,11 +20,9 @@ from teleop_service.operator_status import OperatorStatusTracker
 from teleop_service.webxr.camera import CameraImage, CameraLimits, encode_jpeg, frame_packet, parse_frame_packet
 from teleop_service.webxr.certs import make_certificate
 from teleop_service.webxr.protocol import parse_state, to_device_state
+from teleop_service.webxr.screenshot import CHROMIUM, CHROMIUM_ARGS
 from teleop_service.webxr.server import Snapshot
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--ignore-certificate-errors", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
 
 
 def controller(**over) -> dict:
