@@ -109,6 +109,12 @@ class Topics:
         return f"{self.prefix}/heartbeat/{check_chunk(name, 'heartbeat')}"
 
     @property
+    def frame_transforms(self) -> str:
+        """In Foxglove exports only (chorus export foxglove), not on the bus: the robot's frames computed
+        from its recorded joint states, as foxglove.FrameTransforms."""
+        return f"{self.prefix}/transforms"
+
+    @property
     def spec(self) -> str:
         """Queryable of the robot's driver: the robot spec as JSON (joint names, order, groups, limits)."""
         return f"{self.prefix}/spec"

@@ -171,24 +171,31 @@ def replay(
 def export_foxglove(
     source: Annotated[Path, typer.Argument(help="MCAP recording made by chorus record")],
     out: Annotated[Path, typer.Argument(help="MCAP file to write, with JSON messages")],
+    spec: SpecOption = None,
     json_output: JsonOption = False,
 ) -> None:
-    """Re-encode as JSON with Foxglove schemas (camera frames as foxglove.RawImage) to open in Foxglove."""
+    """Re-encode as JSON with Foxglove schemas (camera frames as foxglove.RawImage, the robot's frames as
+    foxglove.FrameTransforms from its joint states) to open in Foxglove."""
+    from robots import DEFAULT_SPEC_PATH
     from services.recording.foxglove import export_foxglove as export
     from services.recording.mcap_log import RecordingError
 
     if out.exists():
         fail(f"{out}: already exists; remove it or choose another name")
+    _spec(spec)  # a broken spec file is named before the recording is read
     try:
-        report = export(source, out)
+        report = export(source, out, spec if spec is not None else DEFAULT_SPEC_PATH)
     except RecordingError as error:
         out.unlink(missing_ok=True)
         fail(str(error))
     if json_output:
-        print(json.dumps({"output": str(out), "written": report.written, "undecodable": report.undecodable}))
+        print(json.dumps({"output": str(out), "written": report.written, "undecodable": report.undecodable,
+                          "no_transforms": report.no_transforms}))
     else:
         console.print(f"{out}: {sum(report.written.values())} messages on {len(report.written)} topics"
                       + (f"; {report.undecodable} undecodable skipped" if report.undecodable else ""))
+        if report.no_transforms:
+            err.print(f"[yellow]no frame transforms:[/] {report.no_transforms}", highlight=False)
 
 
 # -- chorus data ---------------------------------------------------------------------------------------------

@@ -16,13 +16,12 @@ import mujoco
 import numpy as np
 
 from robots import variant_path
+from robots.kinematics import MJ_CAMERA_TO_OPTICAL
 from schemas.robot_spec import CameraSpec, RobotSpec
 from sim_service.tasks.base import StageEvent, Task
 from sim_service.tasks.scene_utils import apply_default_pose, mujoco_quat
 
 BaseMode = Literal["fixed", "floating", "kinematic"]
-# MuJoCo cameras look along -z with y up; the bus uses the optical convention (+z forward, y down).
-MJ_CAMERA_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
 KINEMATIC_LIFT_M = 0.02
 # How fast the kinematic base gets up to the commanded speed, as a legged base does over a step or two
 # (vx, vy in m/s², yaw rate in rad/s²): a step change of command would shake a held object loose.

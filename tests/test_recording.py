@@ -185,7 +185,8 @@ def test_foxglove_export_uses_raw_images_and_plain_json(tmp_path):
     recorder.close()
     report = export_foxglove(tmp_path / "in.mcap", tmp_path / "out.mcap")
     assert report.written == {"chorus/sim0/state": 1, "chorus/sim0/camera/head_rgb": 1, "chorus/sim0/camera/head_rgb/calibration": 1,
-                              "chorus/sim0/camera/head_depth": 1, "chorus/sim0/camera/head_depth/calibration": 1}
+                              "chorus/sim0/camera/head_depth": 1, "chorus/sim0/camera/head_depth/calibration": 1,
+                              "chorus/sim0/transforms": 1}
     with open(tmp_path / "out.mcap", "rb") as file:
         reader = make_reader(file)
         messages = {channel.topic: (schema, channel, json.loads(message.data))
@@ -202,6 +203,87 @@ def test_foxglove_export_uses_raw_images_and_plain_json(tmp_path):
     schema, _, robot_state = messages["chorus/sim0/state"]
     assert schema.name == "chorus.RobotState" and len(robot_state["position"]) == 44
     assert json.loads(schema.data)["properties"]["position"]["type"] == "array"
+
+
+def _matrix(transform: dict) -> np.ndarray:
+    """A FrameTransform as read back from the JSON, as a 4x4 matrix."""
+    from geometry.rotations import quat_to_matrix
+
+    t, r = transform["translation"], transform["rotation"]
+    matrix = np.eye(4)
+    matrix[:3, :3] = quat_to_matrix(np.array([r["w"], r["x"], r["y"], r["z"]]))
+    matrix[:3, 3] = [t["x"], t["y"], t["z"]]
+    return matrix
+
+
+def _pose_matrix(position, orientation) -> np.ndarray:
+    from geometry.rotations import quat_to_matrix
+
+    matrix = np.eye(4)
+    matrix[:3, :3], matrix[:3, 3] = quat_to_matrix(np.asarray(orientation)), position
+    return matrix
+
+
+def test_foxglove_export_places_the_cameras_and_hands_where_the_simulator_has_them(tmp_path):
+    """The transforms, read back from the MCAP, chained world -> base -> head_rgb, land on the pose at
+    which MuJoCo's simulator renders its head camera (head turned), and -> left_hand on its hand site;
+    a free base follows its ground truth, with the same upper body."""
+    import mujoco
+
+    from robots import DEFAULT_SPEC_PATH
+    from schemas.messages import BaseGroundTruth
+    from sim_service.simulation import Simulation
+
+    sim = Simulation(SPEC, DEFAULT_SPEC_PATH, "shelf")
+    try:
+        sim.reset(0)
+        position = SPEC.default_positions()
+        position[SPEC.joint_names.index("head_yaw")] = 0.5
+        position[SPEC.joint_names.index("left_elbow_pitch")] = -0.8
+        sim.data.qpos[sim.qpos_ids] = position
+        mujoco.mj_forward(sim.model, sim.data)
+        rendered = sim.render("head_camera", 16, 16)
+        world_T_hand = np.eye(4)
+        hand = sim.model.site("left_hand_ee").id
+        world_T_hand[:3, :3], world_T_hand[:3, 3] = sim.data.site_xmat[hand].reshape(3, 3), sim.data.site_xpos[hand]
+    finally:
+        sim.close()
+    world_T_camera = _pose_matrix(rendered.world_position, rendered.world_orientation)
+    turned = RobotState(header=header(0, 1_000_000_000), robot_spec_hash=SPEC.hash, position=position,
+                        velocity=np.zeros(44), effort=np.zeros(44), imu=IMU, base_mode="fixed")
+    truth = BaseGroundTruth(world_T_base=Pose(position=np.array([1.0, 2.0, 0.9]),
+                                              orientation=np.array([np.cos(0.4), 0.0, 0.0, np.sin(0.4)])),
+                            linear_velocity=np.zeros(3), angular_velocity=np.zeros(3))
+    walking = turned.model_copy(update={"header": header(1, 1_010_000_000), "base_mode": "floating",
+                                        "ground_truth": truth})
+    recorder = Recorder(tmp_path / "in.mcap", SPEC, metadata())
+    for message in (turned, walking, state(2, 1_020_000_000)):
+        offer(recorder, "chorus/sim0/state", message)
+    offer(recorder, "chorus/sim0/camera/head_rgb", rgb(0, 1_000_000_000))
+    recorder.close()
+
+    report = export_foxglove(tmp_path / "in.mcap", tmp_path / "out.mcap")
+    assert report.written["chorus/sim0/transforms"] == 3 and report.no_transforms is None
+    with open(tmp_path / "out.mcap", "rb") as file:
+        read = [(schema.name, json.loads(message.data)) for schema, channel, message
+                in make_reader(file).iter_messages(topics=["chorus/sim0/transforms"])]
+    assert {name for name, _ in read} == {"foxglove.FrameTransforms"}
+    first, second, _ = [{t["child_frame_id"]: t for t in body["transforms"]} for _, body in read]
+    assert set(first) == {"base", "head_rgb", "head_depth", "left_wrist_rgb", "right_wrist_rgb", "left_hand", "right_hand"}
+    assert {t["parent_frame_id"] for t in first.values()} == {"world", "base"} and first["base"]["parent_frame_id"] == "world"
+    assert first["head_rgb"]["timestamp"] == {"sec": 1, "nsec": 0}  # the state's stamp, as its images have
+    np.testing.assert_allclose(_matrix(first["base"]) @ _matrix(first["head_rgb"]), world_T_camera, atol=1e-9)
+    np.testing.assert_allclose(_matrix(first["base"]) @ _matrix(first["left_hand"]), world_T_hand, atol=1e-9)
+    # The free robot: the base where the ground truth says, the head camera on it as on the fixed robot.
+    np.testing.assert_allclose(_matrix(second["base"]), _pose_matrix(truth.world_T_base.position,
+                                                                      truth.world_T_base.orientation), atol=1e-9)
+    np.testing.assert_allclose(_matrix(second["head_rgb"]), _matrix(first["head_rgb"]), atol=1e-9)
+
+    other = Recorder(tmp_path / "other.mcap", SPEC, {**metadata(), "robot_spec_hash": "0123456789abcdef"})
+    offer(other, "chorus/sim0/state", state(0, 1))
+    other.close()
+    report = export_foxglove(tmp_path / "other.mcap", tmp_path / "other_out.mcap")
+    assert "chorus/sim0/transforms" not in report.written and "0123456789abcdef" in report.no_transforms
 
 
 def test_replay_keeps_order_and_timing_scaled_by_rate(tmp_path):

@@ -4,6 +4,13 @@ Camera frames become ``foxglove.RawImage`` (rgb8; depth as 32FC1 metres or 16UC1
 original key, plus ``foxglove.CameraCalibration`` on ``<key>/calibration`` from the intrinsics; every
 other message keeps its own type, with arrays written as (nested) lists of numbers so that the plot
 panel can read e.g. ``/chorus/sim0/state.position[3]``. Log and publish times are kept.
+
+Each robot state also gives ``foxglove.FrameTransforms`` on ``chorus/<robot>/transforms``: world ->
+``base``, and ``base`` -> each camera (named as its stream, the ``frame_id`` of its images) and each
+end-effector, from the recorded joint positions through the robot's MJCF (``robots/kinematics.py``) and,
+in simulation, the base's ground-truth pose. So Foxglove's 3D panel shows the robot's frames, and the
+cameras' images in place, with no setup. A recording of another robot than the spec at hand gets no
+transforms (the report says why).
 """
 
 from __future__ import annotations
@@ -19,10 +26,13 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
+from robots import DEFAULT_SPEC_PATH, load_spec
+from robots.kinematics import RobotKinematics, Transform
 from schemas.arrays import ARRAY_MARKER
 from schemas.codec import DecodeError, decode
-from schemas.messages import MESSAGE_TYPES, CameraFrame, Message
-from services.recording.mcap_log import RecordingError, RecordingReader
+from schemas.messages import MESSAGE_TYPES, CameraFrame, Message, RobotState
+from schemas.topics import Topics
+from services.recording.mcap_log import RECORDING_METADATA, RecordingError, RecordingReader
 
 RAW_IMAGE_ENCODINGS = {"rgb8": ("rgb8", 3), "depth32f": ("32FC1", 4), "depth16mm": ("16UC1", 2)}
 
@@ -45,6 +55,21 @@ CALIBRATION_SCHEMA = {
         "D": _NUMBERS, "K": _NUMBERS, "R": _NUMBERS, "P": _NUMBERS,
     },
 }
+
+
+_VECTOR3 = {"title": "foxglove.Vector3", "type": "object",
+            "properties": {axis: {"type": "number"} for axis in "xyz"}}
+_QUATERNION = {"title": "foxglove.Quaternion", "type": "object",
+               "properties": {axis: {"type": "number"} for axis in "xyzw"}}
+FRAME_TRANSFORMS_SCHEMA = {
+    "title": "foxglove.FrameTransforms", "description": "An array of FrameTransform messages", "type": "object",
+    "properties": {"transforms": {"type": "array", "items": {
+        "title": "foxglove.FrameTransform", "description": "A transform between two reference frames in 3D space",
+        "type": "object", "properties": {
+            "timestamp": _TIME, "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
+            "translation": _VECTOR3, "rotation": _QUATERNION}}}},
+}
+WORLD_FRAME, BASE_FRAME = "world", "base"
 
 
 def foxglove_time(stamp_ns: int) -> dict[str, int]:
@@ -70,6 +95,23 @@ def calibration(frame: CameraFrame) -> dict[str, Any]:
         "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         "P": [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
     }
+
+
+def frame_transform(stamp_ns: int, parent: str, child: str, transform: Transform) -> dict[str, Any]:
+    (x, y, z), (qw, qx, qy, qz) = transform.position.tolist(), transform.orientation.tolist()
+    return {"timestamp": foxglove_time(stamp_ns), "parent_frame_id": parent, "child_frame_id": child,
+            "translation": {"x": x, "y": y, "z": z}, "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}}
+
+
+def frame_transforms(state: RobotState, kinematics: RobotKinematics) -> dict[str, Any]:
+    """World -> base, then base -> every camera and end-effector, at the state's joint positions."""
+    truth = state.ground_truth
+    world_T_base = (Transform(truth.world_T_base.position, truth.world_T_base.orientation)
+                    if truth is not None else None)
+    frames = kinematics.frames(state.position, world_T_base)
+    stamp = state.header.stamp_ns
+    return {"transforms": [frame_transform(stamp, WORLD_FRAME, BASE_FRAME, frames.world_T_base)]
+            + [frame_transform(stamp, BASE_FRAME, name, pose) for name, pose in frames.base_T.items()]}
 
 
 def jsonable(value: Any) -> Any:
@@ -105,15 +147,23 @@ def lists_schema(schema: Any) -> Any:
 class ExportReport:
     written: dict[str, int] = field(default_factory=dict)
     undecodable: int = 0
+    no_transforms: str | None = None  # why no FrameTransforms were written, if none were
 
 
-def export_foxglove(source: str | Path, out: str | Path) -> ExportReport:
+def export_foxglove(source: str | Path, out: str | Path, spec_path: str | Path = DEFAULT_SPEC_PATH) -> ExportReport:
+    """``spec_path``: the robot spec (and so the MJCF) the recording was made with, for its frames."""
     reader = RecordingReader(source)
     reader.check_usable()
     out = Path(out)
     if out.resolve() == Path(source).resolve():
         raise RecordingError(out, "is the input; choose another output file")
     report = ExportReport()
+    spec = load_spec(spec_path)
+    recorded_hash = reader.metadata.get(RECORDING_METADATA, {}).get("robot_spec_hash")
+    if recorded_hash != spec.hash:
+        report.no_transforms = (f"recorded with robot spec hash {recorded_hash}, not {spec.name}'s {spec.hash} "
+                                f"({spec_path}); pass the spec it was made with")
+    kinematics: dict[bool, RobotKinematics] = {}  # by floating base: a fixed and a free robot differ
     with open(out, "wb") as file:
         writer = Writer(file, compression=CompressionType.ZSTD)
         writer.start(profile="", library="chorus export foxglove")
@@ -142,6 +192,13 @@ def export_foxglove(source: str | Path, out: str | Path) -> ExportReport:
                 report.undecodable += 1
                 continue
             times = (recorded.log_time_ns, recorded.publish_time_ns)
+            if isinstance(message, RobotState) and report.no_transforms is None:
+                floating = message.base_mode != "fixed"
+                if floating not in kinematics:
+                    kinematics[floating] = RobotKinematics(spec, spec_path, floating)
+                robot = recorded.key.split("/")[1]
+                write(Topics(robot).frame_transforms, "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA,
+                      frame_transforms(message, kinematics[floating]), *times)
             if isinstance(message, CameraFrame):
                 write(recorded.key, "foxglove.RawImage", RAW_IMAGE_SCHEMA, raw_image(message), *times)
                 write(f"{recorded.key}/calibration", "foxglove.CameraCalibration", CALIBRATION_SCHEMA,
