@@ -399,6 +399,13 @@ def test_browser_shows_the_camera_panel(cert: tuple[Path, Path]) -> None:
                 assert blue[2] > 180 and max(blue[:2]) < 60, blue
                 shown = page.evaluate("chorusTest.camera()")
                 assert shown["frames"] >= 2 and shown["fps"] > 0 and shown["latencyMs"] >= 0
+                # As VR draws it (WebGL, the panel floating ahead): the picture above, the status bar below,
+                # and the room around it.
+                above, middle, below, outside = page.evaluate("chorusTest.renderPanelInGL(64, [0.68, 0.5, 0.26, 0.95])")
+                for pixel in (above, middle):
+                    assert pixel[2] > 180 and max(pixel[:2]) < 60, (above, middle)
+                assert not (below[2] > 180 and max(below[:2]) < 60), below
+                assert outside == [18, 18, 26], outside  # the clear colour: the panel is not everywhere
                 assert errors == []
             finally:
                 browser.close()

@@ -15,7 +15,8 @@
 //
 // Test hook: window.chorusTest.sendControllers(snapshot) sends a synthetic snapshot through sendSnapshot(),
 // the same function the XR frame callback uses (WebXR cannot run in a headless browser);
-// chorusTest.camera() and chorusTest.panelPixel(x, y) read back what the panel shows.
+// chorusTest.camera() and chorusTest.panelPixel(x, y) read back what the panel shows, and
+// chorusTest.renderPanelInGL(size, heights) draws it as VR does, through WebGL, and reads that back.
 "use strict";
 
 const BTN = { TRIGGER: 0, SQUEEZE: 1, STICK_PRESS: 3, PRIMARY: 4, SECONDARY: 5 };
@@ -213,9 +214,11 @@ function makeQuad() {
     const shader = gl.createShader(type);
     gl.shaderSource(shader, source);
     gl.compileShader(shader);
+    if (!gl.getShaderParameter(shader, gl.COMPILE_STATUS)) throw new Error(`panel shader: ${gl.getShaderInfoLog(shader)}`);
     gl.attachShader(program, shader);
   }
   gl.linkProgram(program);
+  if (!gl.getProgramParameter(program, gl.LINK_STATUS)) throw new Error(`panel program: ${gl.getProgramInfoLog(program)}`);
   const buffer = gl.createBuffer();
   gl.bindBuffer(gl.ARRAY_BUFFER, buffer);
   gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-0.5, -0.5, 0.5, -0.5, -0.5, 0.5, 0.5, 0.5]), gl.STATIC_DRAW);
@@ -230,9 +233,13 @@ function makeQuad() {
            projection: at("projection"), view: at("view"), centre: at("centre"), size: at("size") };
 }
 
-function drawPanelInXR(frame, layer) {
-  const pose = frame.getViewerPose(frame.session.chorusRefSpace);
-  if (!pose) return;
+function glContext() {
+  gl = gl || document.getElementById("gl").getContext("webgl", { xrCompatible: true });
+  return gl;
+}
+
+// The panel quad seen through one eye (or the test hook's camera): column-major 4x4 matrices.
+function drawPanelQuad(projection, view) {
   quad = quad || makeQuad();
   gl.useProgram(quad.program);
   gl.bindTexture(gl.TEXTURE_2D, quad.texture);
@@ -245,13 +252,42 @@ function drawPanelInXR(frame, layer) {
   gl.vertexAttribPointer(quad.corner, 2, gl.FLOAT, false, 0, 0);
   gl.uniform3fv(quad.centre, PANEL_AT);
   gl.uniform2f(quad.size, PANEL_WIDTH_M, PANEL_WIDTH_M * panel.height / panel.width);
+  gl.uniformMatrix4fv(quad.projection, false, projection);
+  gl.uniformMatrix4fv(quad.view, false, view);
+  gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
+}
+
+function drawPanelInXR(frame, layer) {
+  const pose = frame.getViewerPose(frame.session.chorusRefSpace);
+  if (!pose) return;
   for (const view of pose.views) {
     const viewport = layer.getViewport(view);
     gl.viewport(viewport.x, viewport.y, viewport.width, viewport.height);
-    gl.uniformMatrix4fv(quad.projection, false, view.projectionMatrix);
-    gl.uniformMatrix4fv(quad.view, false, view.transform.inverse.matrix);
-    gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
+    drawPanelQuad(view.projectionMatrix, view.transform.inverse.matrix);
   }
+}
+
+// What an eye at the panel's height, 1.3 m in front of it, sees through a 60° lens: the VR drawing path
+// without WebXR (which a headless browser lacks). Returns the pixels at the given heights (fractions of
+// the picture from its bottom) down its middle column, [r, g, b] each.
+function renderPanelInGL(size, heights) {
+  const g = glContext();
+  const canvas = g.canvas;
+  canvas.width = canvas.height = size;
+  g.bindFramebuffer(g.FRAMEBUFFER, null);
+  g.viewport(0, 0, size, size);
+  g.clearColor(0.07, 0.07, 0.1, 1);
+  g.clear(g.COLOR_BUFFER_BIT);
+  const f = 1 / Math.tan(Math.PI / 6), near = 0.1, far = 10;
+  const projection = new Float32Array([f, 0, 0, 0, 0, f, 0, 0, 0, 0, (far + near) / (near - far), -1,
+                                       0, 0, 2 * far * near / (near - far), 0]);
+  const view = new Float32Array([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, -PANEL_AT[0], -PANEL_AT[1], 0, 1]);
+  drawPanelQuad(projection, view);
+  return heights.map((h) => {
+    const pixel = new Uint8Array(4);
+    g.readPixels(Math.floor(size / 2), Math.floor(h * (size - 1)), 1, 1, g.RGBA, g.UNSIGNED_BYTE, pixel);
+    return Array.from(pixel.slice(0, 3));
+  });
 }
 
 function onXRFrame(time, frame) {
@@ -283,7 +319,7 @@ async function startSession(mode) {
     optionalFeatures: ["dom-overlay"],
     domOverlay: { root: statusEl },
   });
-  gl = gl || document.getElementById("gl").getContext("webgl", { xrCompatible: true });
+  glContext();
   await gl.makeXRCompatible();
   session.updateRenderState({ baseLayer: new XRWebGLLayer(session, gl) });
   session.chorusRefSpace = await session.requestReferenceSpace("local-floor");
@@ -313,6 +349,7 @@ window.chorusTest = {
   // One pixel of the panel, at (x, y) as fractions of its width and height: [r, g, b].
   panelPixel: (x, y) => Array.from(panelCtx.getImageData(Math.floor(x * (panel.width - 1)),
                                                          Math.floor(y * (panel.height - 1)), 1, 1).data.slice(0, 3)),
+  renderPanelInGL: (size, heights) => renderPanelInGL(size, heights),
 };
 
 drawPanel();
