@@ -1,10 +1,6 @@
-"""Where the robot's frames are, given its joint positions: forward kinematics on the robot's own MJCF
-(MuJoCo), so the frames are those the simulator renders from.
-
-The frames: the base (the body holding the spec's ``base_frame`` site, the pelvis here) in the world,
-and, in the base frame, each camera of the spec (named as its stream, e.g. ``head_rgb``, in the
-optical convention of ``CameraFrame``: +z forward, x right, y down) and each end-effector (``left_hand``).
-"""
+"""The robot's MJCF in MuJoCo, for whatever draws the robot (``chorus view``, the Foxglove export): each
+body's world pose from joint positions (forward kinematics only, no physics), the base, camera and
+end-effector poses, and the primitive shapes of every body."""
 
 from __future__ import annotations
 
@@ -17,72 +13,137 @@ import numpy as np
 from robots import variant_path
 from schemas.robot_spec import RobotSpec
 
-# MuJoCo cameras look along -z with y up; the bus uses the optical convention (+z forward, y down).
-MJ_CAMERA_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
+# MuJoCo geom types the view draws; planes (the floor) are endless, meshes are not in the shipped robots.
+SHAPES = {int(mujoco.mjtGeom.mjGEOM_BOX): "boxes", int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsules",
+          int(mujoco.mjtGeom.mjGEOM_CYLINDER): "cylinders", int(mujoco.mjtGeom.mjGEOM_SPHERE): "spheres",
+          int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): "ellipsoids"}
+# An MJCF camera looks along its -z with +y up; an image's optical frame looks along +z with y down.
+MJCF_R_OPTICAL = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True)
-class Transform:
-    """A rigid transform parent -> child: position (3,) in metres, orientation (w, x, y, z)."""
+class Shape:
+    """One primitive of a body, in the body's frame. ``size`` is MuJoCo's geom_size."""
 
+    body: str
+    kind: str  # a value of SHAPES
     position: np.ndarray
-    orientation: np.ndarray
-
-    @classmethod
-    def of(cls, matrix: np.ndarray) -> Transform:
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(matrix[:3, :3]).ravel())
-        return cls(position=matrix[:3, 3].copy(), orientation=quat)
+    quaternion_wxyz: np.ndarray
+    size: np.ndarray
+    rgba: np.ndarray
 
 
 @dataclass(frozen=True)
-class RobotFrames:
-    world_T_base: Transform
-    base_T: dict[str, Transform]  # camera stream names and end-effector names -> their pose in the base frame
+class Poses:
+    """World poses, one row per name."""
+
+    names: tuple[str, ...]
+    positions: np.ndarray  # [N, 3]
+    rotations: np.ndarray  # [N, 3, 3] world_R_frame
 
 
-def _matrix(position: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    matrix = np.eye(4)
-    matrix[:3, :3] = np.asarray(rotation).reshape(3, 3)
-    matrix[:3, 3] = position
-    return matrix
-
-
-class RobotKinematics:
-    def __init__(self, spec: RobotSpec, spec_path: str | Path, floating: bool) -> None:
-        """Loads the spec's variant whose base matches: a free joint (``floating``) or bolted down."""
-        models = {name: mujoco.MjModel.from_xml_path(str(variant_path(spec_path, spec, name))) for name in spec.variants}
-        matching = [name for name, model in models.items() if self._free_root(model) == floating]
-        self.variant = (matching or list(models))[0]
+class RobotModel:
+    def __init__(self, spec: RobotSpec, mjcf: str | Path) -> None:
         self.spec = spec
-        self.model = model = models[self.variant]
-        self.data = mujoco.MjData(model)
-        self.qpos_ids = np.array([model.jnt_qposadr[model.joint(n).id] for n in spec.joint_names])
-        self.base_body = model.site_bodyid[model.site(spec.base_frame).id] if spec.base_frame else 1
-        root = model.body_jntadr[self.base_body]
-        self.root_qpos = model.jnt_qposadr[root] if self._free_root(model) else None
-        self.cameras = {c.name: model.camera(c.camera).id for c in spec.cameras}
-        self.sites = {e.name: model.site(e.site).id for e in spec.end_effectors}
+        self.model = mujoco.MjModel.from_xml_path(str(mjcf))
+        self.data = mujoco.MjData(self.model)
+        ids = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, name) for name in spec.joint_names]
+        missing = [name for name, i in zip(spec.joint_names, ids) if i < 0]
+        if missing:
+            raise ValueError(f"{mjcf}: no joints {missing} of robot spec {spec.name}")
+        self._qpos = np.array([self.model.jnt_qposadr[i] for i in ids])
+        self.body_names = tuple(self.model.body(i).name for i in range(1, self.model.nbody))  # 0 is the world
+        self._base_site = (mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, spec.base_frame)
+                           if spec.base_frame else -1)
+        self._cameras = {c.name: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, c.camera) for c in spec.cameras}
+        self._correction = (np.zeros(3), np.eye(3))  # world placement of the last ``forward`` (position, rotation)
+        self.end_effector_sites = {frame.name: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, frame.site)
+                                   for frame in spec.end_effectors}
+        missing = [name for name, site in self.end_effector_sites.items() if site < 0]
+        if missing:
+            raise ValueError(f"{mjcf}: no sites for the end effectors {missing} of robot spec {spec.name}")
 
-    def _free_root(self, model: mujoco.MjModel) -> bool:
-        return any(model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE for j in range(model.njnt))
+    def shapes(self) -> list[Shape]:
+        model = self.model
+        shapes = []
+        for geom in range(model.ngeom):
+            kind = SHAPES.get(int(model.geom_type[geom]))
+            body = int(model.geom_bodyid[geom])
+            if kind is None or body == 0:
+                continue
+            material = int(model.geom_matid[geom])
+            rgba = model.mat_rgba[material] if material >= 0 else model.geom_rgba[geom]
+            shapes.append(Shape(model.body(body).name, kind, model.geom_pos[geom].copy(), model.geom_quat[geom].copy(),
+                                model.geom_size[geom].copy(), np.array(rgba)))
+        return shapes
 
-    def frames(self, position: np.ndarray, world_T_base: Transform | None = None) -> RobotFrames:
-        """The frames at joint positions ``position`` (spec order). A free base goes where ``world_T_base``
-        says (a simulator's ground truth); without it, it stays at the description's initial pose."""
-        data = self.data
-        data.qpos[:] = self.model.qpos0
-        data.qpos[self.qpos_ids] = position
-        if self.root_qpos is not None and world_T_base is not None:
-            data.qpos[self.root_qpos:self.root_qpos + 3] = world_T_base.position
-            data.qpos[self.root_qpos + 3:self.root_qpos + 7] = world_T_base.orientation
-        mujoco.mj_kinematics(self.model, data)
-        mujoco.mj_camlight(self.model, data)  # camera poses are not part of mj_kinematics
-        world_base = _matrix(data.xpos[self.base_body], data.xmat[self.base_body])
-        base_world = np.linalg.inv(world_base)
-        base_T = {name: Transform.of(base_world @ _matrix(data.cam_xpos[i], data.cam_xmat[i].reshape(3, 3)
-                                                           @ MJ_CAMERA_TO_OPTICAL))
-                  for name, i in self.cameras.items()}
-        base_T |= {name: Transform.of(base_world @ _matrix(data.site_xpos[i], data.site_xmat[i]))
-                   for name, i in self.sites.items()}
-        return RobotFrames(world_T_base=Transform.of(world_base), base_T=base_T)
+    def forward(self, positions: np.ndarray, world_T_base: tuple[np.ndarray, np.ndarray] | None = None) -> Poses:
+        """World poses of the bodies for joint ``positions`` (spec order). ``world_T_base`` (position,
+        quaternion w x y z), where known, places the base frame: the MJCF's own placement otherwise."""
+        self.data.qpos[:] = self.model.qpos0
+        self.data.qpos[self._qpos] = positions
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)  # camera poses are not part of mj_kinematics
+        positions_w = self.data.xpos[1:].copy()
+        rotations_w = self.data.xmat[1:].reshape(-1, 3, 3).copy()
+        if world_T_base is not None and self._base_site >= 0:
+            # Move the whole robot so that its base frame lands where the state says it is.
+            site_p = self.data.site_xpos[self._base_site]
+            site_r = self.data.site_xmat[self._base_site].reshape(3, 3)
+            measured_r = np.zeros(9)
+            mujoco.mju_quat2Mat(measured_r, np.asarray(world_T_base[1], dtype=np.float64))
+            correction_r = measured_r.reshape(3, 3) @ site_r.T
+            correction_p = np.asarray(world_T_base[0]) - correction_r @ site_p
+            positions_w = positions_w @ correction_r.T + correction_p
+            rotations_w = correction_r @ rotations_w
+            self._correction = (correction_p, correction_r)
+        else:
+            self._correction = (np.zeros(3), np.eye(3))
+        return Poses(self.body_names, positions_w, rotations_w)
+
+    def end_effector_positions(self, positions: np.ndarray,
+                               world_T_base: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """[E, 3] world positions of the spec's end effectors (in its order) at joint ``positions``."""
+        self.forward(positions, world_T_base)
+        correction_p, correction_r = self._correction
+        return self.data.site_xpos[list(self.end_effector_sites.values())] @ correction_r.T + correction_p
+
+    def end_effector_poses(self) -> Poses:
+        """The spec's end effectors in the pose of the last ``forward``."""
+        names = tuple(self.end_effector_sites)
+        sites = list(self.end_effector_sites.values())
+        correction_p, correction_r = self._correction
+        positions = self.data.site_xpos[sites] @ correction_r.T + correction_p
+        rotations = correction_r @ self.data.site_xmat[sites].reshape(-1, 3, 3)
+        return Poses(names, positions, rotations)
+
+    def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World (position, rotation 3x3) of the base frame (the spec's ``base_frame`` site, else the root
+        body) in the pose of the last ``forward``."""
+        correction_p, correction_r = self._correction
+        if self._base_site >= 0:
+            position, rotation = self.data.site_xpos[self._base_site], self.data.site_xmat[self._base_site]
+        else:
+            position, rotation = self.data.xpos[1], self.data.xmat[1]
+        return correction_r @ position + correction_p, correction_r @ rotation.reshape(3, 3)
+
+    def camera_poses(self) -> Poses:
+        """The spec's cameras in the pose of the last ``forward``, as optical frames (z forward, y down)."""
+        names = tuple(name for name, i in self._cameras.items() if i >= 0)
+        ids = [self._cameras[name] for name in names]
+        correction_p, correction_r = self._correction
+        positions = self.data.cam_xpos[ids] @ correction_r.T + correction_p
+        rotations = correction_r @ self.data.cam_xmat[ids].reshape(-1, 3, 3) @ MJCF_R_OPTICAL
+        return Poses(names, positions, rotations)
+
+
+def has_free_base(mjcf: str | Path) -> bool:
+    """Whether the description's robot stands free (a free joint) rather than bolted down."""
+    model = mujoco.MjModel.from_xml_path(str(mjcf))
+    return any(model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE for j in range(model.njnt))
+
+
+def variant_for_base(spec: RobotSpec, spec_path: str | Path, floating: bool) -> Path:
+    """The MJCF of the spec's first variant whose base is free (``floating``) or bolted down, else its first."""
+    paths = [variant_path(spec_path, spec, name) for name in spec.variants]
+    return next((path for path in paths if has_free_base(path) == floating), paths[0])

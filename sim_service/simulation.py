@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from robots import variant_path
-from robots.kinematics import MJ_CAMERA_TO_OPTICAL
+from robots.kinematics import MJCF_R_OPTICAL
 from schemas.robot_spec import CameraSpec, RobotSpec
 from sim_service.tasks.base import StageEvent, Task
 from sim_service.tasks.scene_utils import apply_default_pose, mujoco_quat
@@ -248,7 +248,7 @@ class Simulation:
         image = renderer.render()
         camera_id = self.model.camera(camera).id
         fy = 0.5 * height / np.tan(np.deg2rad(self.model.cam_fovy[camera_id]) / 2)
-        world_R_optical = self.data.cam_xmat[camera_id].reshape(3, 3) @ MJ_CAMERA_TO_OPTICAL
+        world_R_optical = self.data.cam_xmat[camera_id].reshape(3, 3) @ MJCF_R_OPTICAL
         return RenderedImage(image=image.astype(np.float32) if depth else image, fx=fy, fy=fy,
                              world_position=self.data.cam_xpos[camera_id].copy(),
                              world_orientation=mujoco_quat(world_R_optical))

@@ -25,7 +25,7 @@ from schemas.messages import RobotState, UpperBodyTargets
 from schemas.topics import Topics
 from tests.conftest import ROOT, chorus, client, start_service, stop_service, wait_for, write_manifest
 from view import entities
-from view.robot_model import RobotModel
+from robots.kinematics import RobotModel
 
 SPEC = default_spec()
 SHIPPED_POLICY = ROOT / "policy_service" / "policies" / "dishwasher_choice"

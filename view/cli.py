@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     import rerun as rr
 
     from schemas.robot_spec import RobotSpec
-    from view.robot_model import RobotModel
+    from robots.kinematics import RobotModel
 
 APPLICATION_ID = "chorus"
 
@@ -27,7 +27,7 @@ APPLICATION_ID = "chorus"
 def _robot(spec_path: Path, variant: str | None) -> tuple[RobotSpec, RobotModel]:
     from robots import load_spec, variant_path
     from schemas.config_files import ConfigError
-    from view.robot_model import RobotModel
+    from robots.kinematics import RobotModel
 
     try:
         spec = load_spec(spec_path)

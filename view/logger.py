@@ -16,7 +16,7 @@ from schemas.messages import (BaseVelocity, CameraFrame, Intrinsics, LegTargets,
 from schemas.robot_spec import RobotSpec
 from view import entities
 from view.columns import ColumnBatcher
-from view.robot_model import RobotModel, Shape
+from robots.kinematics import RobotModel, Shape
 from view.timing import When
 
 BASE_FIELDS = ("vx", "vy", "yaw_rate", "move")

@@ -22,12 +22,13 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
 from robots import DEFAULT_SPEC_PATH, load_spec
-from robots.kinematics import RobotKinematics, Transform
+from robots.kinematics import RobotModel, variant_for_base
 from schemas.arrays import ARRAY_MARKER
 from schemas.codec import DecodeError, decode
 from schemas.messages import MESSAGE_TYPES, CameraFrame, Message, RobotState
@@ -97,21 +98,31 @@ def calibration(frame: CameraFrame) -> dict[str, Any]:
     }
 
 
-def frame_transform(stamp_ns: int, parent: str, child: str, transform: Transform) -> dict[str, Any]:
-    (x, y, z), (qw, qx, qy, qz) = transform.position.tolist(), transform.orientation.tolist()
+def frame_transform(stamp_ns: int, parent: str, child: str, position: np.ndarray,
+                    rotation: np.ndarray) -> dict[str, Any]:
+    (x, y, z) = position.tolist()
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=np.float64).ravel())
+    qw, qx, qy, qz = quat.tolist()
     return {"timestamp": foxglove_time(stamp_ns), "parent_frame_id": parent, "child_frame_id": child,
             "translation": {"x": x, "y": y, "z": z}, "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}}
 
 
-def frame_transforms(state: RobotState, kinematics: RobotKinematics) -> dict[str, Any]:
-    """World -> base, then base -> every camera and end-effector, at the state's joint positions."""
+def frame_transforms(state: RobotState, robot: RobotModel) -> dict[str, Any]:
+    """World -> base, then base -> every camera and end-effector, at the state's joint positions (and, in
+    simulation, the base's ground-truth pose; a robot without one stays where its MJCF places it)."""
     truth = state.ground_truth
-    world_T_base = (Transform(truth.world_T_base.position, truth.world_T_base.orientation)
-                    if truth is not None else None)
-    frames = kinematics.frames(state.position, world_T_base)
+    robot.forward(state.position, None if truth is None else (truth.world_T_base.position,
+                                                              truth.world_T_base.orientation))
+    base_p, base_r = robot.base_pose()
     stamp = state.header.stamp_ns
-    return {"transforms": [frame_transform(stamp, WORLD_FRAME, BASE_FRAME, frames.world_T_base)]
-            + [frame_transform(stamp, BASE_FRAME, name, pose) for name, pose in frames.base_T.items()]}
+    transforms = [frame_transform(stamp, WORLD_FRAME, BASE_FRAME, base_p, base_r)]
+    for poses in (robot.camera_poses(), robot.end_effector_poses()):
+        for name, position, rotation in zip(poses.names, poses.positions, poses.rotations):
+            # base_T_frame = inverse(world_T_base) @ world_T_frame
+            transforms.append(frame_transform(stamp, BASE_FRAME, name, base_r.T @ (position - base_p),
+                                              base_r.T @ rotation))
+    return {"transforms": transforms}
 
 
 def jsonable(value: Any) -> Any:
@@ -163,7 +174,7 @@ def export_foxglove(source: str | Path, out: str | Path, spec_path: str | Path =
     if recorded_hash != spec.hash:
         report.no_transforms = (f"recorded with robot spec hash {recorded_hash}, not {spec.name}'s {spec.hash} "
                                 f"({spec_path}); pass the spec it was made with")
-    kinematics: dict[bool, RobotKinematics] = {}  # by floating base: a fixed and a free robot differ
+    robots: dict[bool, RobotModel] = {}  # by floating base: a bolted and a free robot differ
     with open(out, "wb") as file:
         writer = Writer(file, compression=CompressionType.ZSTD)
         writer.start(profile="", library="chorus export foxglove")
@@ -194,11 +205,11 @@ def export_foxglove(source: str | Path, out: str | Path, spec_path: str | Path =
             times = (recorded.log_time_ns, recorded.publish_time_ns)
             if isinstance(message, RobotState) and report.no_transforms is None:
                 floating = message.base_mode != "fixed"
-                if floating not in kinematics:
-                    kinematics[floating] = RobotKinematics(spec, spec_path, floating)
-                robot = recorded.key.split("/")[1]
-                write(Topics(robot).frame_transforms, "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA,
-                      frame_transforms(message, kinematics[floating]), *times)
+                if floating not in robots:
+                    robots[floating] = RobotModel(spec, variant_for_base(spec, spec_path, floating))
+                robot_id = recorded.key.split("/")[1]
+                write(Topics(robot_id).frame_transforms, "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA,
+                      frame_transforms(message, robots[floating]), *times)
             if isinstance(message, CameraFrame):
                 write(recorded.key, "foxglove.RawImage", RAW_IMAGE_SCHEMA, raw_image(message), *times)
                 write(f"{recorded.key}/calibration", "foxglove.CameraCalibration", CALIBRATION_SCHEMA,
