@@ -279,9 +279,9 @@ def test_foxglove_export_places_the_cameras_and_hands_where_the_simulator_has_th
                                                                       truth.world_T_base.orientation), atol=1e-9)
     np.testing.assert_allclose(_matrix(second["head_rgb"]), _matrix(first["head_rgb"]), atol=1e-9)
 
-    other = Recorder(tmp_path / "other.mcap", SPEC, {**metadata(), "robot_spec_hash": "0123456789abcdef"})
-    offer(other, "chorus/sim0/state", state(0, 1))
-    other.close()
+    other = RecordingWriter(tmp_path / "other.mcap", metadata())  # another robot's states, as its recorder wrote them
+    other.write("chorus/sim0/state", RobotState, encode(state(0, 1, spec_hash="0123456789abcdef")), 1, 1, 0)
+    other.close({})
     report = export_foxglove(tmp_path / "other.mcap", tmp_path / "other_out.mcap")
     assert "chorus/sim0/transforms" not in report.written and "0123456789abcdef" in report.no_transforms
 

@@ -33,7 +33,7 @@ from schemas.arrays import ARRAY_MARKER
 from schemas.codec import DecodeError, decode
 from schemas.messages import MESSAGE_TYPES, CameraFrame, Message, RobotState
 from schemas.topics import Topics
-from services.recording.mcap_log import RECORDING_METADATA, RecordingError, RecordingReader
+from services.recording.mcap_log import RecordingError, RecordingReader
 
 RAW_IMAGE_ENCODINGS = {"rgb8": ("rgb8", 3), "depth32f": ("32FC1", 4), "depth16mm": ("16UC1", 2)}
 
@@ -154,11 +154,55 @@ def lists_schema(schema: Any) -> Any:
     return schema
 
 
+@dataclass(frozen=True)
+class FoxgloveMessage:
+    topic: str
+    schema_name: str
+    schema: dict[str, Any]
+    body: dict[str, Any]
+
+
+class FoxgloveConverter:
+    """Chorus messages as the Foxglove messages they become (module docstring), for a file or a live
+    server alike. ``spec_path`` names the robot spec, and so the MJCF, the robot states were made with:
+    states of another spec get no transforms, and ``no_transforms`` says why."""
+
+    def __init__(self, spec_path: str | Path = DEFAULT_SPEC_PATH) -> None:
+        self.spec_path = spec_path
+        self.spec = load_spec(spec_path)
+        self.no_transforms: str | None = None
+        self._robots: dict[bool, RobotModel] = {}  # by floating base: a bolted and a free robot differ
+
+    def convert(self, key: str, message: Message) -> list[FoxgloveMessage]:
+        if isinstance(message, CameraFrame):
+            return [FoxgloveMessage(key, "foxglove.RawImage", RAW_IMAGE_SCHEMA, raw_image(message)),
+                    FoxgloveMessage(f"{key}/calibration", "foxglove.CameraCalibration", CALIBRATION_SCHEMA,
+                                    calibration(message))]
+        cls = type(message)
+        converted = [FoxgloveMessage(key, f"chorus.{cls.type_name()}", message_schema(cls), jsonable(message))]
+        if isinstance(message, RobotState):
+            transforms = self._transforms(message)
+            if transforms is not None:
+                converted.append(FoxgloveMessage(Topics(key.split("/")[1]).frame_transforms,
+                                                 "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA, transforms))
+        return converted
+
+    def _transforms(self, state: RobotState) -> dict[str, Any] | None:
+        if state.robot_spec_hash != self.spec.hash:
+            self.no_transforms = (f"robot states carry robot spec hash {state.robot_spec_hash}, not {self.spec.name}'s "
+                                  f"{self.spec.hash} ({self.spec_path}); pass the spec they were made with")
+            return None
+        floating = state.base_mode != "fixed"
+        if floating not in self._robots:
+            self._robots[floating] = RobotModel(self.spec, variant_for_base(self.spec, self.spec_path, floating))
+        return frame_transforms(state, self._robots[floating])
+
+
 @dataclass
 class ExportReport:
     written: dict[str, int] = field(default_factory=dict)
     undecodable: int = 0
-    no_transforms: str | None = None  # why no FrameTransforms were written, if none were
+    no_transforms: str | None = None  # why some robot states gave no FrameTransforms
 
 
 def export_foxglove(source: str | Path, out: str | Path, spec_path: str | Path = DEFAULT_SPEC_PATH) -> ExportReport:
@@ -169,12 +213,7 @@ def export_foxglove(source: str | Path, out: str | Path, spec_path: str | Path =
     if out.resolve() == Path(source).resolve():
         raise RecordingError(out, "is the input; choose another output file")
     report = ExportReport()
-    spec = load_spec(spec_path)
-    recorded_hash = reader.metadata.get(RECORDING_METADATA, {}).get("robot_spec_hash")
-    if recorded_hash != spec.hash:
-        report.no_transforms = (f"recorded with robot spec hash {recorded_hash}, not {spec.name}'s {spec.hash} "
-                                f"({spec_path}); pass the spec it was made with")
-    robots: dict[bool, RobotModel] = {}  # by floating base: a bolted and a free robot differ
+    converter = FoxgloveConverter(spec_path)
     with open(out, "wb") as file:
         writer = Writer(file, compression=CompressionType.ZSTD)
         writer.start(profile="", library="chorus export foxglove")
@@ -190,11 +229,6 @@ def export_foxglove(source: str | Path, out: str | Path, spec_path: str | Path =
                 channels[topic] = writer.register_channel(topic, "json", schemas[schema_name])
             return channels[topic]
 
-        def write(topic: str, schema_name: str, schema: dict[str, Any], body: dict[str, Any], log_ns: int,
-                  publish_ns: int) -> None:
-            writer.add_message(channel(topic, schema_name, schema), log_ns, json.dumps(body).encode(), publish_ns)
-            report.written[topic] = report.written.get(topic, 0) + 1
-
         for recorded in reader.messages():
             cls: type[Message] = MESSAGE_TYPES[recorded.type_name]
             try:
@@ -202,20 +236,10 @@ def export_foxglove(source: str | Path, out: str | Path, spec_path: str | Path =
             except DecodeError:
                 report.undecodable += 1
                 continue
-            times = (recorded.log_time_ns, recorded.publish_time_ns)
-            if isinstance(message, RobotState) and report.no_transforms is None:
-                floating = message.base_mode != "fixed"
-                if floating not in robots:
-                    robots[floating] = RobotModel(spec, variant_for_base(spec, spec_path, floating))
-                robot_id = recorded.key.split("/")[1]
-                write(Topics(robot_id).frame_transforms, "foxglove.FrameTransforms", FRAME_TRANSFORMS_SCHEMA,
-                      frame_transforms(message, robots[floating]), *times)
-            if isinstance(message, CameraFrame):
-                write(recorded.key, "foxglove.RawImage", RAW_IMAGE_SCHEMA, raw_image(message), *times)
-                write(f"{recorded.key}/calibration", "foxglove.CameraCalibration", CALIBRATION_SCHEMA,
-                      calibration(message), *times)
-            else:
-                write(recorded.key, f"chorus.{cls.type_name()}", message_schema(cls),
-                      jsonable(message), *times)
+            for out_message in converter.convert(recorded.key, message):
+                writer.add_message(channel(out_message.topic, out_message.schema_name, out_message.schema),
+                                   recorded.log_time_ns, json.dumps(out_message.body).encode(), recorded.publish_time_ns)
+                report.written[out_message.topic] = report.written.get(out_message.topic, 0) + 1
         writer.finish()
+    report.no_transforms = converter.no_transforms
     return report
