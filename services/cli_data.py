@@ -198,6 +198,50 @@ def export_foxglove(
             err.print(f"[yellow]no frame transforms:[/] {report.no_transforms}", highlight=False)
 
 
+# -- chorus foxglove -----------------------------------------------------------------------------------------
+
+def foxglove_live(
+    robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
+    host: Annotated[str, typer.Option(help="address the Foxglove WebSocket server listens on")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=0, max=65535, help="its port (0: any free one)")] = 8765,
+    spec: SpecOption = None,
+    duration: Annotated[Optional[float], typer.Option(min=0.0, help="stop after this many seconds (default: Ctrl-C)")] = None,
+) -> None:
+    """Serve the live stack to Foxglove (Open connection → Foxglove WebSocket): images, the robot's frames, every message."""
+    from robots import DEFAULT_SPEC_PATH
+    from schemas.topics import Topics
+    from services.foxglove_live import FoxgloveBridge
+    from services.recording.foxglove import FoxgloveConverter
+
+    try:
+        topics = Topics(robot)
+    except ValueError as error:
+        fail(f"--robot: {error}")
+    _spec(spec)  # a broken spec file is named before anything starts
+    converter = FoxgloveConverter(spec if spec is not None else DEFAULT_SPEC_PATH)
+    endpoints = router_endpoints(connect, manifest)
+    with tool_bus(endpoints, producer="chorus-foxglove") as bus:
+        try:
+            bridge = FoxgloveBridge(bus, topics, converter, host=host, port=port)
+        except Exception as error:  # the SDK raises its own error type when it cannot bind
+            fail(f"cannot serve Foxglove on {host}:{port}: {error}")
+        console.print(f"serving {topics.all} to Foxglove at ws://{host}:{bridge.server.port} "
+                      f"(Open connection → Foxglove WebSocket); Ctrl-C stops", highlight=False)
+        signal.signal(signal.SIGTERM, interrupt)
+        try:
+            report = bridge.run(duration)
+        except KeyboardInterrupt:
+            report = bridge.report
+        finally:
+            bridge.close()
+    lost = f", {report.dropped} dropped (the server fell behind)" if report.dropped else ""
+    rejected = "; ".join(f"{where} {count}" for where, count in report.rejected.most_common(5))
+    console.print(f"{report.received} messages received, {sum(report.logged.values())} served on {len(report.logged)} "
+                  f"topics{lost}" + (f" (rejected: {rejected})" if rejected else ""), highlight=False)
+    if converter.no_transforms:
+        err.print(f"[yellow]no frame transforms:[/] {converter.no_transforms}", highlight=False)
+
+
 # -- chorus data ---------------------------------------------------------------------------------------------
 
 def _strategy(value: str | None) -> Any:
@@ -397,6 +441,7 @@ def register(app: typer.Typer) -> None:
     """Add record, replay, export, data and the bench recorder/dataset commands to ``app``."""
     app.command("record")(record)
     app.command("replay")(replay)
+    app.command("foxglove")(foxglove_live)
     app.add_typer(export_app, name="export")
     app.add_typer(data_app, name="data")
     bench = next((group.typer_instance for group in app.registered_groups if group.name == "bench"), None)
