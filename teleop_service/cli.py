@@ -77,6 +77,8 @@ def screenshot(
     out: Annotated[Path, typer.Argument(help="the .png to write (docs/images/headset_camera.png in the README)")],
     task: Annotated[str, typer.Option(help="the scene the head camera looks at: dishwasher, wiping or reach")] = "dishwasher",
     seed: Annotated[int, typer.Option(help="the scene's seed")] = 0,
+    width: Annotated[Optional[int], typer.Option(min=16, max=4096, help="camera width (default: the head_rgb stream's)")] = None,
+    height: Annotated[Optional[int], typer.Option(min=16, max=4096, help="camera height (default: the head_rgb stream's)")] = None,
     chromium: Annotated[Path, typer.Option(help="the Chromium to drive, headless")] = Path("/usr/bin/chromium"),
 ) -> None:
     """Screenshot the headset page with the robot's head camera on its panel (simulated scene, headless Chromium)."""
@@ -86,13 +88,15 @@ def screenshot(
         fail(f"{out.parent}: no such directory")
     if not chromium.is_file():
         fail(f"--chromium {chromium}: not found (Debian: apt-get install chromium)")
+    if (width is None) != (height is None):
+        fail("--width and --height go together")
     from sim_service.tasks import TASKS
     from teleop_service.webxr.screenshot import headset_screenshot
 
     if task not in TASKS:
         fail(f"--task: unknown task {task!r}; choose from {', '.join(TASKS)}")
 
-    shot = headset_screenshot(out, task, seed, chromium=chromium)
+    shot = headset_screenshot(out, task, seed, size=None if width is None else (width, height), chromium=chromium)
     typer.echo(f"wrote {out}: the page drew {shot.frames} frames at {shot.fps:.1f} fps, "
                f"latency {shot.latency_ms:.0f} ms")
 

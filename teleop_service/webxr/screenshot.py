@@ -1,9 +1,10 @@
 """``chorus teleop screenshot``: the headset page with its camera panel, as the operator sees it before
 entering VR, taken in headless Chromium.
 
-The simulator renders the robot's head camera (the task's scene, at its seed) at 20 Hz into a real
-headset server, which encodes and sends it to the page as it does in a session; the status shows the
-left arm engaged and the head tracking the left hand. WebXR itself cannot run headless: in the headset
+The simulator renders the robot's head camera (the task's scene, at its seed, at the size of the spec's
+``head_rgb`` stream unless told otherwise) at 20 Hz into a real headset server, which encodes and sends
+it to the page as it does in a session; the status shows the left arm engaged and the head tracking the
+left hand. WebXR itself cannot run headless: in the headset
 the same panel floats in front of the operator.
 """
 
@@ -17,9 +18,9 @@ from pathlib import Path
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--ignore-certificate-errors", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
-CAMERA = "head_camera"  # the MJCF camera behind the head_rgb stream
+STREAM = "head_rgb"
 FRAME_RATE_HZ = 20.0
-VIEWPORT = {"width": 720, "height": 980}
+VIEWPORT = {"width": 720, "height": 1100}
 
 
 @dataclass(frozen=True)
@@ -30,8 +31,9 @@ class PanelShot:
 
 
 def headset_screenshot(out: Path, task: str = "dishwasher", seed: int = 0, frames: int = 30,
-                       width: int = 640, height: int = 480, chromium: Path = CHROMIUM) -> PanelShot:
-    """Write the screenshot to ``out`` (a .png) and return what the page measured."""
+                       size: tuple[int, int] | None = None, chromium: Path = CHROMIUM) -> PanelShot:
+    """Write the screenshot to ``out`` (a .png) and return what the page measured. ``size``: (width,
+    height) of the rendered camera; default the spec's head_rgb stream's."""
     import sim_service  # noqa: F401  (MUJOCO_GL before MuJoCo)
     from playwright.sync_api import sync_playwright
 
@@ -45,6 +47,8 @@ def headset_screenshot(out: Path, task: str = "dishwasher", seed: int = 0, frame
     from teleop_service.webxr.server import WebXRServer
 
     spec = default_spec()
+    stream = next(c for c in spec.cameras if c.name == STREAM)
+    width, height = size or (stream.width, stream.height)
     scene = TASKS[task](spec, False)
     sim = Simulation(spec, DEFAULT_SPEC_PATH, scene.variant, scene)
     sim.reset(seed)
@@ -65,15 +69,16 @@ def headset_screenshot(out: Path, task: str = "dishwasher", seed: int = 0, frame
                     server.set_status(status.as_message())
                     for seq in range(frames):
                         started = time.monotonic()
-                        image = sim.render_view(CAMERA, width, height)
-                        server.offer_frame(CameraImage("head_rgb", seq, sim.time_ns, time.time_ns(), image))
+                        image = sim.render_view(stream.camera, width, height)
+                        server.offer_frame(CameraImage(STREAM, seq, sim.time_ns, time.time_ns(), image))
                         for _ in range(ticks_per_frame):
                             sim.step()
                         time.sleep(max(0.0, 1.0 / FRAME_RATE_HZ - (time.monotonic() - started)))
                     page.wait_for_function(f"() => chorusTest.camera().seq === {frames - 1}", timeout=20_000)
                     shown = page.evaluate("chorusTest.camera()")
-                    page.locator("#panel").scroll_into_view_if_needed()
-                    page.screenshot(path=str(out))
+                    box = page.locator("#panel").bounding_box()  # the page down to the panel's bottom
+                    page.screenshot(path=str(out), clip={"x": 0, "y": 0, "width": VIEWPORT["width"],
+                                                         "height": box["y"] + box["height"] + 20})
                 finally:
                     browser.close()
         finally:

@@ -120,6 +120,9 @@ function sendSnapshot(snapshot) {
 const panel = document.getElementById("panel");
 const panelCtx = panel.getContext("2d");
 const STATUS_BAR_PX = 44;
+// The robot's camera may be small (128 px for the policies): drawn scaled up to at least this width, so
+// that the status text fits and stays legible in VR.
+const PANEL_MIN_WIDTH_PX = 640;
 const FPS_WINDOW_MS = 1000;
 let operator = null;       // the newest "status" message
 let picture = null;        // the newest decoded frame (ImageBitmap)
@@ -158,13 +161,15 @@ function clutchText(side, label) {
 }
 
 function drawPanel() {
-  const width = picture ? picture.width : panel.width;
-  const height = (picture ? picture.height : panel.height - STATUS_BAR_PX) + STATUS_BAR_PX;
+  const scale = picture ? Math.max(1, PANEL_MIN_WIDTH_PX / picture.width) : 1;
+  const width = picture ? Math.round(picture.width * scale) : panel.width;
+  const imageHeight = picture ? Math.round(picture.height * scale) : panel.height - STATUS_BAR_PX;
+  const height = imageHeight + STATUS_BAR_PX;
   if (panel.width !== width || panel.height !== height) { panel.width = width; panel.height = height; }
   const ctx = panelCtx;
   ctx.fillStyle = "#000";
   ctx.fillRect(0, 0, width, height);
-  if (picture) ctx.drawImage(picture, 0, 0);
+  if (picture) ctx.drawImage(picture, 0, 0, width, imageHeight);
   else { ctx.fillStyle = "#888"; ctx.font = "20px system-ui, sans-serif"; ctx.fillText("waiting for the robot's camera", 16, 32); }
   const barTop = height - STATUS_BAR_PX;
   ctx.fillStyle = "#1f2937";
@@ -174,6 +179,7 @@ function drawPanel() {
   let x = 10;
   const head = operator ? { off: "head fixed", left: "head tracks left hand", right: "head tracks right hand" }[operator.head] : "head ?";
   const parts = [clutchText("left", "L"), clutchText("right", "R"), { text: head, color: "#93c5fd" }];
+  if (operator && !operator.connected) parts.unshift({ text: "controllers idle", color: "#f87171" });
   if (operator && operator.walking) parts.push({ text: "walking", color: "#fbbf24" });
   for (const part of parts) {
     ctx.fillStyle = part.color;
