@@ -6,16 +6,11 @@ its joystick toggle), so it says what the controller does with them while teleop
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 from teleop_service.devices.base import DeviceState
 from wbc_service.arms import TRIGGER_ENGAGE
 from wbc_service.hands import JoystickMode
-
-HeadMode = Literal["off", "left", "right"]
-# Button -> head mode, in the order the controller applies them on one tick (the last one pressed wins).
-_HEAD_BUTTONS: tuple[tuple[str, HeadMode], ...] = (
-    ("head_track_left", "left"), ("head_track_right", "right"), ("head_track_off", "off"))
+from wbc_service.head import HEAD_BUTTONS, HeadMode
 
 
 @dataclass(frozen=True)
@@ -35,14 +30,14 @@ class OperatorStatus:
 class OperatorStatusTracker:
     def __init__(self) -> None:
         self.head: HeadMode = "off"
-        self._held = {button: False for button, _ in _HEAD_BUTTONS}
+        self._held = {button: False for button, _ in HEAD_BUTTONS}
         self._joystick = JoystickMode()
 
     def update(self, state: DeviceState | None) -> OperatorStatus:
         """Feed this tick's device state (None while disconnected: the arms hold, modes are kept)."""
         if state is None:
             return OperatorStatus(False, False, self.head, self._joystick.walking, connected=False)
-        for button, mode in _HEAD_BUTTONS:
+        for button, mode in HEAD_BUTTONS:
             now = getattr(state, button)
             if now and not self._held[button]:
                 self.head = mode

@@ -15,7 +15,7 @@ from schemas.robot_spec import RobotSpec
 from services.watchdog import Watchdog
 from wbc_service.arms import TRIGGER_ENGAGE, ArmClutch
 from wbc_service.hands import STAND, JoystickMode, WalkLimits, hand_targets, walk_command
-from wbc_service.head import HeadTracker
+from wbc_service.head import HEAD_BUTTONS, HeadTracker
 from wbc_service.ik import ArmIK
 from wbc_service.mux import TELEOP, SourceMux, parse_source
 from wbc_service.safety import TargetLimiter
@@ -180,7 +180,7 @@ class WholeBodyController:
         return rising
 
     def _follow_teleop(self, command: TeleopCommand, dt: float, events: list[str]) -> BaseCommand:
-        for button, mode in (("head_track_left", "left"), ("head_track_right", "right"), ("head_track_off", "off")):
+        for button, mode in HEAD_BUTTONS:
             if self._pressed(command, button):
                 self.head.mode = mode
                 events.append(f"head.{mode}")

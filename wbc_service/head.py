@@ -7,6 +7,9 @@ from typing import Literal
 import numpy as np
 
 HeadMode = Literal["off", "left", "right"]
+# Teleop button -> head mode, in the order they are applied on one tick (the last one pressed wins).
+HEAD_BUTTONS: tuple[tuple[str, HeadMode], ...] = (
+    ("head_track_left", "left"), ("head_track_right", "right"), ("head_track_off", "off"))
 
 
 def look_at(base_p_hand: np.ndarray, base_p_head: np.ndarray) -> tuple[float, float, float]:
