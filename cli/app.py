@@ -43,7 +43,7 @@ def main(version: Annotated[Optional[bool], typer.Option(
 register_runtime(app, bench_app)
 register_sim(app, bench_app)
 register_wbc(bench_app)
-register_teleop(app)
+register_teleop(app, bench_app)
 register_collect(app)
 register_demo(app)
 register_locomotion(app, bench_app)

@@ -131,5 +131,33 @@ def scripted_eval(
     typer.echo(evaluate(task, episodes, seed, max_seconds, workers, base).table())
 
 
-def register(app: typer.Typer) -> None:
+def bench_headset(
+    frames: Annotated[int, typer.Option(min=1, help="frames per size (encoded, then relayed at 20 Hz)")] = 100,
+    json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
+) -> None:
+    """The head camera in the headset: JPEG time and size against the raw frame's, and the relay's latency over wss."""
+    import json
+
+    from rich.table import Table
+
+    from services.cli_common import console
+    from teleop_service.webxr.bench import run_benchmark
+
+    rows = run_benchmark(frames=frames)
+    if json_output:
+        print(json.dumps(rows))
+        return
+    table = Table(title=f"Head camera to the headset page, {frames} frames a size (dishwasher scene, JPEG quality 80)")
+    for column in ("size", "encode p50 ms", "JPEG KB", "raw KB", "raw / JPEG", "relay p50 ms", "relay p95 ms"):
+        table.add_column(column)
+    for row in rows:
+        table.add_row(row["size"], f"{row['encode_p50_ms']:.2f}", f"{row['jpeg_bytes'] / 1024:.1f}",
+                      f"{row['raw_bytes'] / 1024:.1f}", f"{row['raw_over_jpeg']:.1f}", f"{row['relay_p50_ms']:.2f}",
+                      f"{row['relay_p95_ms']:.2f}")
+    console.print(table)
+    console.print("relay: offer_frame → a websocket client's receipt (encode, TLS, loopback), one frame per 50 ms")
+
+
+def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.add_typer(teleop_app, name="teleop")
+    bench_app.command("headset")(bench_headset)

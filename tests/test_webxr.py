@@ -411,3 +411,12 @@ def test_browser_shows_the_camera_panel(cert: tuple[Path, Path]) -> None:
                 browser.close()
     finally:
         device.close()
+
+
+def test_bench_headset_measures_encoding_and_relay() -> None:
+    from teleop_service.webxr.bench import run_benchmark
+
+    (row,) = run_benchmark(frames=3, sizes=((64, 48),))
+    assert row["size"] == "64x48" and row["raw_bytes"] == 64 * 48 * 3
+    assert 0 < row["jpeg_bytes"] < row["raw_bytes"] and row["raw_over_jpeg"] > 1
+    assert row["encode_p50_ms"] > 0 and row["relay_p95_ms"] >= row["relay_p50_ms"] > 0
