@@ -23,6 +23,7 @@ bench: $(STAMP)
 	$(BIN)/chorus bench bus
 	$(BIN)/chorus bench sim
 	$(BIN)/chorus bench wbc
+	$(BIN)/chorus bench headset
 	$(BIN)/chorus bench recorder
 	$(BIN)/chorus bench dataset
 	$(BIN)/chorus bench policy

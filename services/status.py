@@ -17,7 +17,7 @@ HIGHLIGHTS = {
     "sim": ("episode", "real_time_factor", "sim_time_s"),
     "wbc": ("active_source", "head_mode", "watchdog_trips"),
     "scripted_teleop": ("episode", "phase"),
-    "teleop": ("device", "connected"),
+    "teleop": ("device", "connected", "camera_frames_sent"),
     "policy": ("policy", "version", "inference_ms_mean"),
     "episode_recorder": ("episodes_committed", "episodes_dropped"),
     "locomotion": ("mode",),
