@@ -137,6 +137,13 @@ class RobotModel:
         return Poses(names, positions, rotations)
 
 
+def rotation_quaternion(rotation: np.ndarray) -> np.ndarray:
+    """A 3x3 rotation as a unit quaternion (w, x, y, z)."""
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=np.float64).ravel())
+    return quat
+
+
 def has_free_base(mjcf: str | Path) -> bool:
     """Whether the description's robot stands free (a free joint) rather than bolted down."""
     model = mujoco.MjModel.from_xml_path(str(mjcf))

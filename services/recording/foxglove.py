@@ -22,13 +22,12 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import mujoco
 import numpy as np
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
 from robots import DEFAULT_SPEC_PATH, load_spec
-from robots.kinematics import RobotModel, variant_for_base
+from robots.kinematics import RobotModel, rotation_quaternion, variant_for_base
 from schemas.arrays import ARRAY_MARKER
 from schemas.codec import DecodeError, decode
 from schemas.messages import MESSAGE_TYPES, CameraFrame, Message, RobotState
@@ -100,10 +99,7 @@ def calibration(frame: CameraFrame) -> dict[str, Any]:
 
 def frame_transform(stamp_ns: int, parent: str, child: str, position: np.ndarray,
                     rotation: np.ndarray) -> dict[str, Any]:
-    (x, y, z) = position.tolist()
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=np.float64).ravel())
-    qw, qx, qy, qz = quat.tolist()
+    (x, y, z), (qw, qx, qy, qz) = position.tolist(), rotation_quaternion(rotation).tolist()
     return {"timestamp": foxglove_time(stamp_ns), "parent_frame_id": parent, "child_frame_id": child,
             "translation": {"x": x, "y": y, "z": z}, "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}}
 
