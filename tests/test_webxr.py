@@ -1,5 +1,7 @@
 """The WebXR headset: message model and button mapping, the server over a real websocket, and the real
-path headless Chromium page → wss → server → WebXRDevice.poll(), including the page reconnecting."""
+path headless Chromium page → wss → server → WebXRDevice.poll(), including the page reconnecting; the
+other way, the robot's camera and the operator's status to the page's panel (drawn as on the page and
+as in VR), and the bench of that relay."""
 
 from __future__ import annotations
 
