@@ -16,13 +16,12 @@ import mujoco
 import numpy as np
 
 from robots import variant_path
+from robots.kinematics import MJCF_R_OPTICAL
 from schemas.robot_spec import CameraSpec, RobotSpec
 from sim_service.tasks.base import StageEvent, Task
 from sim_service.tasks.scene_utils import apply_default_pose, mujoco_quat
 
 BaseMode = Literal["fixed", "floating", "kinematic"]
-# MuJoCo cameras look along -z with y up; the bus uses the optical convention (+z forward, y down).
-MJ_CAMERA_TO_OPTICAL = np.diag([1.0, -1.0, -1.0])
 KINEMATIC_LIFT_M = 0.02
 # How fast the kinematic base gets up to the commanded speed, as a legged base does over a step or two
 # (vx, vy in m/s², yaw rate in rad/s²): a step change of command would shake a held object loose.
@@ -249,7 +248,7 @@ class Simulation:
         image = renderer.render()
         camera_id = self.model.camera(camera).id
         fy = 0.5 * height / np.tan(np.deg2rad(self.model.cam_fovy[camera_id]) / 2)
-        world_R_optical = self.data.cam_xmat[camera_id].reshape(3, 3) @ MJ_CAMERA_TO_OPTICAL
+        world_R_optical = self.data.cam_xmat[camera_id].reshape(3, 3) @ MJCF_R_OPTICAL
         return RenderedImage(image=image.astype(np.float32) if depth else image, fx=fy, fy=fy,
                              world_position=self.data.cam_xpos[camera_id].copy(),
                              world_orientation=mujoco_quat(world_R_optical))

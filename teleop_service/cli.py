@@ -72,6 +72,35 @@ def cert(
     typer.echo(f"wrote {certfile} and {keyfile}")
 
 
+@teleop_app.command()
+def screenshot(
+    out: Annotated[Path, typer.Argument(help="the .png to write (docs/images/headset_camera.png in the README)")],
+    task: Annotated[str, typer.Option(help="the scene the head camera looks at: dishwasher, wiping or reach")] = "dishwasher",
+    seed: Annotated[int, typer.Option(help="the scene's seed")] = 0,
+    width: Annotated[Optional[int], typer.Option(min=16, max=4096, help="camera width (default: the head_rgb stream's)")] = None,
+    height: Annotated[Optional[int], typer.Option(min=16, max=4096, help="camera height (default: the head_rgb stream's)")] = None,
+    chromium: Annotated[Path, typer.Option(help="the Chromium to drive, headless")] = Path("/usr/bin/chromium"),
+) -> None:
+    """Screenshot the headset page with the robot's head camera on its panel (simulated scene, headless Chromium)."""
+    if out.suffix.lower() != ".png":
+        fail(f"{out}: the screenshot is a .png")
+    if not out.parent.is_dir():
+        fail(f"{out.parent}: no such directory")
+    if not chromium.is_file():
+        fail(f"--chromium {chromium}: not found (Debian: apt-get install chromium)")
+    if (width is None) != (height is None):
+        fail("--width and --height go together")
+    from sim_service.tasks import TASKS
+    from teleop_service.webxr.screenshot import headset_screenshot
+
+    if task not in TASKS:
+        fail(f"--task: unknown task {task!r}; choose from {', '.join(TASKS)}")
+
+    shot = headset_screenshot(out, task, seed, size=None if width is None else (width, height), chromium=chromium)
+    typer.echo(f"wrote {out}: the page drew {shot.frames} frames at {shot.fps:.1f} fps, "
+               f"latency {shot.latency_ms:.0f} ms")
+
+
 @teleop_app.command("scripted-eval")
 def scripted_eval(
     task: Annotated[str, typer.Option(help="a task with a scripted operator")] = "dishwasher",
@@ -102,5 +131,33 @@ def scripted_eval(
     typer.echo(evaluate(task, episodes, seed, max_seconds, workers, base).table())
 
 
-def register(app: typer.Typer) -> None:
+def bench_headset(
+    frames: Annotated[int, typer.Option(min=1, help="frames per size (encoded, then relayed at 20 Hz)")] = 100,
+    json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
+) -> None:
+    """The head camera in the headset: JPEG time and size against the raw frame's, and the relay's latency over wss."""
+    import json
+
+    from rich.table import Table
+
+    from services.cli_common import console
+    from teleop_service.webxr.bench import run_benchmark
+
+    rows = run_benchmark(frames=frames)
+    if json_output:
+        print(json.dumps(rows))
+        return
+    table = Table(title=f"Head camera to the headset page, {frames} frames a size (dishwasher scene, JPEG quality 80)")
+    for column in ("size", "encode p50 ms", "JPEG KB", "raw KB", "raw / JPEG", "relay p50 ms", "relay p95 ms"):
+        table.add_column(column)
+    for row in rows:
+        table.add_row(row["size"], f"{row['encode_p50_ms']:.2f}", f"{row['jpeg_bytes'] / 1024:.1f}",
+                      f"{row['raw_bytes'] / 1024:.1f}", f"{row['raw_over_jpeg']:.1f}", f"{row['relay_p50_ms']:.2f}",
+                      f"{row['relay_p95_ms']:.2f}")
+    console.print(table)
+    console.print("relay: offer_frame → a websocket client's receipt (encode, TLS, loopback), one frame per 50 ms")
+
+
+def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.add_typer(teleop_app, name="teleop")
+    bench_app.command("headset")(bench_headset)

@@ -13,9 +13,9 @@ from geometry.rotations import matrix_to_quat, quat_to_matrix, slerp
 from schemas.messages import BaseCommand, PolicyCommand, TeleopCommand
 from schemas.robot_spec import RobotSpec
 from services.watchdog import Watchdog
-from wbc_service.arms import ArmClutch
+from wbc_service.arms import TRIGGER_ENGAGE, ArmClutch
 from wbc_service.hands import STAND, JoystickMode, WalkLimits, hand_targets, walk_command
-from wbc_service.head import HeadTracker
+from wbc_service.head import HEAD_BUTTONS, HeadTracker
 from wbc_service.ik import ArmIK
 from wbc_service.mux import TELEOP, SourceMux, parse_source
 from wbc_service.safety import TargetLimiter
@@ -27,7 +27,7 @@ SIDES = ("left", "right")
 class ControllerConfig:
     robot_R_device: np.ndarray = field(default_factory=lambda: np.eye(3))  # controller frame -> robot base frame
     arm_motion_scale: float = 1.0
-    trigger_engage: float = 0.5
+    trigger_engage: float = TRIGGER_ENGAGE
     head_max_speed: float = 2.0  # rad/s
     blend_s: float = 0.5  # source switch
     watchdog_s: float = 0.2
@@ -180,7 +180,7 @@ class WholeBodyController:
         return rising
 
     def _follow_teleop(self, command: TeleopCommand, dt: float, events: list[str]) -> BaseCommand:
-        for button, mode in (("head_track_left", "left"), ("head_track_right", "right"), ("head_track_off", "off")):
+        for button, mode in HEAD_BUTTONS:
             if self._pressed(command, button):
                 self.head.mode = mode
                 events.append(f"head.{mode}")

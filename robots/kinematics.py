@@ -1,5 +1,6 @@
-"""The robot's MJCF in MuJoCo, for the 3D view: each body's world pose from joint positions (forward
-kinematics only, no physics), the camera poses, and the primitive shapes of every body."""
+"""The robot's MJCF in MuJoCo, for whatever draws the robot (``chorus view``, the Foxglove export): each
+body's world pose from joint positions (forward kinematics only, no physics), the base, camera and
+end-effector poses, and the primitive shapes of every body."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from robots import variant_path
 from schemas.robot_spec import RobotSpec
 
 # MuJoCo geom types the view draws; planes (the floor) are endless, meshes are not in the shipped robots.
@@ -106,6 +108,25 @@ class RobotModel:
         correction_p, correction_r = self._correction
         return self.data.site_xpos[list(self.end_effector_sites.values())] @ correction_r.T + correction_p
 
+    def end_effector_poses(self) -> Poses:
+        """The spec's end effectors in the pose of the last ``forward``."""
+        names = tuple(self.end_effector_sites)
+        sites = list(self.end_effector_sites.values())
+        correction_p, correction_r = self._correction
+        positions = self.data.site_xpos[sites] @ correction_r.T + correction_p
+        rotations = correction_r @ self.data.site_xmat[sites].reshape(-1, 3, 3)
+        return Poses(names, positions, rotations)
+
+    def base_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World (position, rotation 3x3) of the base frame (the spec's ``base_frame`` site, else the root
+        body) in the pose of the last ``forward``."""
+        correction_p, correction_r = self._correction
+        if self._base_site >= 0:
+            position, rotation = self.data.site_xpos[self._base_site], self.data.site_xmat[self._base_site]
+        else:
+            position, rotation = self.data.xpos[1], self.data.xmat[1]
+        return correction_r @ position + correction_p, correction_r @ rotation.reshape(3, 3)
+
     def camera_poses(self) -> Poses:
         """The spec's cameras in the pose of the last ``forward``, as optical frames (z forward, y down)."""
         names = tuple(name for name, i in self._cameras.items() if i >= 0)
@@ -114,3 +135,22 @@ class RobotModel:
         positions = self.data.cam_xpos[ids] @ correction_r.T + correction_p
         rotations = correction_r @ self.data.cam_xmat[ids].reshape(-1, 3, 3) @ MJCF_R_OPTICAL
         return Poses(names, positions, rotations)
+
+
+def rotation_quaternion(rotation: np.ndarray) -> np.ndarray:
+    """A 3x3 rotation as a unit quaternion (w, x, y, z)."""
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rotation, dtype=np.float64).ravel())
+    return quat
+
+
+def has_free_base(mjcf: str | Path) -> bool:
+    """Whether the description's robot stands free (a free joint) rather than bolted down."""
+    model = mujoco.MjModel.from_xml_path(str(mjcf))
+    return any(model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE for j in range(model.njnt))
+
+
+def variant_for_base(spec: RobotSpec, spec_path: str | Path, floating: bool) -> Path:
+    """The MJCF of the spec's first variant whose base is free (``floating``) or bolted down, else its first."""
+    paths = [variant_path(spec_path, spec, name) for name in spec.variants]
+    return next((path for path in paths if has_free_base(path) == floating), paths[0])
