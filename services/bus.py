@@ -237,6 +237,7 @@ class Subscriber(Generic[M]):
             self._rejections.log((self.key, WRONG_KEY), logging.WARNING, "message.rejected", topic=self.key,
                                  reason=WRONG_KEY, detail=f"published on {key}"[:200])
             return
+        message = None
         try:
             message = decode(sample.payload.to_bytes(), self.cls, self._spec)
             if self._check is not None:
@@ -245,6 +246,10 @@ class Subscriber(Generic[M]):
             self._stats.count_rejected(key, error.reason)
             self._rejections.log((key, error.reason), logging.WARNING, "message.rejected",
                                  topic=key, reason=error.reason, detail=error.detail)
+            if message is not None:  # refused by the check: held all the same, so lockstep waits no longer
+                with self._cond:
+                    self._handled_seq[(key, message.header.producer)] = message.header.seq
+                    self._cond.notify_all()
             return
         received = Received(message, key, time.time_ns())
         header = message.header
@@ -270,6 +275,10 @@ class Subscriber(Generic[M]):
             # then steps on what the handler made of it, not on the state before it.
             self._handled_seq[stream] = header.seq
             self._cond.notify_all()
+
+    def covers(self, key: str) -> bool:
+        """Whether samples published on ``key`` come to this subscriber (its key may have wildcards)."""
+        return admitted(self._declared, key)
 
     def wait_for_seq(self, key: str, producer: str, seq: int, timeout: float) -> bool:
         """Block until a message with sequence number >= ``seq`` from ``producer`` on ``key`` has been

@@ -33,7 +33,7 @@ def await_outputs(bus: Bus, expect: dict[str, dict[str, int]], timeout_s: float,
     for producer, outputs in expect.items():
         for key, seq in outputs.items():
             for subscriber in bus.subscribers:
-                if subscriber.key == key and not subscriber.wait_for_seq(key, producer, seq, timeout_s):
+                if subscriber.covers(key) and not subscriber.wait_for_seq(key, producer, seq, timeout_s):
                     raise LockstepTimeout(f"lockstep tick {tick}: {key} #{seq} from {producer} never arrived")
 
 

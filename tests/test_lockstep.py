@@ -17,9 +17,11 @@ pytestmark = pytest.mark.integration
 TOPICS = Topics("sim0")
 
 
-def test_a_follower_waits_for_outputs_announced_on_the_ticks_it_skips(router):
+@pytest.mark.parametrize("declared", [TOPICS.task_events, f"{TOPICS.prefix}/*/events"],
+                         ids=["exact key", "wildcard (as the controller takes every policy's commands)"])
+def test_a_follower_waits_for_outputs_announced_on_the_ticks_it_skips(router, declared):
     with client(router, "leader") as leader, client(router, "follower") as follower_bus:
-        events = follower_bus.subscriber(TOPICS.task_events, TaskEvent, depth=64)
+        events = follower_bus.subscriber(declared, TaskEvent, depth=64)
         follower = ClockFollower(follower_bus, TOPICS, "policy", rate_hz=20.0, control_hz=100.0, timeout_s=30.0)
         clock = leader.publisher(TOPICS.clock, Clock)
         event = leader.publisher(TOPICS.task_events, TaskEvent)
@@ -67,3 +69,20 @@ def test_a_message_counts_as_held_only_once_its_callback_has_run(router):
         publisher.publish(episode=0, task="dishwasher", kind="episode_start")
         assert events.wait_for_seq(TOPICS.task_events, publisher.producer, publisher.last_seq, timeout=10)
         assert handled == ["episode_start"]
+
+
+def test_a_message_refused_by_its_check_does_not_stall_lockstep(router):
+    """The controller refuses policy targets beyond the joint limits; a follower waiting for that command
+    must go on (without it) rather than wait for a message it will never hold."""
+    from schemas.codec import DecodeError
+
+    def refuse(message: TaskEvent) -> None:
+        raise DecodeError("out_of_range", "refused by the test")
+
+    with client(router, "producer") as producer, client(router, "consumer") as consumer:
+        events = consumer.subscriber(TOPICS.task_events, TaskEvent, check=refuse)
+        publisher = producer.publisher(TOPICS.task_events, TaskEvent)
+        wait_for(lambda: publisher.has_subscribers, 10, what="a route to the consumer")
+        publisher.publish(episode=0, task="dishwasher", kind="episode_start")
+        assert events.wait_for_seq(TOPICS.task_events, publisher.producer, publisher.last_seq, timeout=10)
+        assert events.latest() is None and consumer.stats.rejected
