@@ -31,6 +31,7 @@ _WIRE_KEYS = {"dtype", "shape", "data"}
 # The finiteness test squares values; large finite ones overflow there and are then checked one by one.
 warnings.filterwarnings("ignore", "overflow encountered in dot", RuntimeWarning, __name__)
 MAX_ARRAY_BYTES = 64 * 1024 * 1024
+LENT_ARRAY_BYTES = 16 * 1024
 
 
 def _wire_name(dtype: np.dtype) -> str | None:
@@ -55,6 +56,8 @@ class ArraySpec:
         self.ndim = len(shape) if shape is not None else ndim
         self.finite = finite
         self._allowed = {name: WIRE_DTYPES[name] for name in dtypes}
+        # A shape with no free axis, as it arrives on the wire (a list).
+        self._fixed_shape = list(shape) if shape is not None and None not in shape else None
 
     # Validation runs for every array of every message sent or received, so the common path is kept
     # short: one dict lookup for the dtype, one loop over the shape, one BLAS call for finiteness.
@@ -96,12 +99,15 @@ class ArraySpec:
 
     def from_wire(self, wire: dict[str, Any]) -> np.ndarray:
         """Validate a received array map and view its bytes as an array (no copy)."""
-        if len(wire) != 3 or wire.keys() != _WIRE_KEYS:
+        try:
+            if len(wire) != 3:
+                raise KeyError
+            name, shape, data = wire["dtype"], wire["shape"], wire["data"]
+        except KeyError:
             raise PydanticCustomError(
                 "array_keys", "array map must have exactly the keys dtype, shape, data; got {keys}",
                 {"keys": sorted(map(str, wire))},
-            )
-        name, shape, data = wire["dtype"], wire["shape"], wire["data"]
+            ) from None
         np_dtype = self._allowed.get(name) if type(name) is str else None
         if np_dtype is None:
             raise PydanticCustomError(
@@ -115,9 +121,9 @@ class ArraySpec:
             if type(n) is not int or n < 0:
                 raise _bad_shape(shape)
             count *= n
-        shape = tuple(shape)
-        if self.shape is not None or (self.ndim is not None and len(shape) != self.ndim):
-            self._check_shape(shape)
+        # A fixed shape that matches needs no further check (the common case: vectors of 3 and 4).
+        if shape != self._fixed_shape and (self.shape is not None or (self.ndim is not None and len(shape) != self.ndim)):
+            self._check_shape(tuple(shape))
         if type(data) is not bytes:
             data = _as_bytes(data)
         expected = count * np_dtype.itemsize
@@ -126,10 +132,16 @@ class ArraySpec:
                 "array_size", "shape {shape} of {dtype} needs {expected} bytes, got {got}",
                 {"shape": list(shape), "dtype": name, "expected": expected, "got": len(data)},
             )
-        array = np.ndarray(shape, np_dtype, data)
+        array = np.frombuffer(data, np_dtype) if len(shape) == 1 else np.ndarray(shape, np_dtype, data)
         if self.finite and np_dtype.kind == "f":
             self._check_finite(array)
         return array
+
+    def from_wire_value(self, value: Any) -> np.ndarray:
+        """A value found where a received message has this array: only an array map is one."""
+        if type(value) is dict:
+            return self.from_wire(value)
+        raise _not_an_array_map(value)
 
     # -- pydantic integration -------------------------------------------------------------------------
 
@@ -141,9 +153,7 @@ class ArraySpec:
         if isinstance(value, (list, tuple)):
             # Convenience for code and tests; the wire never carries lists.
             return self.check(np.asarray(value, dtype=WIRE_DTYPES[self.dtypes[0]]))
-        raise PydanticCustomError(
-            "array_type", "expected an array map {{dtype, shape, data}}, got {type}", {"type": type(value).__name__}
-        )
+        raise _not_an_array_map(value)
 
     def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
         return core_schema.no_info_plain_validator_function(
@@ -212,6 +222,21 @@ def array_to_wire(array: np.ndarray, info: Any = None) -> dict[str, Any]:
     if info is not None and info.mode == "json":
         return {"dtype": name, "shape": list(array.shape), "data": base64.b64encode(data).decode("ascii")}
     return {"dtype": name, "shape": list(array.shape), "data": data}
+
+
+def array_to_msgpack(array: np.ndarray) -> dict[str, Any]:
+    """An array as its msgpack map; a large contiguous one lends its own memory as ``data``, so that
+    msgpack copies it once, into the payload (below that size the copy costs less than the lending)."""
+    name = _NAME_OF.get(array.dtype)
+    if name is None or array.nbytes < LENT_ARRAY_BYTES or not array.flags.c_contiguous:
+        return array_to_wire(array)
+    return {"dtype": name, "shape": list(array.shape), "data": array.data}
+
+
+def _not_an_array_map(value: Any) -> PydanticCustomError:
+    return PydanticCustomError(
+        "array_type", "expected an array map {{dtype, shape, data}}, got {type}", {"type": type(value).__name__}
+    )
 
 
 def _as_bytes(data: Any) -> bytes:

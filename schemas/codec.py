@@ -12,6 +12,7 @@ from pydantic import ValidationError
 from schemas.config_files import field_path
 from schemas.messages import READABLE_SCHEMA_VERSIONS, SCHEMA_VERSION, Message
 from schemas.robot_spec import RobotSpec
+from schemas.wire_form import WireArrayError, wire_form
 
 M = TypeVar("M", bound=Message)
 
@@ -37,7 +38,9 @@ class DecodeError(ValueError):
 
 
 def encode(message: Message) -> bytes:
-    return msgpack.packb(message.model_dump(), use_bin_type=True)
+    """The message's msgpack payload: what ``model_dump()`` gives, arrays as maps of raw bytes."""
+    fields = wire_form(type(message)).serializer.to_python(message)
+    return msgpack.packb(fields, use_bin_type=True)
 
 
 def encoding_of(cls: type[Message]) -> str:
@@ -71,8 +74,14 @@ def decode(payload: bytes, cls: type[M], spec: RobotSpec | None = None) -> M:
             "schema_version", f"{cls.type_name()} with schema_version {version!r}; this build speaks {SCHEMA_VERSION} "
                               f"(and reads {readable_versions()})"
         )
+    form = wire_form(cls)
     try:
-        message = cls.model_validate(data)
+        form.arrays.convert(data)
+    except WireArrayError as error:
+        reason = _REASON_OF_ERROR_TYPE.get(error.error.type, "invalid")
+        raise DecodeError(reason, f"{cls.type_name()}.{field_path(error.loc)}: {error.error.message()}"[:300]) from None
+    try:
+        message = form.validator.validate_python(data)
     except ValidationError as error:
         first = error.errors(include_url=False)[0]
         reason = _REASON_OF_ERROR_TYPE.get(first["type"], "invalid")
