@@ -100,7 +100,7 @@ def check_against_spec(message: Message, spec: RobotSpec) -> None:
         raise DecodeError(
             "robot_spec", f"{message.type_name()} is for robot spec {got_hash}; this service runs {spec.name} {spec.hash}"
         )
-    sizes = {"all": spec.num_joints, "upper_body": spec.num_upper_body, "legs": spec.num_legs}
+    sizes = spec.joint_set_sizes
     for field, joint_set in message.joint_vectors.items():
         length = len(getattr(message, field))
         if length != sizes[joint_set]:

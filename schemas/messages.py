@@ -3,6 +3,7 @@ hash; arrays are numpy in Python and (dtype, shape, bytes) on the wire."""
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar, Literal
 
 import numpy as np
@@ -77,7 +78,8 @@ class Pose(Model):
 
     @model_validator(mode="after")
     def _unit_quaternion(self) -> Pose:
-        norm = float(np.linalg.norm(self.orientation))
+        q = self.orientation
+        norm = math.sqrt(q.dot(q))  # finite: checked as the field was validated
         if abs(norm - 1.0) > 1e-3:
             raise ValueError(f"orientation must be a unit quaternion (w, x, y, z); its norm is {norm:.6g}")
         return self

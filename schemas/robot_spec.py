@@ -144,6 +144,11 @@ class RobotSpec(BaseModel):
     def num_legs(self) -> int:
         return len(self.leg_indices)
 
+    @cached_property
+    def joint_set_sizes(self) -> dict[str, int]:
+        """Length of a joint vector of each joint set a message can name (Message.joint_vectors)."""
+        return {"all": self.num_joints, "upper_body": self.num_upper_body, "legs": self.num_legs}
+
     def default_positions(self) -> np.ndarray:
         return np.array([j.default for j in self.joints])
 

@@ -73,22 +73,62 @@ def _payload_size(payload: str) -> int:
     return len(encode(_sample_message(payload)))
 
 
-def codec_costs(repeats: int = 2000) -> list[dict[str, Any]]:
-    """In-process cost of building + encoding and of decoding + validating one message (hot loop)."""
+def _typed_round_trip(payload: str) -> tuple[Any, Any]:
+    """(build + encode, decode + validate) of one message, as a typed publisher and subscriber do them."""
+    cls, spec, fields = BUILDERS[payload]()
+    sent = [b""]
+
+    def build_encode(index: int) -> None:
+        header = Header(seq=index, stamp_ns=time.monotonic_ns(), producer="bench", schema_version=SCHEMA_VERSION,
+                        wall_ns=time.time_ns())
+        sent[0] = encode(cls(header=header, **fields()))
+
+    return build_encode, lambda index: decode(sent[0], cls, spec)
+
+
+def _raw_round_trip(payload: str) -> tuple[Any, Any]:
+    """(stamp + copy, read the stamp) of one payload, as the raw publisher and subscriber do them."""
+    buffer = bytearray(_payload_size(payload))
+    sent = [b""]
+
+    def stamp(index: int) -> None:
+        STAMP.pack_into(buffer, 0, time.monotonic_ns(), index)
+        sent[0] = bytes(buffer)
+
+    return stamp, lambda index: STAMP.unpack_from(sent[0], 0)
+
+
+def _cpu_us(send: Any, receive: Any, count: int, period_s: float) -> tuple[float, float]:
+    """Median CPU time (µs) of ``send`` and of ``receive`` over ``count`` messages, ``period_s`` apart
+    (0: back to back). CPU time of this thread, so that other work on the machine is not counted."""
+    clock = time.thread_time_ns
+    send_ns, receive_ns = np.empty(count), np.empty(count)
+    for index in range(count):
+        if period_s:
+            time.sleep(period_s)
+        start = clock()
+        send(index)
+        middle = clock()
+        receive(index)
+        send_ns[index], receive_ns[index] = middle - start, clock() - middle
+    return float(np.median(send_ns)) / 1e3, float(np.median(receive_ns)) / 1e3
+
+
+def codec_costs(quick: bool = False) -> list[dict[str, Any]]:
+    """The per-message work of each side without the network, typed against raw in the same run: paced
+    as the latency phase is (500 Hz; caches gone cold between messages) and back to back as in the burst."""
+    count = 100 if quick else 500
     rows = []
     for payload in ("state", "image"):
-        cls, spec, fields = BUILDERS[payload]()
-        header = Header(seq=0, stamp_ns=0, producer="bench", schema_version=SCHEMA_VERSION)
-        payload_bytes = encode(cls(header=header, **fields()))
-        start = time.perf_counter()
-        for _ in range(repeats):
-            encode(cls(header=header, **fields()))
-        build_encode = (time.perf_counter() - start) / repeats
-        start = time.perf_counter()
-        for _ in range(repeats):
-            decode(payload_bytes, cls, spec)
-        rows.append({"payload": payload, "build_encode_us": build_encode * 1e6,
-                     "decode_validate_us": (time.perf_counter() - start) / repeats * 1e6})
+        row: dict[str, Any] = {"payload": payload}
+        for pacing, period_s in (("paced", 1 / 500), ("hot", 0.0)):
+            typed_send, typed_receive = _cpu_us(*_typed_round_trip(payload), count, period_s)
+            raw_send, raw_receive = _cpu_us(*_raw_round_trip(payload), count, period_s)
+            row[pacing] = {"typed_encode_us": typed_send, "typed_decode_us": typed_receive,
+                           "raw_us": raw_send + raw_receive, "typed_us": typed_send + typed_receive,
+                           "typed_minus_raw_us": typed_send + typed_receive - raw_send - raw_receive,
+                           "ratio": (typed_send + typed_receive) / (raw_send + raw_receive)}
+        rows.append(row)
     return rows
 
 

@@ -602,7 +602,7 @@ def bench_bus(
     except EndpointInUse as error:
         fail(str(error))
     ratio_rows = bench.ratios(rows)
-    codec_rows = bench.codec_costs()
+    codec_rows = bench.codec_costs(quick=quick)
     if json_output:
         print(json.dumps({"cases": rows, "ratios": ratio_rows, "codec": codec_rows}))
         return
@@ -620,11 +620,17 @@ def bench_bus(
     for r in ratio_rows:
         ratio_table.add_row(r["payload"], f"{r['p50_ratio']:.2f}", f"{r['p99_ratio']:.2f}", f"{r['throughput_ratio']:.2f}")
     console.print(ratio_table)
-    codec_table = Table(title="codec cost per message, in-process hot loop")
-    for column in ("payload", "build + encode µs", "decode + validate µs"):
+    codec_table = Table(title="codec alone, same process, no network: CPU µs per message (median); raw = stamp, copy, "
+                              "read the stamp")
+    for column in ("payload", "pacing", "typed build + encode", "typed decode", "typed", "raw", "typed - raw",
+                   "typed / raw"):
         codec_table.add_column(column)
     for r in codec_rows:
-        codec_table.add_row(r["payload"], f"{r['build_encode_us']:.1f}", f"{r['decode_validate_us']:.1f}")
+        for pacing in ("paced", "hot"):
+            c = r[pacing]
+            codec_table.add_row(r["payload"], "500 Hz" if pacing == "paced" else "back to back",
+                                f"{c['typed_encode_us']:.1f}", f"{c['typed_decode_us']:.1f}", f"{c['typed_us']:.1f}",
+                                f"{c['raw_us']:.1f}", f"{c['typed_minus_raw_us']:.1f}", f"{c['ratio']:.0f}")
     console.print(codec_table)
 
 

@@ -19,4 +19,9 @@ def test_bench_bus_measures_typed_and_raw_for_state_and_images():
         assert row["burst_received"] > 0 and row["p50_us"] > 0 and row["p99_us"] >= row["p50_us"]
     assert report["cases"][0]["bytes"] == report["cases"][1]["bytes"]  # raw carries exactly the typed size
     assert {r["payload"] for r in report["ratios"]} == {"state", "image"}
-    assert all(r["decode_validate_us"] > 0 for r in report["codec"])
+    assert [r["payload"] for r in report["codec"]] == ["state", "image"]
+    for row in report["codec"]:
+        for pacing in ("paced", "hot"):
+            costs = row[pacing]
+            assert costs["typed_decode_us"] > 0 and costs["raw_us"] > 0
+            assert costs["typed_us"] == costs["typed_encode_us"] + costs["typed_decode_us"]

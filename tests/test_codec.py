@@ -183,3 +183,104 @@ def test_flipped_bytes_decode_or_fail_cleanly(position, value):
         decode(bytes(payload), RobotState, SPEC)
     except DecodeError:
         pass
+
+
+# -- the compiled wire form (schemas/wire_form.py): the same bytes and the same refusals ---------------
+
+def large_frame() -> CameraFrame:
+    image = np.random.default_rng(0).integers(0, 256, (224, 224, 3), dtype=np.uint8)
+    return CameraFrame(header=header(), camera="head_rgb", encoding="rgb8", image=image,
+                       intrinsics=Intrinsics(width=224, height=224, fx=160.0, fy=160.0, cx=112.0, cy=112.0),
+                       world_T_camera=pose())
+
+
+@pytest.mark.parametrize("message", one_of_each() + [large_frame()], ids=lambda m: type(m).__name__)
+def test_encoding_is_msgpack_of_the_model_dump(message):
+    assert encode(message) == msgpack.packb(message.model_dump(), use_bin_type=True)
+
+
+def test_strided_and_large_arrays_encode_as_their_c_order_bytes():
+    strided = np.arange(3.0 * SPEC.num_joints)[::3]
+    state = robot_state().model_copy(update={"position": strided})
+    assert msgpack.unpackb(encode(state))["position"]["data"] == strided.tobytes()
+    frame = large_frame()
+    back = decode(encode(frame), CameraFrame)
+    assert np.array_equal(back.image, frame.image) and not back.image.flags.writeable
+
+
+def scene() -> SceneState:
+    return SceneState(header=header(), task="dishwasher", episode=2, objects={"plate": pose(), "cup": pose()})
+
+
+def teleop() -> TeleopCommand:
+    return TeleopCommand(header=header(), device="quest", left=controller(), right=controller(1.0))
+
+
+def depth_frame() -> CameraFrame:
+    return CameraFrame(header=header(), camera="head_depth", encoding="depth32f", image=np.full((3, 4), 1.5, np.float32),
+                       intrinsics=Intrinsics(width=4, height=3, fx=2.0, fy=2.0, cx=2.0, cy=1.5), world_T_camera=pose())
+
+
+def nan_data(wire: dict) -> None:
+    wire["data"] = np.full(len(wire["data"]) // 8, np.nan).tobytes()
+
+
+@pytest.mark.parametrize("message, change, reason, words", [
+    (robot_state(), lambda d: nan_data(d["imu"]["orientation"]), "not_finite", "RobotState.imu.orientation: array holds NaN"),
+    (robot_state(), lambda d: d["ground_truth"]["world_T_base"]["orientation"].update(dtype="int64"), "dtype",
+     "RobotState.ground_truth.world_T_base.orientation: dtype 'int64' not allowed"),
+    (robot_state(), lambda d: d["effort"].update(data=b"\0" * 8), "shape", "RobotState.effort: shape [44] of float64 needs 352 bytes"),
+    (robot_state(), lambda d: d["position"].pop("shape"), "invalid", "RobotState.position: array map must have exactly the keys"),
+    (robot_state(), lambda d: d.update(position=[0.0] * SPEC.num_joints), "invalid", "RobotState.position: expected an array map"),
+    (robot_state(), lambda d: d.update(velocity=[{}]), "invalid", "RobotState.velocity: expected an array map"),
+    (robot_state(), lambda d: d["imu"].update(orientation="text"), "invalid", "RobotState.imu.orientation: expected an array map"),
+    (robot_state(), lambda d: d.update(imu=[1, 2]), "invalid", "RobotState.imu: Input should be a valid dictionary"),
+    (robot_state(), lambda d: d["imu"].pop("orientation"), "missing_field", "RobotState.imu.orientation: Field required"),
+    (robot_state(), lambda d: d["ground_truth"]["world_T_base"]["orientation"].update(data=np.array([1.0, 1, 0, 0]).tobytes()),
+     "invalid", "unit quaternion"),
+    (scene(), lambda d: nan_data(d["objects"]["cup"]["position"]), "not_finite", "SceneState.objects.cup.position"),
+    (scene(), lambda d: d["objects"].update(cup=5), "invalid", "SceneState.objects.cup: Input should be a valid dictionary"),
+    (teleop(), lambda d: d["right"]["pose"]["orientation"].update(shape=[2, 2]), "shape",
+     "TeleopCommand.right.pose.orientation: expected a 1-d array"),
+    (teleop(), lambda d: d["left"]["joystick"].update(data=np.array([0.0, 3.0]).tobytes()), "invalid", "joystick axes"),
+    (depth_frame(), lambda d: d["image"].update(data=np.full((3, 4), np.inf, np.float32).tobytes()), "not_finite",
+     "CameraFrame.image: array holds NaN or infinite"),
+    (depth_frame(), lambda d: d["image"].update(dtype="uint16", data=b"\0" * 24), "invalid", "depth32f image must be float32"),
+    (large_frame(), lambda d: d["image"].update(shape=[224, 223, 3], data=d["image"]["data"][: 224 * 223 * 3]), "invalid",
+     "rgb8 image must be uint8 of shape (224, 224, 3)"),
+    (large_frame(), lambda d: d["header"].update(schema_version=0), "schema_version", "schema_version 0"),
+])
+def test_bad_arrays_anywhere_in_a_message_are_rejected_with_where_and_what(message, change, reason, words):
+    with pytest.raises(DecodeError) as caught:
+        decode(mutate(message, change), type(message), SPEC)
+    assert caught.value.reason == reason
+    assert words in str(caught.value)
+
+
+def test_a_wrong_spec_hash_is_refused_through_the_wire_form_of_every_joint_stream():
+    for message in one_of_each():
+        if type(message).joint_vectors:
+            payload = mutate(message, lambda d: d.update(robot_spec_hash="1" * 16))
+            with pytest.raises(DecodeError, match="is for robot spec 1111111111111111"):
+                decode(payload, type(message), SPEC)
+
+
+def test_a_version_1_message_still_decodes():
+    payload = mutate(robot_state(), lambda d: (d["header"].update(schema_version=1), d["header"].pop("wall_ns"),
+                                               d["header"].pop("trace"), d.pop("upper_applied")))
+    back = decode(payload, RobotState, SPEC)
+    assert back.header.schema_version == 1 and back.header.wall_ns is None and back.upper_applied == ()
+
+
+def test_building_messages_in_python_keeps_its_own_checks_after_the_wire_form_is_compiled():
+    from schemas.wire_form import wire_form
+
+    for cls in MESSAGE_TYPES.values():
+        wire_form(cls)
+    assert all(model.__pydantic_complete__ for model in (Imu, Pose, BaseGroundTruth, ControllerInput, RobotState))
+    with pytest.raises(ValueError, match="NaN"):
+        Imu(angular_velocity=np.array([np.nan, 0, 0]), orientation=np.array([1.0, 0, 0, 0]), linear_acceleration=np.zeros(3))
+    with pytest.raises(ValueError, match="expected shape"):
+        BaseGroundTruth(world_T_base=pose(), linear_velocity=np.zeros(4), angular_velocity=np.zeros(3))
+    # ... and a model given as a dict of wire maps is still validated by the model's own schema.
+    assert Imu.model_validate(msgpack.unpackb(encode(robot_state()))["imu"]).orientation.tolist() == [1.0, 0, 0, 0]
