@@ -4,11 +4,14 @@ with a short ``reason`` (for counters) and a message that says what was wrong.""
 
 from __future__ import annotations
 
-from typing import TypeVar
+import threading
+from typing import Any, TypeVar
 
 import msgpack
-from pydantic import ValidationError
+import numpy as np
+from pydantic import BaseModel, ValidationError
 
+from schemas.arrays import array_to_msgpack
 from schemas.config_files import field_path
 from schemas.messages import READABLE_SCHEMA_VERSIONS, SCHEMA_VERSION, Message
 from schemas.robot_spec import RobotSpec
@@ -37,10 +40,27 @@ class DecodeError(ValueError):
         super().__init__(f"{reason}: {detail}")
 
 
+_packers = threading.local()
+
+
 def encode(message: Message) -> bytes:
-    """The message's msgpack payload: what ``model_dump()`` gives, arrays as maps of raw bytes."""
-    fields = wire_form(type(message)).serializer.to_python(message)
-    return msgpack.packb(fields, use_bin_type=True)
+    """The message's msgpack payload: the bytes of ``msgpack.packb(message.model_dump())``, packed
+    straight from the (frozen, validated when built) message: each model as its fields, each array as
+    its wire map."""
+    packer = getattr(_packers, "packer", None)
+    if packer is None:
+        # One packer a thread, kept: a new one allocates a 1 MiB buffer every time, which costs more
+        # than packing a camera frame.
+        packer = _packers.packer = msgpack.Packer(use_bin_type=True, default=_wire_value)
+    return packer.pack(message)
+
+
+def _wire_value(value: Any) -> Any:
+    if type(value) is np.ndarray:
+        return array_to_msgpack(value)
+    if isinstance(value, BaseModel):
+        return value.__dict__
+    raise TypeError(f"{type(value).__name__} cannot travel in a message")
 
 
 def encoding_of(cls: type[Message]) -> str:

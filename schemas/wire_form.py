@@ -1,15 +1,11 @@
-"""A message type's msgpack form, compiled once per type so that encoding and decoding cost one
-pydantic-core call each for the whole message, not one Python call per array on top of it.
+"""A message type's msgpack form for decoding, compiled once per type.
 
-Decoding: every array map of a received message is converted to a numpy array (and checked: keys,
-dtype, shape, byte count, finiteness) in one pass over the unpacked map, the locations of the arrays
-known from the type; then the whole message is validated by one pydantic-core call against the type's
-own schema, in which an array field accepts exactly those converted arrays. Everything else (field
-types and bounds, unknown and missing fields, the model validators such as unit quaternions and equal
-joint-vector lengths) is the type's own validation, unchanged.
-
-Encoding: the type's serializer, each array to its map by one plain function (no serialization info
-asked for, large arrays' memory lent rather than copied), then msgpack.
+Every array map of a received message is converted to a numpy array (and checked: keys, dtype, shape,
+byte count, finiteness) in one pass over the unpacked map, the places of the arrays known from the
+type; then the whole message is validated by one pydantic-core call against the type's own schema, in
+which an array field accepts exactly those converted arrays instead of calling back into Python for
+each. Everything else (field types and bounds, unknown and missing fields, the model validators such as
+unit quaternions and equal joint-vector lengths) is the type's own validation, unchanged.
 """
 
 from __future__ import annotations
@@ -22,9 +18,9 @@ from functools import cache
 from typing import Any
 
 import numpy as np
-from pydantic_core import CoreSchema, PydanticCustomError, SchemaSerializer, SchemaValidator, core_schema
+from pydantic_core import CoreSchema, PydanticCustomError, SchemaValidator, core_schema
 
-from schemas.arrays import ArraySpec, array_to_msgpack
+from schemas.arrays import ArraySpec
 
 # How a sub-structure holding arrays sits in its parent field.
 ONE = "one"  # a model (or None)
@@ -93,7 +89,6 @@ class WireForm:
 
     arrays: ArrayPlan
     validator: SchemaValidator  # the type's schema, array fields taking converted arrays
-    serializer: SchemaSerializer  # the type's schema, arrays to their msgpack maps
 
 
 @cache
@@ -102,15 +97,15 @@ def wire_form(cls: type) -> WireForm:
     definitions = {d["ref"]: d for d in _definitions(schema)}
     wire_schema = _without_array_functions(schema)
     with _COMPILING, _own_schemas_used(_models_with_arrays(schema, definitions)):
-        validator, serializer = SchemaValidator(wire_schema), SchemaSerializer(wire_schema)
-    return WireForm(_plan(schema, definitions, cls.__name__) or ArrayPlan((), ()), validator, serializer)
+        validator = SchemaValidator(wire_schema)
+    return WireForm(_plan(schema, definitions, cls.__name__) or ArrayPlan((), ()), validator)
 
 
 @contextmanager
 def _own_schemas_used(classes: set[type]) -> Iterator[None]:
-    """pydantic-core takes a nested model's validator and serializer ready-made from its class when the
-    class is complete, which would bring back the array functions; marked incomplete for the moment
-    (as ``model_rebuild`` does), each is compiled from the wire schema given."""
+    """pydantic-core takes a nested model's validator ready-made from its class when the class is
+    complete, which would bring back the array functions; marked incomplete for the moment (as
+    ``model_rebuild`` does), each is compiled from the wire schema given."""
     for model in classes:
         model.__pydantic_complete__ = False
     try:
@@ -143,11 +138,10 @@ def array_spec_of(schema: dict[str, Any]) -> ArraySpec | None:
 
 def _without_array_functions(schema: Any) -> Any:
     """A copy of a core schema in which each array field takes a numpy array as it is (converted and
-    checked before validation) and serializes to its msgpack map."""
+    checked before validation)."""
     if isinstance(schema, dict):
         if array_spec_of(schema) is not None:
-            return core_schema.is_instance_schema(
-                np.ndarray, serialization=core_schema.plain_serializer_function_ser_schema(array_to_msgpack))
+            return core_schema.is_instance_schema(np.ndarray)
         return {key: _without_array_functions(value) for key, value in schema.items()}
     if isinstance(schema, list):
         return [_without_array_functions(value) for value in schema]

@@ -8,7 +8,7 @@ from robots import default_spec
 from schemas.codec import DecodeError, decode, encode, encoding_of, type_name_from_encoding
 from schemas.messages import (MESSAGE_TYPES, SCHEMA_VERSION, BaseCommand, BaseGroundTruth, BaseVelocity, CameraFrame,
                               Clock, ControllerInput, Header, Heartbeat, Imu, Intrinsics, LegTargets, PolicyCommand,
-                              Pose, ResetRequest, RobotState, SceneState, SourceState, SwitchSource, TaskEvent, TeleopButtons, TeleopCommand,
+                              Message, Pose, ResetRequest, RobotState, SceneState, SourceState, SwitchSource, TaskEvent, TeleopButtons, TeleopCommand,
                               TickDone,
                               UpperBodyTargets)
 
@@ -272,10 +272,24 @@ def test_a_version_1_message_still_decodes():
     assert back.header.schema_version == 1 and back.header.wall_ns is None and back.upper_applied == ()
 
 
+def all_message_types() -> set[type]:
+    import schemas.agent
+    import schemas.service_info  # noqa: F401  (their message types subclass Message)
+
+    found, todo = set(), [Message]
+    while todo:
+        for cls in todo.pop().__subclasses__():
+            found.add(cls)
+            todo.append(cls)
+    return found
+
+
 def test_building_messages_in_python_keeps_its_own_checks_after_the_wire_form_is_compiled():
     from schemas.wire_form import wire_form
 
-    for cls in MESSAGE_TYPES.values():
+    types = all_message_types()
+    assert set(MESSAGE_TYPES.values()) <= types and len(types) > len(MESSAGE_TYPES)
+    for cls in types:
         wire_form(cls)
     assert all(model.__pydantic_complete__ for model in (Imu, Pose, BaseGroundTruth, ControllerInput, RobotState))
     with pytest.raises(ValueError, match="NaN"):
