@@ -79,6 +79,19 @@ def type_name_from_encoding(encoding: str) -> str | None:
 
 
 def decode(payload: bytes, cls: type[M], spec: RobotSpec | None = None) -> M:
+    data = unpack(payload, cls)
+    convert_arrays(data, cls)
+    message = validate_fields(data, cls)
+    if spec is not None and cls.joint_vectors:
+        check_against_spec(message, spec)
+    return message
+
+
+# The steps of decode, each refusing with a DecodeError; apart only so that their costs can be measured
+# one by one (chorus bench bus).
+
+def unpack(payload: bytes, cls: type[Message]) -> dict[str, Any]:
+    """The payload's top-level map, refused unread when too large, and its schema version checked."""
     if len(payload) > cls.max_payload_bytes:
         raise DecodeError("too_large", f"{len(payload)} bytes exceeds {cls.max_payload_bytes} for {cls.type_name()}")
     try:
@@ -94,23 +107,28 @@ def decode(payload: bytes, cls: type[M], spec: RobotSpec | None = None) -> M:
             "schema_version", f"{cls.type_name()} with schema_version {version!r}; this build speaks {SCHEMA_VERSION} "
                               f"(and reads {readable_versions()})"
         )
-    form = wire_form(cls)
+    return data
+
+
+def convert_arrays(data: dict[str, Any], cls: type[Message]) -> None:
+    """Every array map of an unpacked message replaced by its checked numpy array, in place."""
     try:
-        form.arrays.convert(data)
+        wire_form(cls).arrays.convert(data)
     except WireArrayError as error:
         reason = _REASON_OF_ERROR_TYPE.get(error.error.type, "invalid")
         raise DecodeError(reason, f"{cls.type_name()}.{field_path(error.loc)}: {error.error.message()}"[:300]) from None
+
+
+def validate_fields(data: dict[str, Any], cls: type[M]) -> M:
+    """The message from an unpacked map whose arrays are converted: everything else validated at once."""
     try:
-        message = form.validator.validate_python(data)
+        return wire_form(cls).validator.validate_python(data)
     except ValidationError as error:
         first = error.errors(include_url=False)[0]
         reason = _REASON_OF_ERROR_TYPE.get(first["type"], "invalid")
         where = field_path(tuple(p for p in first["loc"] if not str(p).startswith("function-")))
         more = f" (+{error.error_count() - 1} more)" if error.error_count() > 1 else ""
         raise DecodeError(reason, f"{cls.type_name()}.{where}: {first['msg']}{more}"[:300]) from None
-    if spec is not None and cls.joint_vectors:
-        check_against_spec(message, spec)
-    return message
 
 
 def check_against_spec(message: Message, spec: RobotSpec) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 import zenoh
 
 from robots import default_spec
-from schemas.codec import decode, encode
+from schemas.codec import check_against_spec, convert_arrays, decode, encode, unpack, validate_fields
 from schemas.messages import SCHEMA_VERSION, CameraFrame, Header, Imu, Intrinsics, Pose, RobotState
 from services.bus import Bus, BusConfig, open_router
 
@@ -129,6 +129,57 @@ def codec_costs(quick: bool = False) -> list[dict[str, Any]]:
                            "typed_minus_raw_us": typed_send + typed_receive - raw_send - raw_receive,
                            "ratio": (typed_send + typed_receive) / (raw_send + raw_receive)}
         rows.append(row)
+    return rows
+
+
+STAGES = {
+    "header": "Header built (sequence number, stamps, producer)",
+    "message": "message validated from its fields (each array's dtype, shape, finiteness; model validators)",
+    "encode": "msgpack packing, straight from the message's fields",
+    "unpack": "msgpack unpacking, size and schema version checked",
+    "arrays": "array maps converted to numpy and checked (keys, dtype, shape, bytes, finiteness)",
+    "fields": "the rest validated in one pydantic-core call (types, bounds, model validators)",
+    "spec": "robot spec hash and joint-vector lengths",
+}
+
+
+def codec_stages(quick: bool = False) -> list[dict[str, Any]]:
+    """Where a typed message's time goes: the CPU time (µs, median) of each step of building, encoding
+    and decoding it, paced as the latency phase is, beside the raw peer's whole work in the same loop."""
+    count = 100 if quick else 500
+    clock = time.thread_time_ns
+    rows = []
+    for payload in ("state", "image"):
+        cls, spec, fields = BUILDERS[payload]()
+        raw_send, raw_receive = _raw_round_trip(payload)
+        spent = {name: np.empty(count) for name in (*STAGES, "raw")}
+        for index in range(count):
+            time.sleep(1 / 500)
+            marks = [clock()]
+            header = Header(seq=index, stamp_ns=time.monotonic_ns(), producer="bench", schema_version=SCHEMA_VERSION,
+                            wall_ns=time.time_ns())
+            marks.append(clock())
+            message = cls(header=header, **fields())
+            marks.append(clock())
+            sent = encode(message)
+            marks.append(clock())
+            data = unpack(sent, cls)
+            marks.append(clock())
+            convert_arrays(data, cls)
+            marks.append(clock())
+            received = validate_fields(data, cls)
+            marks.append(clock())
+            if spec is not None:
+                check_against_spec(received, spec)
+            marks.append(clock())
+            raw_send(index)
+            raw_receive(index)
+            marks.append(clock())
+            for name, start, end in zip(spent, marks, marks[1:]):
+                spent[name][index] = end - start
+        medians = {name: float(np.median(values)) / 1e3 for name, values in spent.items()}
+        rows.append({"payload": payload, **{f"{name}_us": value for name, value in medians.items()},
+                     "typed_us": sum(medians[name] for name in STAGES)})
     return rows
 
 

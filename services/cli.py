@@ -603,8 +603,9 @@ def bench_bus(
         fail(str(error))
     ratio_rows = bench.ratios(rows)
     codec_rows = bench.codec_costs(quick=quick)
+    stage_rows = bench.codec_stages(quick=quick)
     if json_output:
-        print(json.dumps({"cases": rows, "ratios": ratio_rows, "codec": codec_rows}))
+        print(json.dumps({"cases": rows, "ratios": ratio_rows, "codec": codec_rows, "stages": stage_rows}))
         return
     table = Table(title="bus: separate publisher and subscriber processes through one router, loopback")
     for column in ("case", "bytes", "p50 µs", "p99 µs", "latency recv/sent", "throughput msg/s", "MiB/s", "burst recv/sent"):
@@ -632,6 +633,13 @@ def bench_bus(
                                 f"{c['typed_encode_us']:.1f}", f"{c['typed_decode_us']:.1f}", f"{c['typed_us']:.1f}",
                                 f"{c['raw_us']:.1f}", f"{c['typed_minus_raw_us']:.1f}", f"{c['ratio']:.0f}")
     console.print(codec_table)
+    stage_table = Table(title="where a typed message's time goes: CPU µs per step (median), 500 Hz")
+    stage_table.add_column("step")
+    for r in stage_rows:
+        stage_table.add_column(r["payload"])
+    for name, what in (*bench.STAGES.items(), ("typed", "all of the above"), ("raw", "the raw peer's whole work")):
+        stage_table.add_row(f"{name}: {what}", *(f"{r[name + '_us']:.1f}" for r in stage_rows))
+    console.print(stage_table)
 
 
 def register(app: typer.Typer, bench_app: typer.Typer) -> None:

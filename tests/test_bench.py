@@ -25,3 +25,8 @@ def test_bench_bus_measures_typed_and_raw_for_state_and_images():
             costs = row[pacing]
             assert costs["typed_decode_us"] > 0 and costs["raw_us"] > 0
             assert costs["typed_us"] == costs["typed_encode_us"] + costs["typed_decode_us"]
+    assert [r["payload"] for r in report["stages"]] == ["state", "image"]
+    for row in report["stages"]:
+        steps = ("header", "message", "encode", "unpack", "arrays", "fields", "spec")
+        assert all(row[f"{step}_us"] >= 0 for step in steps) and row["raw_us"] > 0
+        assert row["typed_us"] == pytest.approx(sum(row[f"{step}_us"] for step in steps))
