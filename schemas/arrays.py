@@ -27,7 +27,6 @@ WIRE_DTYPES: dict[str, np.dtype] = {
     "float64": np.dtype("<f8"),
 }
 _NAME_OF = {dtype: name for name, dtype in WIRE_DTYPES.items()}
-_WIRE_KEYS = {"dtype", "shape", "data"}
 # The finiteness test squares values; large finite ones overflow there and are then checked one by one.
 warnings.filterwarnings("ignore", "overflow encountered in dot", RuntimeWarning, __name__)
 MAX_ARRAY_BYTES = 64 * 1024 * 1024

@@ -18,6 +18,7 @@ from functools import cache
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel
 from pydantic_core import CoreSchema, PydanticCustomError, SchemaValidator, core_schema
 
 from schemas.arrays import ArraySpec
@@ -26,7 +27,9 @@ from schemas.arrays import ArraySpec
 ONE = "one"  # a model (or None)
 VALUES = "values"  # the values of a dict of models
 ITEMS = "items"  # the elements of a list or variadic tuple of models
-_PASS_THROUGH = ("model-field", "default", "nullable", "function-after", "function-before", "function-wrap")
+# Schemas between a field and the model or array it holds. Not a before or wrap validator: it would
+# see arrays where it expects array maps.
+_PASS_THROUGH = ("model-field", "default", "nullable", "function-after")
 _COMPILING = threading.Lock()
 
 
@@ -92,7 +95,7 @@ class WireForm:
 
 
 @cache
-def wire_form(cls: type) -> WireForm:
+def wire_form(cls: type[BaseModel]) -> WireForm:
     schema = cls.__pydantic_core_schema__
     definitions = {d["ref"]: d for d in _definitions(schema)}
     wire_schema = _without_array_functions(schema)
@@ -128,7 +131,7 @@ def _models_with_arrays(schema: Any, definitions: dict[str, Any]) -> set[type]:
     return found
 
 
-def array_spec_of(schema: dict[str, Any]) -> ArraySpec | None:
+def _array_spec_of(schema: dict[str, Any]) -> ArraySpec | None:
     """The ArraySpec of an array field's core schema (see ArraySpec.__get_pydantic_core_schema__)."""
     if schema.get("type") != "function-plain":
         return None
@@ -140,7 +143,7 @@ def _without_array_functions(schema: Any) -> Any:
     """A copy of a core schema in which each array field takes a numpy array as it is (converted and
     checked before validation)."""
     if isinstance(schema, dict):
-        if array_spec_of(schema) is not None:
+        if _array_spec_of(schema) is not None:
             return core_schema.is_instance_schema(np.ndarray)
         return {key: _without_array_functions(value) for key, value in schema.items()}
     if isinstance(schema, list):
@@ -173,9 +176,9 @@ def _plan(schema: CoreSchema, definitions: dict[str, Any], where: str) -> ArrayP
         if field.get("validation_alias") is not None:
             raise TypeError(f"{where}.{name}: aliased fields are not supported on the wire")
         value = field["schema"]
-        while value["type"] in ("definition-ref", *_PASS_THROUGH) and array_spec_of(value) is None:
+        while value["type"] in ("definition-ref", *_PASS_THROUGH) and _array_spec_of(value) is None:
             value = definitions[value["schema_ref"]] if value["type"] == "definition-ref" else value["schema"]
-        spec = array_spec_of(value)
+        spec = _array_spec_of(value)
         if spec is not None:
             arrays.append((name, spec))
             continue
@@ -203,14 +206,14 @@ def _child(schema: dict[str, Any], definitions: dict[str, Any], where: str) -> t
         return None
     if inner is None or not _holds_arrays(inner, definitions):
         return None
-    if array_spec_of(inner) is not None:
+    if _array_spec_of(inner) is not None:
         raise TypeError(f"{where}: containers of arrays are not supported on the wire")
     return how, _plan(inner, definitions, where)
 
 
 def _holds_arrays(schema: Any, definitions: dict[str, Any], seen: frozenset[str] = frozenset()) -> bool:
     if isinstance(schema, dict):
-        if array_spec_of(schema) is not None:
+        if _array_spec_of(schema) is not None:
             return True
         if schema.get("type") == "definition-ref":
             ref = schema["schema_ref"]

@@ -298,3 +298,31 @@ def test_building_messages_in_python_keeps_its_own_checks_after_the_wire_form_is
         BaseGroundTruth(world_T_base=pose(), linear_velocity=np.zeros(4), angular_velocity=np.zeros(3))
     # ... and a model given as a dict of wire maps is still validated by the model's own schema.
     assert Imu.model_validate(msgpack.unpackb(encode(robot_state()))["imu"]).orientation.tolist() == [1.0, 0, 0, 0]
+
+
+def test_array_places_the_wire_form_cannot_convert_are_refused_when_it_is_compiled():
+    from pydantic import BaseModel, field_validator
+
+    from schemas.arrays import array_field
+    from schemas.wire_form import wire_form
+
+    class ArraysInADict(BaseModel):
+        model_config = {"arbitrary_types_allowed": True}
+        vectors: dict[str, array_field("float64", ndim=1)]
+
+    class ArraysInAUnion(BaseModel):
+        model_config = {"arbitrary_types_allowed": True}
+        either: Pose | int
+
+    class ArraysBehindABeforeValidator(BaseModel):
+        pose: Pose
+
+        @field_validator("pose", mode="before")
+        @classmethod
+        def _as_is(cls, value):
+            return value
+
+    for cls, words in ((ArraysInADict, "containers of arrays"), (ArraysInAUnion, "inside a union"),
+                       (ArraysBehindABeforeValidator, "inside a function-before")):
+        with pytest.raises(TypeError, match=words):
+            wire_form(cls)
