@@ -49,7 +49,7 @@ def encode(message: Message) -> bytes:
     its wire map."""
     packer = getattr(_packers, "packer", None)
     if packer is None:
-        # One packer a thread, kept: a new one allocates a 1 MiB buffer every time, which costs more
+        # One packer a thread, kept: a new one allocates its 256 KiB buffer every time, which costs more
         # than packing a camera frame.
         packer = _packers.packer = msgpack.Packer(use_bin_type=True, default=_wire_value)
     return packer.pack(message)
