@@ -204,8 +204,10 @@ def test_strided_and_large_arrays_encode_as_their_c_order_bytes():
     state = robot_state().model_copy(update={"position": strided})
     assert msgpack.unpackb(encode(state))["position"]["data"] == strided.tobytes()
     frame = large_frame()
-    back = decode(encode(frame), CameraFrame)
-    assert np.array_equal(back.image, frame.image) and not back.image.flags.writeable
+    mirrored = frame.model_copy(update={"image": frame.image[:, ::-1]})  # large and not contiguous
+    for message in (frame, mirrored):
+        back = decode(encode(message), CameraFrame)
+        assert np.array_equal(back.image, message.image) and not back.image.flags.writeable
 
 
 def scene() -> SceneState:
