@@ -5,6 +5,9 @@ Typed: the publisher builds the pydantic message from numpy arrays, encodes and 
 decodes and validates it (dtype, shape, finiteness, spec hash). Raw: the same number of bytes, put and
 received as they are. The timestamp is taken before building (typed) or before the put (raw) and after
 decoding (typed) or receiving (raw), on the shared monotonic clock.
+
+Then the codec alone, in this process without the network: the CPU time of each side's work per message,
+typed against the raw peer's, and of each step of the typed work, to tell codec from transport.
 """
 
 from __future__ import annotations
