@@ -4,14 +4,18 @@ with a short ``reason`` (for counters) and a message that says what was wrong.""
 
 from __future__ import annotations
 
-from typing import TypeVar
+import threading
+from typing import Any, TypeVar
 
 import msgpack
-from pydantic import ValidationError
+import numpy as np
+from pydantic import BaseModel, ValidationError
 
+from schemas.arrays import array_to_msgpack
 from schemas.config_files import field_path
 from schemas.messages import READABLE_SCHEMA_VERSIONS, SCHEMA_VERSION, Message
 from schemas.robot_spec import RobotSpec
+from schemas.wire_form import WireArrayError, wire_form
 
 M = TypeVar("M", bound=Message)
 
@@ -36,8 +40,27 @@ class DecodeError(ValueError):
         super().__init__(f"{reason}: {detail}")
 
 
+_packers = threading.local()
+
+
 def encode(message: Message) -> bytes:
-    return msgpack.packb(message.model_dump(), use_bin_type=True)
+    """The message's msgpack payload: the bytes of ``msgpack.packb(message.model_dump())``, packed
+    straight from the (frozen, validated when built) message: each model as its fields, each array as
+    its wire map."""
+    packer = getattr(_packers, "packer", None)
+    if packer is None:
+        # One packer a thread, kept: a new one allocates its 256 KiB buffer every time, which costs more
+        # than packing a camera frame.
+        packer = _packers.packer = msgpack.Packer(use_bin_type=True, default=_wire_value)
+    return packer.pack(message)
+
+
+def _wire_value(value: Any) -> Any:
+    if type(value) is np.ndarray:
+        return array_to_msgpack(value)
+    if isinstance(value, BaseModel):
+        return value.__dict__
+    raise TypeError(f"{type(value).__name__} cannot travel in a message")
 
 
 def encoding_of(cls: type[Message]) -> str:
@@ -56,6 +79,19 @@ def type_name_from_encoding(encoding: str) -> str | None:
 
 
 def decode(payload: bytes, cls: type[M], spec: RobotSpec | None = None) -> M:
+    data = unpack(payload, cls)
+    convert_arrays(data, cls)
+    message = validate_fields(data, cls)
+    if spec is not None and cls.joint_vectors:
+        check_against_spec(message, spec)
+    return message
+
+
+# The steps of decode, each refusing with a DecodeError; apart only so that their costs can be measured
+# one by one (chorus bench bus).
+
+def unpack(payload: bytes, cls: type[Message]) -> dict[str, Any]:
+    """The payload's top-level map, refused unread when too large, and its schema version checked."""
     if len(payload) > cls.max_payload_bytes:
         raise DecodeError("too_large", f"{len(payload)} bytes exceeds {cls.max_payload_bytes} for {cls.type_name()}")
     try:
@@ -71,17 +107,28 @@ def decode(payload: bytes, cls: type[M], spec: RobotSpec | None = None) -> M:
             "schema_version", f"{cls.type_name()} with schema_version {version!r}; this build speaks {SCHEMA_VERSION} "
                               f"(and reads {readable_versions()})"
         )
+    return data
+
+
+def convert_arrays(data: dict[str, Any], cls: type[Message]) -> None:
+    """Every array map of an unpacked message replaced by its checked numpy array, in place."""
     try:
-        message = cls.model_validate(data)
+        wire_form(cls).arrays.convert(data)
+    except WireArrayError as error:
+        reason = _REASON_OF_ERROR_TYPE.get(error.error.type, "invalid")
+        raise DecodeError(reason, f"{cls.type_name()}.{field_path(error.loc)}: {error.error.message()}"[:300]) from None
+
+
+def validate_fields(data: dict[str, Any], cls: type[M]) -> M:
+    """The message from an unpacked map whose arrays are converted: everything else validated at once."""
+    try:
+        return wire_form(cls).validator.validate_python(data)
     except ValidationError as error:
         first = error.errors(include_url=False)[0]
         reason = _REASON_OF_ERROR_TYPE.get(first["type"], "invalid")
         where = field_path(tuple(p for p in first["loc"] if not str(p).startswith("function-")))
         more = f" (+{error.error_count() - 1} more)" if error.error_count() > 1 else ""
         raise DecodeError(reason, f"{cls.type_name()}.{where}: {first['msg']}{more}"[:300]) from None
-    if spec is not None and cls.joint_vectors:
-        check_against_spec(message, spec)
-    return message
 
 
 def check_against_spec(message: Message, spec: RobotSpec) -> None:
@@ -91,7 +138,7 @@ def check_against_spec(message: Message, spec: RobotSpec) -> None:
         raise DecodeError(
             "robot_spec", f"{message.type_name()} is for robot spec {got_hash}; this service runs {spec.name} {spec.hash}"
         )
-    sizes = {"all": spec.num_joints, "upper_body": spec.num_upper_body, "legs": spec.num_legs}
+    sizes = spec.joint_set_sizes
     for field, joint_set in message.joint_vectors.items():
         length = len(getattr(message, field))
         if length != sizes[joint_set]:
