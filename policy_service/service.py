@@ -62,6 +62,7 @@ class PolicyService(Service):
     Params = PolicyParams
     default_rates = {"loop": 20.0}
     lockstep_role = "follow"
+    warm_imports = ("torch",)
 
     def setup(self) -> None:
         import torch

@@ -41,6 +41,9 @@ class AgentService(Model):
     state: str = Field(description="running, restarting, exited, failed or stopped")
     pid: int | None = None
     restarts: int = 0
+    warm_restarts: int = Field(default=0, description="restarts its warm standby took over")
+    standby: str = Field(default="off", description="its warm standby: off, none (being replaced), starting "
+                                                    "(importing) or ready")
     uptime_s: float = 0.0
     last_exit_code: int | None = None
 

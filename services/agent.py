@@ -37,7 +37,8 @@ def service_row(owner: str, child: Child) -> AgentService:
     """A supervised child as a row of an agent's status."""
     state = "restarting" if child.state == "backoff" else child.state
     return AgentService(name=child.entry.name, kind=child.entry.kind, version=child.entry.version, owner=owner,
-                        state=state, pid=child.pid, restarts=child.restarts,
+                        state=state, pid=child.pid, restarts=child.restarts, warm_restarts=child.warm_restarts,
+                        standby=child.standby_state,
                         uptime_s=round(child.uptime(time.monotonic()), 1), last_exit_code=child.last_exit_code)
 
 

@@ -145,6 +145,10 @@ def up(
     local_only: Annotated[bool, typer.Option(
         "--local-only", help="start this host's services only, not the other hosts' through their agents")] = False,
     agent_timeout: Annotated[float, typer.Option(min=0.0, help="seconds to wait for each other host's agent")] = 30.0,
+    standby: Annotated[Optional[bool], typer.Option(
+        "--standby/--no-standby", help="a warm standby process behind each of this host's restarted services, so "
+        "that a killed one is back in about a second (default: as the manifest says; costs one more process's "
+        "memory per service, see BENCHMARKS.md)", show_default=False)] = None,
 ) -> None:
     """Start the services of every host (the others' through their agents), supervise them, show their status.
 
@@ -156,7 +160,7 @@ def up(
     chosen = _chosen(loaded, only)
     router = _host_router(loaded, host_name, manifest)
     try:
-        supervisor = Supervisor(loaded, host_name, chosen[host_name], log_dir)
+        supervisor = Supervisor(loaded, host_name, chosen[host_name], log_dir, standby=standby)
     except KeyError as error:
         router.close()
         fail(error.args[0])

@@ -58,6 +58,8 @@ class ServiceEntry(BaseModel):
     rates: dict[str, float] = {}
     params: dict[str, Any] = {}
     restart: Literal["always", "on-failure", "never"] = "on-failure"
+    standby: bool | None = Field(default=None, description="a warm standby process that takes over when this "
+                                                           "one dies (None: the manifest's standby)")
     enabled: bool = True
 
     @field_validator("kind")
@@ -93,6 +95,9 @@ class Manifest(BaseModel):
     robot: str = Field(default="sim0", pattern=CHUNK, description="robot id: topics live under chorus/<robot>/")
     robot_spec: str | None = Field(default=None, description="path to a spec.yaml, relative to the manifest")
     timing: Timing = Timing()
+    standby: bool = Field(default=False, description="a warm standby for every restarted service that does not "
+                                                      "say otherwise: a restart in about a second instead of the "
+                                                      "new process's imports, for one more process's memory each")
     hosts: dict[str, HostEntry] = Field(min_length=1)
     services: list[ServiceEntry] = []
     path: Path | None = Field(default=None, exclude=True)
@@ -144,6 +149,10 @@ class Manifest(BaseModel):
             if entry.enabled and cls.lockstep_role == "follow":
                 followers[entry.name] = {**cls.default_rates, **entry.rates}["loop"]
         return followers
+
+    def wants_standby(self, entry: ServiceEntry) -> bool:
+        """Whether ``entry`` runs with a warm standby: never for a service that is not restarted."""
+        return entry.restart != "never" and (self.standby if entry.standby is None else entry.standby)
 
     def services_on(self, host: str) -> list[ServiceEntry]:
         return [s for s in self.services if s.host == host and s.enabled]

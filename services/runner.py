@@ -5,20 +5,29 @@ in a forked child). With ``--parent-pid`` the service dies with its supervisor, 
 leaves no orphan running: on Linux the kernel sends it SIGTERM the moment the supervisor dies (even
 while it is still importing, which can take many seconds), and everywhere a watcher stops it when its
 parent is gone and ends it if that stop hangs.
+
+With ``--status-fd`` it writes ``ready`` there once imported and ``live`` once the service has announced
+itself. With ``--standby`` it is a warm standby (see services.supervisor): it imports everything the
+service needs, then waits for ``take-over`` on its stdin before it opens a bus session; an end of its
+stdin instead (the supervisor gone, or the standby dismissed) ends it.
 """
 
 from __future__ import annotations
 
 import argparse
 import ctypes
+import importlib
+import logging
 import os
 import signal
 import sys
 import threading
 import time
+from typing import Callable
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 STOP_GRACE_S = 3.0  # as long as the supervisor's own stop waits before it kills
+READY, LIVE, TAKE_OVER = "ready", "live", "take-over"  # services.supervisor speaks the same words
 
 
 def die_with_parent(parent_pid: int) -> None:
@@ -51,12 +60,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--parent-pid", type=int, default=None)
     parser.add_argument("--log-level", default="INFO")
     parser.add_argument("--log-json", action="store_true")
+    parser.add_argument("--status-fd", type=int, default=None, help="a pipe for the supervisor: ready, live")
+    parser.add_argument("--standby", action="store_true", help="import, then wait for take-over on stdin")
     args = parser.parse_args(argv)
     if args.parent_pid is not None:
         die_with_parent(args.parent_pid)
     # Imported only now, with the parent-death signal armed: on a loaded machine they take many seconds.
     from schemas.config_files import ConfigError
-    from services.logs import setup_logging
+    from services.logs import get_logger, log_event, setup_logging
     from services.manifest import load_manifest
     from services.registry import service_class
     from services.service import ServiceContext
@@ -69,6 +80,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     host = args.host or entry.host
+    cls = service_class(entry.kind)
+    for module in cls.warm_imports:  # what its setup imports lazily: a standby has it ready too
+        importlib.import_module(module)
+    report = _reporter(args.status_fd)
+    report(READY)
+    if args.standby:
+        log_event(get_logger(f"{manifest.robot}.{entry.name}"), logging.INFO, "service.standby", pid=os.getpid())
+        if sys.stdin.readline().strip() != TAKE_OVER:
+            return 0
     context = ServiceContext(
         name=entry.name, kind=entry.kind, host=host, robot=manifest.robot, spec=manifest.spec,
         spec_path=manifest.spec_path,
@@ -76,11 +96,25 @@ def main(argv: list[str] | None = None) -> int:
         timing=manifest.timing.mode, control_hz=manifest.timing.control_hz,
         lockstep_timeout_s=manifest.timing.lockstep_timeout_s, lockstep_followers=manifest.lockstep_followers(),
     )
-    service = service_class(entry.kind)(context)
+    service = cls(context)
     if args.parent_pid is not None:
         threading.Thread(target=_watch_parent, args=(args.parent_pid, service.stop_event), daemon=True).start()
-    service.run()
+    service.run(on_live=lambda: report(LIVE))
     return 0
+
+
+def _reporter(fd: int | None) -> Callable[[str], None]:
+    """Writes a word of the supervisor's protocol to ``fd`` (nothing without one, or once it is gone)."""
+
+    def report(word: str) -> None:
+        if fd is None:
+            return
+        try:
+            os.write(fd, f"{word}\n".encode())
+        except OSError:  # the supervisor is gone: the parent-death signal ends this process
+            pass
+
+    return report
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any, Callable, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict
 
@@ -68,6 +68,8 @@ class Service:
     # spec and every message type's schema on the bus: the process whose streams readers most want to
     # decode, and one answer per key rather than one from every service.
     describes_robot: ClassVar[bool] = False
+    # Modules ``setup`` imports lazily (torch, MuJoCo): a warm standby imports them before it takes over.
+    warm_imports: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, context: ServiceContext) -> None:
         self.context = context
@@ -161,8 +163,10 @@ class Service:
     def request_stop(self, *_: Any) -> None:
         self.stop_event.set()
 
-    def run(self, install_signal_handlers: bool = True, max_ticks: int | None = None) -> None:
-        """Open the bus, announce the service, run the loop until stopped, and always clean up."""
+    def run(self, install_signal_handlers: bool = True, max_ticks: int | None = None,
+            on_live: Callable[[], None] | None = None) -> None:
+        """Open the bus, announce the service, run the loop until stopped, and always clean up.
+        ``on_live`` is called once the service has announced itself (its token is declared)."""
         if install_signal_handlers:
             signal.signal(signal.SIGINT, self.request_stop)
             signal.signal(signal.SIGTERM, self.request_stop)
@@ -182,6 +186,8 @@ class Service:
             self.bus.declare_token(service_token(host, name, self.context.version, os.getpid(), schema_hash()))
             log_event(self.log, logging.INFO, "service.started", kind=self.kind, pid=os.getpid(),
                       rate_hz=self.rates["loop"], timing=self.context.timing)
+            if on_live is not None:
+                on_live()
             self.drive(max_ticks)
         finally:
             try:

@@ -43,8 +43,8 @@ def supervisor_rows(supervisor: Supervisor, owner: str = "") -> list[tuple[str, 
 def status_table(rows: list[tuple[str, AgentService]], stats: dict[tuple[str, str], ServiceStats], title: str) -> Table:
     """Every service of ``rows`` (host, service as its agent reports it), with its stats where it answered."""
     table = Table(title=title, title_justify="left")
-    for column in ("host", "service", "kind", "state", "pid", "restarts", "uptime", "loop Hz", "missed", "rejected",
-                   "status"):
+    for column in ("host", "service", "kind", "state", "pid", "restarts", "standby", "uptime", "loop Hz", "missed",
+                   "rejected", "status"):
         table.add_column(column, no_wrap=True)
     for host, service in rows:
         s = stats.get((host, service.name))
@@ -52,7 +52,9 @@ def status_table(rows: list[tuple[str, AgentService]], stats: dict[tuple[str, st
         state = {"running": "[green]running", "restarting": "[yellow]restarting", "failed": "[red]failed"}.get(
             service.state, service.state)
         table.add_row(
-            host, service.name, service.kind, state, str(service.pid or "-"), str(service.restarts),
+            host, service.name, service.kind, state, str(service.pid or "-"),
+            f"{service.restarts} ({service.warm_restarts} warm)" if service.warm_restarts else str(service.restarts),
+            "-" if service.standby == "off" else service.standby,
             f"{service.uptime_s:.0f}s", f"{loop.measured_hz:.1f}/{loop.target_hz:g}" if loop else "-",
             str(loop.missed_ticks) if loop else "-",
             str(sum(sum(r.values()) for r in s.rejected.values())) if s else "-", _highlight(service.kind, s),

@@ -73,6 +73,7 @@ class TeleopService(Service):
     kind = "teleop"
     Params = TeleopParams
     default_rates = {"loop": 20.0}
+    warm_imports = ("teleop_service.devices.webxr", "teleop_service.webxr.certs")  # the default device's
 
     def setup(self) -> None:
         self.device = open_device(self.params)
@@ -109,6 +110,7 @@ class ScriptedTeleopService(TeleopService):
     kind = "scripted_teleop"
     Params = ScriptedTeleopParams
     lockstep_role = "follow"
+    warm_imports = ("sim_service.tasks", "teleop_service.devices.scripted", "teleop_service.scripted.harness")
 
     def setup(self) -> None:
         from sim_service.tasks import TASKS

@@ -1,0 +1,26 @@
+"""A stand-in for ``services.runner`` that speaks only its protocol with the supervisor (``ready``,
+``live``, ``take-over``) and runs no service: the supervisor's logic tested with real processes, fast.
+CHORUS_TEST_STANDBY_EXIT=N makes a standby exit with code N before it is ready."""
+
+import argparse
+import os
+import sys
+import time
+
+parser = argparse.ArgumentParser()
+parser.add_argument("manifest")
+parser.add_argument("name")
+parser.add_argument("--host")
+parser.add_argument("--parent-pid", type=int)
+parser.add_argument("--status-fd", type=int)
+parser.add_argument("--standby", action="store_true")
+args = parser.parse_args()
+if args.standby and "CHORUS_TEST_STANDBY_EXIT" in os.environ:
+    sys.exit(int(os.environ["CHORUS_TEST_STANDBY_EXIT"]))
+os.write(args.status_fd, b"ready\n")
+if args.standby and sys.stdin.readline().strip() != "take-over":
+    sys.exit(0)
+os.write(args.status_fd, b"live\n")
+print(f"{args.name} live as pid {os.getpid()}", flush=True)
+while os.getppid() == args.parent_pid:
+    time.sleep(0.05)
