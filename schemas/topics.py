@@ -105,6 +105,12 @@ class Topics:
         """Queryable of the simulator: a ResetRequest starts a new episode."""
         return f"{self.prefix}/sim/reset"
 
+    @property
+    def sim_episode(self) -> str:
+        """Queryable of the simulator once an episode has started: that episode's start (TaskEvent), for
+        a service that starts mid-episode (a restarted scripted operator)."""
+        return f"{self.prefix}/sim/episode"
+
     def heartbeat(self, name: str) -> str:
         return f"{self.prefix}/heartbeat/{check_chunk(name, 'heartbeat')}"
 

@@ -122,6 +122,7 @@ class SimService(Service):
         self.task_name = params.task
         self.tick_index = 0
         self.episode = -1  # none started yet
+        self.episode_started: TaskEvent | None = None  # the running episode's start event
         self.episode_success: bool | None = None
         self.out_of_distribution = params.out_of_distribution
         self._applied: dict[str, int] = {}
@@ -147,6 +148,9 @@ class SimService(Service):
         event = self.event_pub.publish(episode=self.episode, task=self.task_name, kind="episode_start",
                                        detail={k: v for k, v in info.items() if isinstance(v, (bool, int, float, str))},
                                        strategy=strategy)
+        if self.episode_started is None:  # answered from the first episode on: before, there is nothing to join
+            self.bus.queryable(self.topics.sim_episode, lambda: self.episode_started)
+        self.episode_started = event
         log_event(self.log, logging.INFO, "episode.start", episode=self.episode, seed=seed)
         return event
 

@@ -14,11 +14,14 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from robots import DEFAULT_SPEC_PATH
-from schemas.messages import ControllerInput, Pose, TeleopButtons, TeleopCommand
+from schemas.messages import ControllerInput, Pose, TaskEvent, TeleopButtons, TeleopCommand
 from services.logs import log_event
 from services.rate_loop import Tick
 from services.service import Service
 from teleop_service.devices.base import ControllerState, Device, DeviceState
+
+JOIN_TIMEOUT_S = 1.0  # how long a starting scripted operator asks the simulator for a running episode
+
 
 class TeleopParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -123,10 +126,23 @@ class ScriptedTeleopService(TeleopService):
         self.publisher = self.bus.publisher(self.topics.teleop_command, TeleopCommand)
         self.connected = False
         self.disconnects = 0
+        if not self.lockstep:  # in lockstep the clock starts every episode after this service listens
+            self._join_running_episode()
+
+    def _join_running_episode(self) -> None:
+        """A restarted operator picks up the episode the simulator is running (its start went by before
+        this process subscribed); without one it waits for the next episode_start, as at a first start."""
+        starts = [m for _, m in self.bus.query(self.topics.sim_episode, timeout=JOIN_TIMEOUT_S)
+                  if isinstance(m, TaskEvent) and m.kind == "episode_start" and m.task == self.params.task]
+        if starts:
+            self.device.join(starts[0])
+            log_event(self.log, logging.INFO, "operator.joined_episode", episode=starts[0].episode,
+                      seed=starts[0].detail.get("seed"))
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
         if not hasattr(self, "device"):
             return {}
         device = self.device
         return {"task": self.params.task, "connected": self.connected, "episode": -1 if device.episode is None else device.episode,
-                "episodes_played": device.episodes_played, "phase": device.phase, "plan_done": device.done}
+                "episodes_played": device.episodes_played, "phase": device.phase, "plan_done": device.done,
+                "joined_episode": -1 if device.joined_episode is None else device.joined_episode}

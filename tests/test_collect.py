@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from robots import default_spec
-from schemas.messages import SCHEMA_VERSION, Header, ResetRequest, UpperBodyTargets
+from schemas.messages import SCHEMA_VERSION, Header, ResetRequest, TeleopCommand, UpperBodyTargets
 from schemas.topics import Topics
 from services.recording.episodes import DatasetReader
 from tests.conftest import chorus, client, free_port, start_service, wait_for, write_manifest
@@ -75,7 +75,7 @@ def test_a_seed_gives_the_same_episode_bit_for_bit_and_no_hand_eye_fixes_the_hea
     assert fixed.episode_meta(0).strategy["hand_eye"] is False
 
 
-def test_an_operator_that_vanishes_mid_motion_leaves_the_robot_holding(tmp_path, router):
+def test_an_operator_that_vanishes_mid_motion_leaves_the_robot_holding_and_picks_the_episode_up_again(tmp_path, router):
     manifest = write_manifest(tmp_path / "m.yaml", router, [
         {"name": "sim", "kind": "sim", "params": {"task": "dishwasher", "cameras": []}},
         {"name": "wbc", "kind": "wbc", "params": {"device_frame": "robot"}},
@@ -88,8 +88,8 @@ def test_an_operator_that_vanishes_mid_motion_leaves_the_robot_holding(tmp_path,
             wait_for(lambda: targets.latest(), 90, what="the controller's first targets")
             time.sleep(1.0)  # the operator subscribes before the reset that starts its episode
             header = Header(seq=0, stamp_ns=time.time_ns(), producer="test", schema_version=SCHEMA_VERSION)
-            wait_for(lambda: bus.request(TOPICS.sim_reset, ResetRequest(header=header, seed=2), timeout=5), 30,
-                     what="the reset")
+            [(_, started)] = wait_for(lambda: bus.request(TOPICS.sim_reset, ResetRequest(header=header, seed=2), timeout=5),
+                                      30, what="the reset")
             start = targets.latest().message.position.copy()
             wait_for(lambda: np.abs(targets.latest().message.position - start).max() > 0.05, 30,
                      what="the operator to move an arm")
@@ -101,6 +101,15 @@ def test_an_operator_that_vanishes_mid_motion_leaves_the_robot_holding(tmp_path,
             assert np.abs(targets.latest().message.position - held).max() < 1e-3
             [(_, stats)] = bus.query("chorus/services/local/wbc/stats")
             assert stats.custom["stale"] is True and stats.custom["watchdog_trips"] >= 1
+
+            # Restarted, it picks up the running episode (its start went by long ago) instead of waiting
+            # for the next reset.
+            commands = bus.subscriber(TOPICS.teleop_command, TeleopCommand)
+            processes["operator"] = start_service(manifest, "operator")
+            wait_for(lambda: commands.latest(), 90, what="the restarted operator's commands")
+            [(_, operator)] = bus.query("chorus/services/local/operator/stats")
+            assert operator.custom["joined_episode"] == started.episode == operator.custom["episode"]
+            assert operator.custom["episodes_played"] == 1 and operator.custom["phase"] != "waiting"
     finally:
         for process in processes.values():
             if process.poll() is None:

@@ -3,9 +3,10 @@ the task's object poses, episode events) and answers each poll with the controll
 device would report.
 
 An episode's operator is made when its ``episode_start`` event arrives, from the seed and the strategy
-the reset asked for (so the strategy stored with the episode is the one that was played). Until then,
-and while the ground truth is missing, the device reports itself disconnected and the whole-body
-controller holds the robot. Without hand-eye coordination (the paper's ablation) the operator's head
+the reset asked for (so the strategy stored with the episode is the one that was played); a device
+started mid-episode (a restarted operator) joins the running one (``join``). Until then, and while the
+ground truth is missing, the device reports itself disconnected and the whole-body controller holds the
+robot. Without hand-eye coordination (the paper's ablation) the operator's head
 buttons never reach the robot: the head stays where it starts.
 """
 
@@ -57,6 +58,7 @@ class ScriptedDevice:
         self._last: DeviceState | None = None  # the last answer, and the simulated time it was made at
         self._last_time = 0.0
         self.episodes_played = 0
+        self.joined_episode: int | None = None  # an episode joined mid-way (see ``join``)
         self.state = bus.subscriber(topics.state, RobotState, spec=spec)
         self.scene = bus.subscriber(topics.sim_scene, SceneState)
         self.events = bus.subscriber(topics.task_events, TaskEvent, depth=64)
@@ -77,15 +79,27 @@ class ScriptedDevice:
     def done(self) -> bool:
         return self.operator is not None and self.operator.done
 
+    def join(self, started: TaskEvent) -> None:
+        """Play the episode that ``started`` began before this device existed (a restarted operator):
+        its seed and strategy, its plan from the beginning, from wherever the robot stands now, as an
+        operator taking over from a policy does."""
+        self._begin(started)
+        self.joined_episode = started.episode
+
+    def _begin(self, started: TaskEvent) -> None:
+        if self.operator is not None and started.episode == self.episode and started.header.stamp_ns == self.episode_start_ns:
+            return  # the start this device joined, delivered once more by the subscription
+        seed = int(started.detail.get("seed", 0))
+        self.operator = self.make_operator(self.spec, seed, started.strategy, self.spec_path)
+        self.episode = started.episode
+        self.episode_start_ns = started.header.stamp_ns
+        self._last, self._last_time = None, 0.0
+        self.episodes_played += 1
+
     def poll(self) -> DeviceState | None:
         started = self._newest_start()
         if started is not None:
-            seed = int(started.detail.get("seed", 0))
-            self.operator = self.make_operator(self.spec, seed, started.strategy, self.spec_path)
-            self.episode = started.episode
-            self.episode_start_ns = started.header.stamp_ns
-            self._last, self._last_time = None, 0.0
-            self.episodes_played += 1
+            self._begin(started)
         state, scene = self.state.latest(), self.scene.latest()
         if self.operator is None or state is None or scene is None or scene.message.episode != self.episode:
             return None
