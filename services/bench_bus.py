@@ -25,7 +25,7 @@ import zenoh
 from robots import default_spec
 from schemas.codec import decode, encode
 from schemas.messages import SCHEMA_VERSION, CameraFrame, Header, Imu, Intrinsics, Pose, RobotState
-from services.bus import Bus, BusConfig, open_router
+from services.bus import Bus, BusConfig, loopback_endpoint, open_router
 
 KEY = "chorus/bench/bus"
 STAMP = struct.Struct("<qq")  # (send time ns, index) at the front of a raw payload
@@ -184,8 +184,9 @@ def run_case(case: Case, endpoint: str) -> dict[str, Any]:
     return json.loads(out.strip().splitlines()[-1])
 
 
-def run_benchmark(quick: bool = False, endpoint: str = "tcp/127.0.0.1:7460") -> list[dict[str, Any]]:
-    """All four cases through a router started here; returns one row per case."""
+def run_benchmark(quick: bool = False, endpoint: str | None = None) -> list[dict[str, Any]]:
+    """All four cases through a router started here (``endpoint``, default a free port); one row per case."""
+    endpoint = loopback_endpoint(endpoint)
     scale = 0.1 if quick else 1.0
     cases = []
     for payload, rate, burst in (("state", 500.0, 20000), ("image", 200.0, 3000)):

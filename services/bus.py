@@ -435,6 +435,11 @@ class Bus:
     def declare_token(self, key: str) -> Any:
         return self._keep(self.session.liveliness().declare_token(key))
 
+    def liveliness_subscriber(self, key: str, callback: Callable[[zenoh.Sample], None], history: bool = True) -> Any:
+        """Liveliness tokens under ``key`` as they appear (PUT) and go (DELETE), in Zenoh's thread;
+        ``history``: those declared already too."""
+        return self._keep(self.session.liveliness().declare_subscriber(key, callback, history=history))
+
     def alive(self, key: str, timeout: float = 1.0) -> list[str]:
         """Keys of the liveliness tokens currently declared under ``key``."""
         return sorted({str(r.ok.key_expr) for r in self.session.liveliness().get(key, timeout=timeout) if r.ok})
@@ -505,6 +510,12 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
         probe.bind((host, 0))
         return probe.getsockname()[1]
+
+
+def loopback_endpoint(endpoint: str | None = None) -> str:
+    """``endpoint``, or a loopback TCP endpoint on a free port: for a command's own router, so that two
+    commands run at once never both take a fixed default."""
+    return endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
 
 
 def open_router(config: BusConfig, producer: str, option: str) -> Bus:

@@ -16,7 +16,7 @@ import typer
 from rich.live import Live
 from rich.table import Table
 
-from deploy import DEFAULT_MANIFEST
+from deploy import DEFAULT_MANIFEST, RESTART_BENCH_MANIFEST
 from schemas.agent import MAX_LOG_BYTES, AgentService, LogRequest, StartServices, StopServices
 from schemas.codec import DecodeError, decode
 from schemas.config_files import ConfigError
@@ -595,7 +595,8 @@ def certs(
 
 def bench_bus(
     quick: Annotated[bool, typer.Option(help="a tenth of the messages (a smoke run, not a measurement)")] = False,
-    endpoint: Annotated[str, typer.Option(help="where the benchmark's own router listens")] = "tcp/127.0.0.1:7460",
+    endpoint: Annotated[Optional[str], typer.Option(
+        help="where the benchmark's own router listens (default: a free loopback port)")] = None,
     json_output: JsonOption = False,
 ) -> None:
     """Typed messages against raw Zenoh bytes: one-way latency and throughput, 44-joint state and 224x224 RGB."""
@@ -632,6 +633,54 @@ def bench_bus(
     console.print(codec_table)
 
 
+def bench_restart(
+    manifest: Annotated[Path, typer.Argument(help="a manifest of one host: its services are killed in turn")] = RESTART_BENCH_MANIFEST,
+    repeats: Annotated[int, typer.Option(min=1, max=100, help="kills of each service per run")] = 3,
+    only: Annotated[Optional[str], typer.Option(help="comma-separated names of the services to kill")] = None,
+    timeout: Annotated[float, typer.Option(min=1.0, help="seconds a service may take to be live again")] = 180.0,
+    stable_after: Annotated[float, typer.Option(
+        min=0.0, help="seconds a service runs before its kill: the supervisor's measure of a stable service, whose "
+        "restart is then immediate")] = 10.0,
+    work_dir: Annotated[Optional[Path], typer.Option(help="where the runs' manifests and logs go")] = None,
+    json_output: JsonOption = False,
+) -> None:
+    """Seconds from kill -9 to live again (its first sample on the bus) per service, restarted cold and by its
+    warm standby in the same run, with the ratio and the standby's memory; on a router of its own, on a free port."""
+    from services import bench_restart as bench
+
+    work_dir = work_dir or Path(".chorus") / "bench" / f"restart-{time.strftime('%Y%m%d-%H%M%S')}"
+    work_dir.mkdir(parents=True, exist_ok=True)
+    load_before = os.getloadavg()
+    try:
+        restarts = bench.run_restart_bench(manifest, repeats, only.split(",") if only else None, timeout, work_dir,
+                                           stable_after, report=lambda line: err.print(line, highlight=False))
+    except ConfigError as error:
+        fail(str(error))
+    except (KeyError, RuntimeError, EndpointInUse) as error:
+        fail(error.args[0], code=1)
+    rows = bench.restart_rows(restarts)
+    load = {"before": load_before, "after": os.getloadavg(), "cpus": os.cpu_count()}
+    if json_output:
+        print(json.dumps({"rows": rows, "restarts": [vars(r) for r in restarts], "load": load}))
+        return
+
+    def seconds(row: dict, mode: str) -> str:
+        if row[f"{mode}_median_s"] is None:
+            return "-"
+        return f"{row[f'{mode}_median_s']:.2f} ({row[f'{mode}_max_s']:.2f})"
+
+    table = Table(title=f"{manifest.name}: kill -9 to live again, median (worst) of {repeats}; load average "
+                        f"{load_before[0]:.1f} before, {load['after'][0]:.1f} after, {load['cpus']} CPUs")
+    for column in ("service", "kind", "live on", "cold s", "warm standby s", "cold / warm", "standby RSS MiB"):
+        table.add_column(column)
+    for r in rows:
+        table.add_row(r["service"], r["kind"], r["live_on"], seconds(r, "cold"), seconds(r, "warm"),
+                      f"{r['ratio']:.1f}" if r["ratio"] is not None else "-",
+                      f"{r['standby_rss_mib']:.0f}" if r["standby_rss_mib"] is not None else "-")
+    console.print(table)
+    console.print(f"logs in {work_dir}", highlight=False)
+
+
 def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.command()(up)
     app.command()(agent)
@@ -645,3 +694,4 @@ def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.command()(trace)
     app.command()(certs)
     bench_app.command("bus")(bench_bus)
+    bench_app.command("restart")(bench_restart)

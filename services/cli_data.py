@@ -340,7 +340,8 @@ def data_export(
 
 def bench_recorder(
     duration: Annotated[float, typer.Option(help="seconds of publishing")] = 60.0,
-    endpoint: Annotated[str, typer.Option(help="where the benchmark's own router listens")] = "tcp/127.0.0.1:7461",
+    endpoint: Annotated[Optional[str], typer.Option(
+        help="where the benchmark's own router listens (default: a free loopback port)")] = None,
     json_output: JsonOption = False,
 ) -> None:
     """The recorder against the full sensor load: state at 100 Hz and three 128x128 cameras at 20 Hz."""

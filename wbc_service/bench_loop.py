@@ -17,7 +17,7 @@ import yaml
 from schemas.messages import ControllerInput, Pose, TeleopCommand
 from schemas.service_info import ServiceStats
 from schemas.topics import Topics
-from services.bus import Bus, BusConfig, open_router
+from services.bus import Bus, BusConfig, loopback_endpoint, open_router
 
 
 def _controller(position: np.ndarray) -> ControllerInput:
@@ -25,7 +25,8 @@ def _controller(position: np.ndarray) -> ControllerInput:
                            grip=0.5, joystick=np.zeros(2), joystick_pressed=False)
 
 
-def run_benchmark(seconds: float = 20.0, endpoint: str = "tcp/127.0.0.1:7462") -> dict[str, Any]:
+def run_benchmark(seconds: float = 20.0, endpoint: str | None = None) -> dict[str, Any]:
+    endpoint = loopback_endpoint(endpoint)  # default: a free port
     with tempfile.TemporaryDirectory() as tmp:
         manifest = Path(tmp) / "bench_wbc.yaml"
         manifest.write_text(yaml.safe_dump({

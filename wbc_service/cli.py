@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from typing import Annotated
+from typing import Annotated, Optional
 
 import typer
 from rich.table import Table
@@ -12,7 +12,8 @@ from rich.table import Table
 def bench_wbc(
     samples: Annotated[int, typer.Option(help="IK ticks per case")] = 500,
     seconds: Annotated[float, typer.Option(help="how long the controller loop runs against the simulator")] = 20.0,
-    endpoint: Annotated[str, typer.Option(help="where the loop benchmark's own router listens")] = "tcp/127.0.0.1:7462",
+    endpoint: Annotated[Optional[str], typer.Option(
+        help="where the loop benchmark's own router listens (default: a free loopback port)")] = None,
     json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
 ) -> None:
     """IK time per tick for both arms (p50/p99), and the controller loop's period error, tracking moving targets."""

@@ -30,7 +30,7 @@ import psutil
 from robots import default_spec
 from schemas.messages import CameraFrame, Imu, Intrinsics, Pose, RobotState
 from schemas.topics import Topics
-from services.bus import Bus, BusConfig, open_router
+from services.bus import Bus, BusConfig, loopback_endpoint, open_router
 from services.rate_loop import RateLoop
 from services.recording.episodes import DatasetReader, DatasetWriter
 from services.recording.mcap_log import RecordingReader
@@ -85,7 +85,8 @@ def _source(endpoint: str, duration_s: float) -> dict[str, int]:
         return dict(bus.stats.published)
 
 
-def run_recorder_benchmark(duration_s: float, endpoint: str) -> dict[str, Any]:
+def run_recorder_benchmark(duration_s: float, endpoint: str | None = None) -> dict[str, Any]:
+    endpoint = loopback_endpoint(endpoint)  # default: a free port
     with tempfile.TemporaryDirectory(prefix="chorus-bench-") as directory, \
             open_router(BusConfig(mode="router", listen=[endpoint]), "bench-router", "--endpoint") as router:
         out = Path(directory) / "bench.mcap"

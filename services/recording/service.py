@@ -58,6 +58,7 @@ class RecorderService(Service):
     def setup(self) -> None:
         self.keys = [resolve_key(t, self.topics) for t in self.params.topics]
         self.output = Path(self.params.output.replace("{time}", time.strftime("%Y%m%d-%H%M%S")))
+        self.output.parent.mkdir(parents=True, exist_ok=True)  # a fresh checkout has no .chorus/ yet
         metadata = recording_metadata(self.context.robot, self.spec, self.keys, self.name)
         self.recorder = Recorder(self.output, self.spec, metadata, self.params.flush_interval_s)
         self.final: RecorderStats | None = None
