@@ -45,7 +45,8 @@ class Restart:
     live_s: float  # from the kill to the first sample of the new process (its token for a silent service)
     token_s: float  # from the kill to its new liveliness token
     live_on: str  # the keys watched, or "token"
-    standby_rss_mib: float | None = None  # the standby waiting behind it at the kill
+    standby_rss_mib: float | None = None  # the standby waiting behind it at the kill: resident
+    standby_uss_mib: float | None = None  # and its own (no page shared with another process)
 
 
 # -- the manifest ----------------------------------------------------------------------------------------
@@ -78,10 +79,22 @@ def restart_rows(restarts: list[Restart]) -> list[dict[str, Any]]:
             row[f"{mode}_max_s"] = max(times) if times else None
         cold, warm = row["cold_median_s"], row["warm_median_s"]
         row["ratio"] = cold / warm if cold is not None and warm else None
-        memory = [r.standby_rss_mib for r in mine if r.standby_rss_mib is not None]
-        row["standby_rss_mib"] = max(memory) if memory else None
+        for measure in ("standby_rss_mib", "standby_uss_mib"):
+            memory = [getattr(r, measure) for r in mine if getattr(r, measure) is not None]
+            row[measure] = max(memory) if memory else None
         rows.append(row)
     return rows
+
+
+def key_summary(keys: list[str]) -> str:
+    """Keys for a table cell: several under one first chunk as ``chunk/*``; no key: a silent service,
+    live with its token."""
+    if not keys:
+        return "token"
+    groups: dict[str, list[str]] = {}
+    for key in keys:
+        groups.setdefault(key.split("/")[0], []).append(key)
+    return ", ".join(members[0] if len(members) == 1 else f"{first}/*" for first, members in groups.items())
 
 
 # -- the measurement -----------------------------------------------------------------------------------------
@@ -177,9 +190,10 @@ class RestartBench:
         others = set().union(*(keys for name, keys in published.items() if name != child.entry.name))
         keys = sorted(published.get(child.entry.name, set()) - others)
         subscribers = [self.bus.raw_subscriber(key, self.arrivals.on_sample_of(key)) for key in keys]
-        standby_rss = None
+        standby_rss = standby_uss = None
         if child.standby is not None:
-            standby_rss = psutil.Process(child.standby.process.pid).memory_info().rss / 2**20
+            memory = psutil.Process(child.standby.process.pid).memory_full_info()
+            standby_rss, standby_uss = memory.rss / 2**20, memory.uss / 2**20
         old_pid, warm_before = child.pid, child.warm_restarts
         killed = time.monotonic()
         os.kill(old_pid, signal.SIGKILL)
@@ -195,9 +209,9 @@ class RestartBench:
         live = self.arrivals.first_sample_after(keys, token) if keys else token
         return Restart(service=child.entry.name, kind=child.entry.kind,
                        mode="warm" if child.warm_restarts > warm_before else "cold",
-                       live_s=live - killed, token_s=token - killed, live_on=", ".join(
-                           k.removeprefix(f"chorus/{self.manifest.robot}/") for k in keys) or "token",
-                       standby_rss_mib=standby_rss)
+                       live_s=live - killed, token_s=token - killed,
+                       live_on=key_summary([k.removeprefix(f"chorus/{self.manifest.robot}/") for k in keys]),
+                       standby_rss_mib=standby_rss, standby_uss_mib=standby_uss)
 
 
 def run_restart_bench(manifest_path: Path, repeats: int, only: list[str] | None, timeout_s: float, work_dir: Path,

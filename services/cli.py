@@ -671,12 +671,12 @@ def bench_restart(
 
     table = Table(title=f"{manifest.name}: kill -9 to live again, median (worst) of {repeats}; load average "
                         f"{load_before[0]:.1f} before, {load['after'][0]:.1f} after, {load['cpus']} CPUs")
-    for column in ("service", "kind", "live on", "cold s", "warm standby s", "cold / warm", "standby RSS MiB"):
+    for column in ("service", "kind", "live on", "cold s", "warm standby s", "cold / warm", "standby MiB RSS / own"):
         table.add_column(column)
     for r in rows:
+        memory = "-" if r["standby_rss_mib"] is None else f"{r['standby_rss_mib']:.0f} / {r['standby_uss_mib']:.0f}"
         table.add_row(r["service"], r["kind"], r["live_on"], seconds(r, "cold"), seconds(r, "warm"),
-                      f"{r['ratio']:.1f}" if r["ratio"] is not None else "-",
-                      f"{r['standby_rss_mib']:.0f}" if r["standby_rss_mib"] is not None else "-")
+                      f"{r['ratio']:.1f}" if r["ratio"] is not None else "-", memory)
     console.print(table)
     console.print(f"logs in {work_dir}", highlight=False)
 

@@ -207,7 +207,10 @@ def validate_service_settings(entry: ServiceEntry, index: int, timing: Timing) -
     return problems
 
 
-def load_manifest(path: str | Path) -> Manifest:
+def load_manifest(path: str | Path, check_services: list[str] | None = None) -> Manifest:
+    """The manifest at ``path``, validated; the rates and params of the services ``check_services`` names
+    only (None: of every service). Checking a service imports its kind's module (MuJoCo, torch): a
+    service's own process checks its own entry, which its supervisor had checked with all the others."""
     path = Path(path)
     data = read_yaml(path)
     if not isinstance(data, dict):
@@ -226,6 +229,7 @@ def load_manifest(path: str | Path) -> Manifest:
         raise ConfigError(path, problems) from None
     manifest.path = path.resolve()
     problems = [p for index, entry in enumerate(manifest.services)
+                if check_services is None or entry.name in check_services
                 for p in validate_service_settings(entry, index, manifest.timing)]
     if problems:
         raise ConfigError(path, problems)

@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
 
     setup_logging(args.log_level, args.log_json)
     try:
-        manifest = load_manifest(args.manifest)
+        manifest = load_manifest(args.manifest, check_services=[args.name])  # not every kind's imports
         entry = manifest.service(args.name)
     except (ConfigError, KeyError) as error:
         print(f"error: {error}", file=sys.stderr)
@@ -94,7 +94,9 @@ def main(argv: list[str] | None = None) -> int:
         spec_path=manifest.spec_path,
         bus_config=manifest.service_bus_config(host), version=entry.version, rates=entry.rates, params=entry.params,
         timing=manifest.timing.mode, control_hz=manifest.timing.control_hz,
-        lockstep_timeout_s=manifest.timing.lockstep_timeout_s, lockstep_followers=manifest.lockstep_followers(),
+        lockstep_timeout_s=manifest.timing.lockstep_timeout_s,
+        # Only a lockstep clock waits for followers; finding them imports every kind of the manifest.
+        lockstep_followers=manifest.lockstep_followers() if manifest.timing.mode == "lockstep" else {},
     )
     service = cls(context)
     if args.parent_pid is not None:

@@ -4,13 +4,13 @@ import json
 
 import pytest
 
-from tests.conftest import chorus, free_port
+from tests.conftest import chorus
 
 pytestmark = pytest.mark.integration
 
 
 def test_bench_bus_measures_typed_and_raw_for_state_and_images():
-    result = chorus("bench", "bus", "--quick", "--json", "--endpoint", f"tcp/127.0.0.1:{free_port()}", timeout=180)
+    result = chorus("bench", "bus", "--quick", "--json", timeout=180)  # its router on a free port of its own
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     assert [r["case"] for r in report["cases"]] == ["state/raw", "state/typed", "image/raw", "image/typed"]

@@ -8,7 +8,7 @@ import pytest
 import yaml
 
 from schemas.config_files import ConfigError
-from services.bench_restart import Restart, bench_manifest, restart_rows
+from services.bench_restart import Restart, bench_manifest, key_summary, restart_rows
 from services.manifest import Manifest
 from tests.conftest import chorus
 
@@ -37,15 +37,21 @@ def test_a_manifest_of_two_hosts_is_refused_naming_the_file():
 def test_rows_give_median_worst_and_the_ratio_of_medians_per_service():
     def restart(service: str, mode: str, seconds: float, rss: float | None = None) -> Restart:
         return Restart(service=service, kind=service, mode=mode, live_s=seconds, token_s=seconds / 2, live_on="state",
-                       standby_rss_mib=rss)
+                       standby_rss_mib=rss, standby_uss_mib=None if rss is None else rss / 3)
 
     rows = restart_rows([restart("sim", "cold", 12.0), restart("sim", "cold", 20.0), restart("sim", "cold", 14.0),
                          restart("wbc", "cold", 9.0), restart("sim", "warm", 0.8, 180.0),
                          restart("sim", "warm", 1.2, 190.0), restart("sim", "warm", 1.0, 185.0)])
     sim, wbc = rows
     assert (sim["cold_median_s"], sim["cold_max_s"], sim["warm_median_s"], sim["warm_max_s"]) == (14.0, 20.0, 1.0, 1.2)
-    assert sim["ratio"] == 14.0 and sim["standby_rss_mib"] == 190.0 and sim["cold_n"] == sim["warm_n"] == 3
+    assert sim["ratio"] == 14.0 and sim["cold_n"] == sim["warm_n"] == 3
+    assert (sim["standby_rss_mib"], sim["standby_uss_mib"]) == (190.0, 190.0 / 3)
     assert (wbc["warm_n"], wbc["warm_median_s"], wbc["ratio"], wbc["standby_rss_mib"]) == (0, None, None, None)
+
+
+def test_the_keys_a_service_came_back_on_are_summarised_for_the_table():
+    assert key_summary(["camera/head_rgb", "camera/left_wrist_rgb", "sim/scene", "state"]) == "camera/*, sim/scene, state"
+    assert key_summary([]) == "token"
 
 
 @pytest.mark.integration
@@ -61,7 +67,7 @@ def test_bench_restart_kills_a_service_and_times_it_cold_and_warm(tmp_path):
         ("signal", "cold", "state"), ("signal", "warm", "state")]
     assert all(r["live_s"] >= r["token_s"] > 0 for r in report["restarts"])
     [row] = report["rows"]
-    assert row["ratio"] > 0 and row["standby_rss_mib"] > 0
+    assert row["ratio"] > 0 and row["standby_rss_mib"] >= row["standby_uss_mib"] > 0
     listened = {yaml.safe_load((tmp_path / "work" / f"{m}.yaml").read_text())["hosts"]["local"]["zenoh"]["listen"][0]
                 for m in ("cold", "warm")}
     assert "tcp/127.0.0.1:7447" not in listened  # a free port of its own, never the manifest's

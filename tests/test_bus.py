@@ -15,7 +15,8 @@ from schemas.codec import encode
 from schemas.messages import Heartbeat, RobotState, UpperBodyTargets
 from schemas.service_info import ServiceInfo
 from schemas.topics import Topics
-from services.bus import WRONG_KEY, BusConfig, EndpointInUse, endpoint_in_use, free_tcp_port, open_router
+from services.bus import (WRONG_KEY, BusConfig, EndpointInUse, endpoint_in_use, free_tcp_port, loopback_endpoint,
+                          open_router)
 from tests.conftest import ROOT, chorus, client, peer, wait_for
 from tests.test_codec import header, robot_state
 
@@ -204,6 +205,13 @@ def test_a_drawn_port_is_one_a_router_can_listen_on():
     port = free_tcp_port()
     assert 1024 <= port <= 65535 and not endpoint_in_use(f"tcp/127.0.0.1:{port}")
     open_router(BusConfig(mode="router", listen=[f"tcp/127.0.0.1:{port}"]), "test-router", "--port").close()
+
+
+def test_a_command_s_own_router_takes_the_endpoint_given_or_a_free_loopback_port(taken_port):
+    assert loopback_endpoint("tcp/127.0.0.1:7447") == "tcp/127.0.0.1:7447"
+    drawn = loopback_endpoint()
+    assert drawn.startswith("tcp/127.0.0.1:") and drawn != f"tcp/127.0.0.1:{taken_port}"
+    open_router(BusConfig(mode="router", listen=[drawn]), "test-router", "--endpoint").close()
 
 
 @pytest.mark.parametrize("command, option", [
