@@ -2,6 +2,10 @@
 # The simulator runs the dishwasher scene in real time; a monitor watches its state stream.
 robot: sim0
 timing: {mode: realtime, control_hz: 100}
+# A warm standby behind each service: a killed one is live again in about a second instead of the
+# seconds its imports take, for one more process each (about 300 MiB resident for these three;
+# `chorus up --no-standby` goes without).
+standby: true
 hosts:
   local:
     description: this machine
