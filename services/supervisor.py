@@ -220,6 +220,22 @@ class Supervisor:
         return [f"{child.entry.name} standby exited with code {code}"
                 + ("; no more standbys for it (see its log)" if give_up else "; starting another")]
 
+    @staticmethod
+    def _dismiss_standby(child: Child) -> None:
+        """End the standby of a service that will not be restarted: it has nothing to take over."""
+        standby, child.standby = child.standby, None
+        if standby is None:
+            return
+        standby.process.stdin.close()  # an end of its stdin ends a standby, imported or not
+        _signal_group(standby.process, signal.SIGTERM)
+        try:
+            standby.process.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            _signal_group(standby.process, signal.SIGKILL)
+            standby.process.wait(timeout=2.0)
+        standby.status.close()
+        child.events.append(f"standby pid {standby.process.pid} dismissed")
+
     def start(self) -> None:
         now = time.monotonic()
         for child in self.children:
@@ -254,6 +270,7 @@ class Supervisor:
                                             + ("restarting now" if delay == 0 else f"restarting in {delay:.1f}s")))
                 else:
                     child.state = "exited" if code == 0 else "failed"
+                    self._dismiss_standby(child)
                     happened.append((child, f"{child.entry.name} exited with code {code}; policy {policy}: not restarting"))
             if child.state == "backoff" and child.stop_requested:
                 child.state = "stopped"

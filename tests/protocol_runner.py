@@ -1,6 +1,7 @@
 """A stand-in for ``services.runner`` that speaks only its protocol with the supervisor (``ready``,
 ``live``, ``take-over``) and runs no service: the supervisor's logic tested with real processes, fast.
-CHORUS_TEST_STANDBY_EXIT=N makes a standby exit with code N before it is ready."""
+CHORUS_TEST_STANDBY_EXIT=N makes a standby exit with code N before it is ready; a live one exits with
+code 0 once the file CHORUS_TEST_DONE names exists."""
 
 import argparse
 import os
@@ -22,5 +23,8 @@ if args.standby and sys.stdin.readline().strip() != "take-over":
     sys.exit(0)
 os.write(args.status_fd, b"live\n")
 print(f"{args.name} live as pid {os.getpid()}", flush=True)
+done = os.environ.get("CHORUS_TEST_DONE")
 while os.getppid() == args.parent_pid:
+    if done is not None and os.path.exists(done):
+        sys.exit(0)
     time.sleep(0.05)

@@ -102,6 +102,22 @@ def test_standbys_that_die_before_they_are_ready_are_replaced_then_given_up(tmp_
         sup.stop()
 
 
+def test_a_service_that_is_not_restarted_takes_its_standby_with_it(tmp_path, monkeypatch):
+    done = tmp_path / "done"
+    monkeypatch.setenv("CHORUS_TEST_DONE", str(done))
+    sup = supervisor(tmp_path, standby=True)  # restart on-failure: an exit with code 0 is the end
+    sup.start()
+    try:
+        polled(sup, lambda c: c.standby_state == "ready", "the standby to be ready")
+        standby = sup.children[0].standby.process.pid
+        done.touch()
+        polled(sup, lambda c: c.state == "exited", "the service to finish")
+        assert gone(standby) and sup.children[0].standby is None
+        assert sup.children[0].events[-1] == "svc exited with code 0; policy on-failure: not restarting"
+    finally:
+        sup.stop()
+
+
 @pytest.mark.parametrize("entry, manifest_default, expected", [
     ({}, False, "off"), ({}, True, "none"), ({"standby": False}, True, "off"), ({"standby": True}, False, "none"),
     ({"standby": True, "restart": "never"}, True, "off"),  # never restarted: nothing to stand by for
