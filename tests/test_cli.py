@@ -128,7 +128,32 @@ def test_a_killed_service_is_restarted_and_the_table_says_so(stack):
     up.send_signal(signal.SIGTERM)
     up.wait(timeout=60)
     out = (tmp_path / "up.out").read_text()
-    assert "monitor exited with code -9" in out and "monitor restarted (restart 1)" in out
+    assert "monitor exited with code -9" in out and "monitor restarted (restart 1) cold" in out
+
+
+def test_with_standby_a_killed_service_is_taken_over_by_its_standby_and_the_table_says_so(tmp_path, endpoint,
+                                                                                          monkeypatch):
+    monkeypatch.setenv("COLUMNS", "250")  # the final table whole, not cut to a default width
+    manifest = write_manifest(tmp_path / "stack.yaml", endpoint, SERVICES[:1])
+    up = start_up(manifest, "--standby", "--log-dir", str(tmp_path / "logs"))
+    try:
+        [victim] = running_services(endpoint, 1)
+
+        def standby() -> psutil.Process | None:
+            waiting = [c for c in psutil.Process(up.pid).children() if c.pid != victim["pid"] and "--standby" in c.cmdline()]
+            return waiting[0] if waiting and "service.standby" in (tmp_path / "logs" / "signal.log").read_text() else None
+
+        waiting = wait_for(standby, 30, interval=0.2, what="the signal's standby")
+        os.kill(victim["pid"], signal.SIGKILL)
+        wait_for(lambda: [r for r in listed(endpoint) if r["pid"] == waiting.pid], 30, interval=0.2,
+                 what="the standby to take over")
+    finally:
+        up.send_signal(signal.SIGTERM)
+        up.wait(timeout=60)
+    out = (tmp_path / "up.out").read_text()
+    assert f"signal restarted (restart 1) by its warm standby, pid {waiting.pid}" in out
+    final = out[out.index("final status"):]
+    assert "1 (1 warm)" in final  # restarts, of which its standby took over
 
 
 def test_services_stop_when_their_supervisor_is_killed(stack):
