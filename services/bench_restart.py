@@ -218,8 +218,8 @@ def run_restart_bench(manifest_path: Path, repeats: int, only: list[str] | None,
                       stable_after_s: float = 10.0, report: Callable[[str], None] = lambda line: None) -> list[Restart]:
     """Both runs, cold then warm, each service killed ``repeats`` times (services in turn), each once it
     has run ``stable_after_s`` (the supervisor's own measure of a stable service)."""
-    data = yaml.safe_load(manifest_path.read_text())
     load_manifest(manifest_path)  # every error of the manifest itself named against its own file
+    data = yaml.safe_load(manifest_path.read_text())
     names = [s["name"] for s in data.get("services", []) if s.get("enabled", True)]
     unknown = sorted(set(only or ()) - set(names))
     if unknown:

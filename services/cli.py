@@ -656,8 +656,10 @@ def bench_restart(
                                            stable_after, report=lambda line: err.print(line, highlight=False))
     except ConfigError as error:
         fail(str(error))
-    except (KeyError, RuntimeError, EndpointInUse) as error:
-        fail(error.args[0], code=1)
+    except KeyError as error:
+        fail(error.args[0])
+    except (RuntimeError, EndpointInUse) as error:
+        fail(str(error), code=1)
     rows = bench.restart_rows(restarts)
     load = {"before": load_before, "after": os.getloadavg(), "cpus": os.cpu_count()}
     if json_output:

@@ -71,3 +71,10 @@ def test_bench_restart_kills_a_service_and_times_it_cold_and_warm(tmp_path):
     listened = {yaml.safe_load((tmp_path / "work" / f"{m}.yaml").read_text())["hosts"]["local"]["zenoh"]["listen"][0]
                 for m in ("cold", "warm")}
     assert "tcp/127.0.0.1:7447" not in listened  # a free port of its own, never the manifest's
+
+
+def test_bench_restart_refuses_what_it_cannot_run_saying_why(tmp_path):
+    two_hosts = chorus("bench", "restart", str(Path("deploy") / "two_hosts.yaml"), "--work-dir", str(tmp_path))
+    assert two_hosts.returncode == 2 and "exactly one host" in two_hosts.stderr
+    ghost = chorus("bench", "restart", "--only", "ghost", "--work-dir", str(tmp_path))
+    assert ghost.returncode == 2 and "--only names ['ghost']" in ghost.stderr and "sim, wbc, operator" in ghost.stderr
