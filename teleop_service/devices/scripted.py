@@ -87,7 +87,8 @@ class ScriptedDevice:
         self.joined_episode = started.episode
 
     def _begin(self, started: TaskEvent) -> None:
-        if self.operator is not None and started.episode == self.episode and started.header.stamp_ns == self.episode_start_ns:
+        same = started.episode == self.episode and started.header.stamp_ns == self.episode_start_ns
+        if self.operator is not None and same:
             return  # the start this device joined, delivered once more by the subscription
         seed = int(started.detail.get("seed", 0))
         self.operator = self.make_operator(self.spec, seed, started.strategy, self.spec_path)
