@@ -3,8 +3,8 @@
 robot: sim0
 timing: {mode: realtime, control_hz: 100}
 # A warm standby behind each service: a killed one is live again in about a second instead of the
-# seconds its imports take, for one more process each (about 300 MiB resident for these three;
-# `chorus up --no-standby` goes without).
+# seconds its imports take, for one more process each (about 250 MiB resident for these three, 120 MiB
+# of it not shared with other processes; `chorus up --no-standby` goes without).
 standby: true
 hosts:
   local:
