@@ -21,6 +21,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/chorus bench bus
+	$(BIN)/chorus bench restart
 	$(BIN)/chorus bench sim
 	$(BIN)/chorus bench wbc
 	$(BIN)/chorus bench recorder
