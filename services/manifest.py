@@ -58,6 +58,8 @@ class ServiceEntry(BaseModel):
     rates: dict[str, float] = {}
     params: dict[str, Any] = {}
     restart: Literal["always", "on-failure", "never"] = "on-failure"
+    standby: bool | None = Field(default=None, description="a warm standby process that takes over when this "
+                                                           "one dies (None: the manifest's standby)")
     enabled: bool = True
 
     @field_validator("kind")
@@ -93,6 +95,9 @@ class Manifest(BaseModel):
     robot: str = Field(default="sim0", pattern=CHUNK, description="robot id: topics live under chorus/<robot>/")
     robot_spec: str | None = Field(default=None, description="path to a spec.yaml, relative to the manifest")
     timing: Timing = Timing()
+    standby: bool = Field(default=False, description="a warm standby for every restarted service that does not "
+                                                      "say otherwise: a restart in about a second instead of the "
+                                                      "new process's imports, for one more process's memory each")
     hosts: dict[str, HostEntry] = Field(min_length=1)
     services: list[ServiceEntry] = []
     path: Path | None = Field(default=None, exclude=True)
@@ -144,6 +149,10 @@ class Manifest(BaseModel):
             if entry.enabled and cls.lockstep_role == "follow":
                 followers[entry.name] = {**cls.default_rates, **entry.rates}["loop"]
         return followers
+
+    def wants_standby(self, entry: ServiceEntry) -> bool:
+        """Whether ``entry`` runs with a warm standby: never for a service that is not restarted."""
+        return entry.restart != "never" and (self.standby if entry.standby is None else entry.standby)
 
     def services_on(self, host: str) -> list[ServiceEntry]:
         return [s for s in self.services if s.host == host and s.enabled]
@@ -198,7 +207,10 @@ def validate_service_settings(entry: ServiceEntry, index: int, timing: Timing) -
     return problems
 
 
-def load_manifest(path: str | Path) -> Manifest:
+def load_manifest(path: str | Path, check_services: list[str] | None = None) -> Manifest:
+    """The manifest at ``path``, validated; the rates and params of the services ``check_services`` names
+    only (None: of every service). Checking a service imports its kind's module (MuJoCo, torch): a
+    service's own process checks its own entry, which its supervisor had checked with all the others."""
     path = Path(path)
     data = read_yaml(path)
     if not isinstance(data, dict):
@@ -217,6 +229,7 @@ def load_manifest(path: str | Path) -> Manifest:
         raise ConfigError(path, problems) from None
     manifest.path = path.resolve()
     problems = [p for index, entry in enumerate(manifest.services)
+                if check_services is None or entry.name in check_services
                 for p in validate_service_settings(entry, index, manifest.timing)]
     if problems:
         raise ConfigError(path, problems)

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from robots import DEFAULT_SPEC_PATH
 from schemas.codec import DecodeError
-from schemas.messages import CameraFrame, ControllerInput, Pose, TeleopButtons, TeleopCommand
+from schemas.messages import CameraFrame, ControllerInput, Pose, TaskEvent, TeleopButtons, TeleopCommand
 from services.bus import Received
 from services.logs import log_event
 from services.rate_loop import Tick
@@ -25,6 +25,9 @@ from services.service import Service
 from teleop_service.devices.base import ControllerState, Device, DeviceState
 from teleop_service.operator_status import OperatorStatusTracker
 from teleop_service.webxr.camera import CameraImage, CameraLimits
+
+JOIN_TIMEOUT_S = 1.0  # how long a starting scripted operator asks the simulator for a running episode
+
 
 class TeleopParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -84,6 +87,7 @@ class TeleopService(Service):
     kind = "teleop"
     Params = TeleopParams
     default_rates = {"loop": 20.0}
+    warm_imports = ("teleop_service.devices.webxr", "teleop_service.webxr.certs")  # the default device's
 
     def setup(self) -> None:
         self.device = open_device(self.params)
@@ -144,6 +148,7 @@ class ScriptedTeleopService(TeleopService):
     kind = "scripted_teleop"
     Params = ScriptedTeleopParams
     lockstep_role = "follow"
+    warm_imports = ("sim_service.tasks", "teleop_service.devices.scripted", "teleop_service.scripted.harness")
 
     def setup(self) -> None:
         from sim_service.tasks import TASKS
@@ -157,10 +162,23 @@ class ScriptedTeleopService(TeleopService):
         self.connected = False
         self.disconnects = 0
         self.headset = None
+        if not self.lockstep:  # in lockstep the clock starts every episode after this service listens
+            self._join_running_episode()
+
+    def _join_running_episode(self) -> None:
+        """A restarted operator picks up the episode the simulator is running (its start went by before
+        this process subscribed); without one it waits for the next episode_start, as at a first start."""
+        starts = [m for _, m in self.bus.query(self.topics.sim_episode, timeout=JOIN_TIMEOUT_S)
+                  if isinstance(m, TaskEvent) and m.kind == "episode_start" and m.task == self.params.task]
+        if starts:
+            self.device.join(starts[0])
+            log_event(self.log, logging.INFO, "operator.joined_episode", episode=starts[0].episode,
+                      seed=starts[0].detail.get("seed"))
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
         if not hasattr(self, "device"):
             return {}
         device = self.device
         return {"task": self.params.task, "connected": self.connected, "episode": -1 if device.episode is None else device.episode,
-                "episodes_played": device.episodes_played, "phase": device.phase, "plan_done": device.done}
+                "episodes_played": device.episodes_played, "phase": device.phase, "plan_done": device.done,
+                "joined_episode": -1 if device.joined_episode is None else device.joined_episode}
