@@ -2,6 +2,10 @@
 ``policy/<name>/<version>/command`` at 20 Hz (the loop rate). Several versions run side by side as separate
 services; the whole-body controller's mux decides which one drives the robot (``chorus swap``).
 
+With ``inference: async`` the next chunk is predicted while the current one executes (a worker thread in
+real time; in lockstep a prediction released after ``lockstep_latency_steps`` ticks of sim time, so that
+episodes stay deterministic) and spliced in on its observation's capture time (policy_service/splice.py).
+
 In shadow mode the policy runs on the same live observations but publishes nothing: it compares its
 actions with those of the policy that drives the robot and reports the distance in its stats.
 """
@@ -10,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import time
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -19,11 +24,13 @@ from policy_service.choice import SELECTIONS
 from policy_service.encoders import image_key
 from policy_service.policy import Policy
 from policy_service.config import SIMULATION_ONLY_PREFIX
-from policy_service.executor import PolicyExecutor
+from policy_service.executor import OverlappedExecutor, PolicyExecutor
+from policy_service.inference import DeferredInference, InferenceWorker
 from policy_service.rollout import spec_refusal
 from schemas.messages import CameraFrame, PolicyCommand, RobotState, SceneState, TaskEvent, TraceHop
 from schemas.tracing import POLICY_INPUT, derived_trace, service_hop
 from services.logs import log_event
+from services.bus import Received
 from services.rate_loop import Tick
 from services.recording.assembler import state_arrays
 from services.service import Service
@@ -42,6 +49,13 @@ class PolicyParams(BaseModel):
     execute_steps: int | None = Field(default=None, ge=1, description="N; default: the config's")
     temporal_ensemble: float | None = Field(default=None, ge=0, description="m; default: the config's")
     stale_after_s: float = Field(default=0.25, gt=0, description="older inputs: publish nothing (the controller holds)")
+    inference: Literal["sync", "async"] = Field(default="sync", description=(
+        "sync: predict inside the tick; async: predict the next chunk while the current one executes"))
+    lead_steps: int = Field(default=2, ge=1, description="async: ticks before a chunk's N-th step that its successor "
+                                                         "is requested (the inference latency expected, in ticks)")
+    blend_steps: int = Field(default=3, ge=0, description="async: ticks over which a new chunk is blended in")
+    lockstep_latency_steps: int = Field(default=1, ge=0, description=(
+        "async in lockstep: the ticks of sim time a prediction is taken to last (in real time: as long as it takes)"))
     shadow: bool = Field(default=False, description="run without publishing; compare with compare_with")
     compare_with: str | None = Field(default=None, description="NAME@VERSION of the policy that drives the robot")
     threads: int = Field(default=1, ge=1, description="torch threads: 1 where other services share the cores (two "
@@ -83,6 +97,17 @@ class PolicyService(Service):
                                            params.temporal_ensemble)
         except ValueError as error:
             raise ValueError(f"{params.checkpoint}: {error}") from error
+        self.overlapped: OverlappedExecutor | None = None
+        if params.inference == "async":
+            period_ns = int(round(1e9 / self.rates["loop"]))
+            source = (DeferredInference(self._predict, params.lockstep_latency_steps * period_ns) if self.lockstep
+                      else InferenceWorker(self._predict, name=f"{self.name}-inference"))
+            try:
+                self.overlapped = OverlappedExecutor(self.executor, source, self._predict, self.rates["loop"],
+                                                     params.lead_steps, params.blend_steps)
+            except ValueError as error:
+                source.close()
+                raise ValueError(f"{params.checkpoint}: {error}") from error
         self.state = self.bus.subscriber(self.topics.state, RobotState, spec=self.spec)
         self.cameras = {name: self.bus.subscriber(self.topics.camera(name), CameraFrame) for name in self.policy.cameras}
         # An oracle (privileged) policy reads the simulator's object poses: only a simulator publishes them.
@@ -95,7 +120,7 @@ class PolicyService(Service):
         if params.compare_with:
             name, version = parse_source(f"policy:{params.compare_with}")
             self.active = self.bus.subscriber(self.topics.policy_command(name, version), PolicyCommand, spec=self.spec)
-        self.counts = {"published": 0, "skipped_stale": 0, "episodes": 0}
+        self.counts = {"published": 0, "skipped_stale": 0, "skipped_late": 0, "episodes": 0}
         self.heads = np.zeros(config.choice.num_proposals if config.policy == "choice" else 0, np.int64)
         self.inference_ms: list[float] = []
         self.shadow_errors: list[float] = []
@@ -106,9 +131,17 @@ class PolicyService(Service):
         log_event(self.log, logging.INFO, "policy.loaded", policy=self.policy_name, version=self.version,
                   kind=config.policy, checkpoint=params.checkpoint, shadow=params.shadow, epoch=meta.epoch)
 
-    def _observation(self) -> tuple[dict[str, np.ndarray], tuple[TraceHop, ...]] | None:
-        """This tick's inputs and their trace (each input's capture, then this policy taking them); None
-        when one is missing or stale."""
+    def _capture_ns(self, received: Received) -> int:
+        """When an input was captured, on the clock of ``now_ns``: its stamp in lockstep (sim time), its
+        wall-clock capture time in real time (its arrival for producers that predate wall times)."""
+        header = received.message.header
+        if self.lockstep:
+            return header.stamp_ns
+        return header.wall_ns if header.wall_ns is not None else received.received_ns
+
+    def _observation(self) -> tuple[dict[str, np.ndarray], tuple[TraceHop, ...], int] | None:
+        """This tick's inputs, their trace (each input's capture, then this policy taking them) and when
+        the oldest of them was captured; None when one is missing or stale."""
         state = self.state.latest()
         frames = {name: sub.latest() for name, sub in self.cameras.items()}
         scene = self.scene.latest() if self.scene is not None else None
@@ -124,7 +157,7 @@ class PolicyService(Service):
             observation[key] = np.concatenate([pose.position, pose.orientation]).astype(np.float32)
         observed = derived_trace(*((received.key, received.message) for received in inputs),
                                  then=(service_hop(POLICY_INPUT, self.name, self.now_ns()),))
-        return observation, observed
+        return observation, observed, min(self._capture_ns(received) for received in inputs)
 
     def _predict(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         started = time.perf_counter()
@@ -138,23 +171,42 @@ class PolicyService(Service):
     def step(self, tick: Tick) -> None:
         while (event := self.events.get(timeout=0)) is not None:
             if event.message.kind == "episode_start":  # a new episode: no step of the old plan survives
-                self.executor.reset()
+                self._reset()
                 self.counts["episodes"] += 1
         observed = self._observation()
         self.inputs_fresh = observed is not None
         if observed is None:
             self.counts["skipped_stale"] += 1
-            self.executor.reset()  # act on fresh inputs only once they return
+            self._reset()  # act on fresh inputs only once they return
             return
-        observation, trace = observed
-        upper_body, base = self.executor.step(observation, self._predict, trace)
+        observation, trace, capture_ns = observed
+        if self.overlapped is None:
+            upper_body, base = self.executor.step(observation, self._predict, trace)
+            planned_from = self.executor.planned_from
+        else:
+            command = self.overlapped.step(observation, capture_ns, self.now_ns(), trace)
+            if command is None:
+                self.counts["skipped_late"] += 1
+                return
+            upper_body, base = command
+            planned_from = self.overlapped.planned_from
         if self.active is not None:
             self._compare(upper_body)
         if self.publisher is not None:
             self.publisher.publish(robot_spec_hash=self.spec.hash, policy=self.policy_name, version=self.version,
                                    upper_body=upper_body.astype(np.float64), base=base,
-                                   trace=self.executor.planned_from)
+                                   trace=planned_from)
             self.counts["published"] += 1
+
+    def _reset(self) -> None:
+        if self.overlapped is not None:
+            self.overlapped.reset()
+        else:
+            self.executor.reset()
+
+    def teardown(self) -> None:
+        if getattr(self, "overlapped", None) is not None:
+            self.overlapped.close()
 
     def _compare(self, upper_body: np.ndarray) -> None:
         active = self.active.latest()
@@ -169,8 +221,12 @@ class PolicyService(Service):
     def custom_stats(self) -> dict[str, float | int | str | bool]:
         stats: dict[str, float | int | str | bool] = {
             "policy": self.policy_name, "version": self.version, "kind": self.policy.config.policy,
-            "shadow": self.params.shadow, "predictions": self.executor.chunker.predictions,
+            "shadow": self.params.shadow, "inference": self.params.inference,
+            "predictions": (self.executor.chunker.predictions if self.overlapped is None
+                            else self.overlapped.predictions),
             "inputs_fresh": self.inputs_fresh, "checkpoint_hash": self.checkpoint_hash, **self.counts}
+        if self.overlapped is not None:
+            stats.update({f"splice_{name}": count for name, count in self.overlapped.splicer.counts.items()})
         if self.inference_ms:
             stats.update({"inference_ms_mean": float(np.mean(self.inference_ms)),
                           "inference_ms_max": float(np.max(self.inference_ms))})
