@@ -8,7 +8,7 @@ was executing is blended over ``blend_steps`` ticks (linearly, from the old chun
 ticks to the new chunk's), which bounds the joint-target step at the boundary by the gap between the two
 plans divided by ``blend_steps + 1`` (fewer where the old chunk has fewer steps left: a plan that ran
 out cannot be blended from). A chunk whose every step is already due, or that was planned from
-an observation no newer than the executing chunk's, is dropped whole.
+an observation older than the executing chunk's, is dropped whole.
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ class ChunkSplicer:
         """Splice in a chunk that arrived at ``now_ns``; False when it is dropped (too late or stale)."""
         if planned.chunk.ndim != 2 or planned.chunk.shape[0] != self.horizon:
             raise ValueError(f"a chunk must be [{self.horizon}, A]; got {planned.chunk.shape}")
-        if self._active is not None and planned.capture_ns <= self._active.capture_ns:
+        if self._active is not None and planned.capture_ns < self._active.capture_ns:
             self.counts["dropped_stale"] += 1
             return False
         first = self.due_index(planned.capture_ns, now_ns)
