@@ -45,3 +45,21 @@ class PolicyDriver:
                                            schema_version=SCHEMA_VERSION),
                              robot_spec_hash=self.spec.hash, policy=POLICY_NAME, version=POLICY_VERSION,
                              upper_body=upper_body.astype(np.float64), base=base)
+
+
+def closed_loop_observations(policy: Policy, task: str, seed: int, seconds: float) -> list[dict[str, np.ndarray]]:
+    """What ``policy`` sees at each of its 20 Hz ticks while it drives ``seconds`` of an in-process
+    episode of ``task`` (its cameras at its own image size), in order: observations to replay."""
+    from episodes.inprocess import Recording, play
+
+    seen: list[dict[str, np.ndarray]] = []
+
+    class Recorded(PolicyDriver):
+        def __call__(self, tick: DriverTick) -> PolicyCommand:
+            seen.append(tick.arrays)
+            return super().__call__(tick)
+
+    encoder = policy.config.encoder
+    play(task, seed, lambda spec, _: Recorded(policy, spec), seconds,
+         Recording(None, list(encoder.cameras), encoder.image_size, scene=True))
+    return seen

@@ -165,3 +165,114 @@ def head_usage(spec: RobotSpec, proposals: int = 5, epsilons: tuple[float, ...] 
                          "masked_executed_to_mode_d": float(np.mean(masked)),
                          "masked_executed_on_a_mode": float(np.mean(np.array(masked) < 0.25))})
     return rows
+
+
+def _steps_rad(targets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per tick, the largest joint-target change from the previous tick (the step), and the largest
+    change of that change vector (the kink: a jump between plans, without the motion both agree on);
+    0 where there is no earlier tick to compare with."""
+    change = np.diff(np.stack(targets), axis=0)
+    step = np.concatenate([[0.0], np.abs(change).max(axis=1)])
+    kink = np.concatenate([[0.0, 0.0], np.abs(np.diff(change, axis=0)).max(axis=1)])
+    return step, kink
+
+
+def _replay(policy: Policy, spec: RobotSpec, observations: list[dict[str, np.ndarray]], rate_hz: float,
+            mode: str, lead_steps: int, blend_steps: int) -> dict[str, Any]:
+    """One real-time pass over ``observations`` (tick k's is observation k, captured when tick k is
+    due) with inference in the tick (sync) or on a worker (async); what each tick published and why."""
+    import threading
+
+    from policy_service.executor import OverlappedExecutor, PolicyExecutor
+    from policy_service.inference import InferenceWorker
+    from services.rate_loop import RateLoop, Tick
+
+    inference_ms: list[float] = []
+
+    def predict(inputs: dict[str, np.ndarray]) -> np.ndarray:
+        started = time.perf_counter()
+        chunk = policy.predict(inputs).chunk
+        inference_ms.append((time.perf_counter() - started) * 1e3)
+        return chunk
+
+    shaping = PolicyExecutor(policy, spec, rate_hz)
+    overlapped = (OverlappedExecutor(shaping, InferenceWorker(predict), predict, rate_hz, lead_steps, blend_steps)
+                  if mode == "async" else None)
+    loop, stop = RateLoop(rate_hz), threading.Event()
+    period_ns = loop.period_ns
+    targets: list[np.ndarray] = []
+    splice: list[bool] = []  # the tick's target is a new chunk's first step, or blended into it
+    lag_ms: list[float] = []  # publication time minus the time the executed step was planned for
+    sync_chunk = {"capture_ns": 0, "index": -1, "predictions": 0}
+
+    def step(tick: Tick) -> None:
+        if tick.index >= len(observations):
+            stop.set()
+            return
+        capture_ns = tick.due_ns
+        observation = observations[tick.index]
+        if overlapped is None:
+            upper_body, _ = shaping.step(observation, predict)
+            fresh = shaping.chunker.predictions != sync_chunk["predictions"]
+            if fresh:
+                sync_chunk.update(capture_ns=capture_ns, index=-1, predictions=shaping.chunker.predictions)
+            sync_chunk["index"] += 1
+            due_ns = sync_chunk["capture_ns"] + sync_chunk["index"] * period_ns
+        else:
+            command = overlapped.step(observation, capture_ns, time.monotonic_ns())
+            if command is None:
+                return
+            upper_body = command[0]
+            last = overlapped.last
+            fresh, due_ns = last.boundary or last.blend < 1.0, last.due_ns
+        lag_ms.append((time.monotonic_ns() - due_ns) / 1e6)
+        targets.append(upper_body)
+        splice.append(fresh and len(targets) > 1)
+
+    try:
+        loop.run(step, stop)
+    finally:
+        if overlapped is not None:
+            overlapped.close()
+    steps, kinks = _steps_rad(targets)
+    at_splice, inside = steps[np.array(splice)], steps[~np.array(splice)][1:]
+    stats = loop.stats()
+    counts = overlapped.splicer.counts if overlapped is not None else {}
+    return {"mode": mode, "ticks": len(targets), "chunks": overlapped.predictions if overlapped else shaping.chunker.predictions,
+            "boundary_ticks": int(len(at_splice)), "boundary_steps_rad": at_splice.tolist(),
+            "boundary_kinks_rad": kinks[np.array(splice)].tolist(),
+            "inside_steps_rad": inside.tolist(), "lag_ms": lag_ms, "inference_ms": inference_ms,
+            "overruns": stats.overruns, "missed_ticks": stats.missed_ticks,
+            "dropped_late": counts.get("dropped_late", 0), "held_ticks": counts.get("held_ticks", 0)}
+
+
+def overlap(policy: Policy, spec: RobotSpec, observations: list[dict[str, np.ndarray]], rate_hz: float = 20.0,
+            lead_steps: int = 2, blend_steps: int = 3, rounds: int = 2) -> list[dict[str, Any]]:
+    """Synchronous against overlapped inference on the same observations replayed at ``rate_hz`` with
+    real inference: the largest joint-target step at chunk boundaries (async: the splice and its blend)
+    and inside chunks, and how late each executed step went out after the time it was planned for. The
+    modes take turns, ``rounds`` passes each, so a change of load hits both alike."""
+    passes: dict[str, list[dict[str, Any]]] = {"sync": [], "async": []}
+    for _ in range(rounds):
+        for mode in passes:
+            passes[mode].append(_replay(policy, spec, observations, rate_hz, mode, lead_steps, blend_steps))
+    rows = []
+    for mode, runs in passes.items():
+        joined = lambda key: np.array([v for run in runs for v in run[key]])  # noqa: E731
+        boundary, kinks, inside, lag, inference = (joined(k) for k in (
+            "boundary_steps_rad", "boundary_kinks_rad", "inside_steps_rad", "lag_ms", "inference_ms"))
+        rows.append({"mode": mode, "ticks": sum(r["ticks"] for r in runs), "chunks": sum(r["chunks"] for r in runs),
+                     "boundary_ticks": int(len(boundary)),
+                     "boundary_step_max_rad": float(boundary.max()) if len(boundary) else 0.0,
+                     "boundary_step_p50_rad": float(np.median(boundary)) if len(boundary) else 0.0,
+                     "boundary_kink_max_rad": float(kinks.max()) if len(kinks) else 0.0,
+                     "inside_step_max_rad": float(inside.max()) if len(inside) else 0.0,
+                     "lag_p50_ms": float(np.median(lag)), "lag_p90_ms": float(np.percentile(lag, 90)),
+                     "inference_p50_ms": float(np.median(inference)),
+                     "overruns": sum(r["overruns"] for r in runs), "missed_ticks": sum(r["missed_ticks"] for r in runs),
+                     "dropped_late": sum(r["dropped_late"] for r in runs), "held_ticks": sum(r["held_ticks"] for r in runs)})
+    sync_max, sync_kink = rows[0]["boundary_step_max_rad"], rows[0]["boundary_kink_max_rad"]
+    for row in rows:
+        row["boundary_max_vs_sync"] = row["boundary_step_max_rad"] / sync_max if sync_max else float("nan")
+        row["boundary_kink_vs_sync"] = row["boundary_kink_max_rad"] / sync_kink if sync_kink else float("nan")
+    return rows

@@ -441,6 +441,69 @@ def bench_policy(
         console.print(table)
 
 
+def bench_policy_async(
+    policy: Annotated[Optional[Path], typer.Option(help="a policy run or exported directory (default: the shipped "
+                                                        "dishwasher Choice Policy)")] = None,
+    task: Annotated[str, typer.Option(help="the simulated task whose observations are replayed")] = "dishwasher",
+    seed: Annotated[int, typer.Option(help="seed of the episode the observations come from")] = 5000,
+    seconds: Annotated[float, typer.Option(min=1.0, help="seconds of observations (20 per second)")] = 10.0,
+    rounds: Annotated[int, typer.Option(min=1, help="passes of each mode, taking turns")] = 2,
+    lead_steps: Annotated[int, typer.Option(min=1, help="async: ticks ahead that the next chunk is requested")] = 2,
+    blend_steps: Annotated[int, typer.Option(min=0, help="async: ticks a splice is blended over")] = 3,
+    threads: Annotated[int, typer.Option(min=1, help="torch threads (the service uses 1)")] = 1,
+    json_output: Annotated[bool, typer.Option("--json", help="machine-readable output")] = False,
+) -> None:
+    """Inference in the tick (sync) against inference that overlaps execution (async), on the same
+    observations replayed in real time with real inference: the largest joint-target step at chunk
+    boundaries, and how late each step goes out after the time it was planned for."""
+    import torch
+
+    from episodes.cli_demo import SHIPPED_POLICIES
+    from episodes.policy_driver import closed_loop_observations
+    from policy_service import bench
+    from policy_service.checkpoint import CheckpointError
+    from policy_service.policy import Policy
+    from robots import default_spec
+    from services.cli_common import fail
+    from sim_service.tasks import TASKS
+
+    torch.set_num_threads(threads)
+    if task not in TASKS:
+        fail(f"--task {task!r}: choose from {', '.join(TASKS)}")
+    run = policy or SHIPPED_POLICIES.get(task)
+    if run is None:
+        fail(f"--policy: no shipped policy for {task}; name one")
+    try:
+        loaded = Policy.load(run)
+    except (CheckpointError, OSError, ValueError) as error:
+        fail(f"--policy {run}: {error}")
+    if loaded.config.temporal_ensemble is not None:
+        fail(f"--policy {run} ensembles every tick's chunk: it has nothing to overlap")
+    observations = closed_loop_observations(loaded, task, seed, seconds)
+    rows = bench.overlap(loaded, default_spec(), observations, lead_steps=lead_steps, blend_steps=blend_steps,
+                         rounds=rounds)
+    if json_output:
+        print(json.dumps(rows))
+        return
+    config = loaded.config
+    table = Table(title=f"{run.name}: {len(observations)} observations of {task} seed {seed} replayed at 20 Hz, "
+                        f"{rounds} passes per mode; T={config.horizon}, N={config.execute_steps}; async: lead "
+                        f"{lead_steps}, blend {blend_steps}; step: largest joint-target change in a tick; kink: largest "
+                        f"change of that change (the jump between plans); async boundary: the splice and its blend")
+    for column in ("inference", "chunks", "boundary ticks", "max step at boundary mrad", "p50 at boundary mrad",
+                   "x sync", "max kink at boundary mrad", "x sync ", "max step inside chunks mrad", "step lateness p50 / p90 ms", "inference p50 ms",
+                   "overruns", "missed ticks", "late chunks dropped", "held ticks"):
+        table.add_column(column)
+    for r in rows:
+        table.add_row(r["mode"], str(r["chunks"]), str(r["boundary_ticks"]), f"{r['boundary_step_max_rad'] * 1e3:.1f}",
+                      f"{r['boundary_step_p50_rad'] * 1e3:.1f}", f"{r['boundary_max_vs_sync']:.2f}",
+                      f"{r['boundary_kink_max_rad'] * 1e3:.1f}", f"{r['boundary_kink_vs_sync']:.2f}",
+                      f"{r['inside_step_max_rad'] * 1e3:.1f}", f"{r['lag_p50_ms']:.0f} / {r['lag_p90_ms']:.0f}",
+                      f"{r['inference_p50_ms']:.1f}", str(r["overruns"]), str(r["missed_ticks"]),
+                      str(r["dropped_late"]), str(r["held_ticks"]))
+    console.print(table)
+
+
 def bench_choice_heads(
     proposals: Annotated[int, typer.Option(help="K")] = 5,
     min_win_share: Annotated[float, typer.Option(help="heads that won less than this share count as dead")] = 0.05,
@@ -477,4 +540,5 @@ def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     register_rollout(policy_app)
     app.add_typer(policy_app, name="policy")
     bench_app.command("policy")(bench_policy)
+    bench_app.command("policy-async")(bench_policy_async)
     bench_app.command("choice-heads")(bench_choice_heads)
