@@ -217,7 +217,7 @@ def play(task: str, seed: int, make_driver: Callable[[RobotSpec, dict], Driver],
         driver_tick = (steps - 1) % DRIVER_EVERY == 0
         arrays: dict[str, np.ndarray] = {}
         if driver_tick:
-            if writer is not None or driver.source != TELEOP:
+            if writer is not None or driver.source != TELEOP or cameras:  # someone reads the observation
                 arrays = observation_arrays(sim, spec, cameras, recording.scene)
             tick = DriverTick(time_ns=sim.time_ns, seq=seq, observe_scripted=lambda: observe(built), arrays=arrays)
             command = driver(tick)

@@ -47,19 +47,36 @@ class PolicyDriver:
                              upper_body=upper_body.astype(np.float64), base=base)
 
 
-def closed_loop_observations(policy: Policy, task: str, seed: int, seconds: float) -> list[dict[str, np.ndarray]]:
-    """What ``policy`` sees at each of its 20 Hz ticks while it drives ``seconds`` of an in-process
-    episode of ``task`` (its cameras at its own image size), in order: observations to replay."""
-    from episodes.inprocess import Recording, play
+
+def episode_observations(policy: Policy, task: str, seed: int, seconds: float,
+                         driven_by_policy: bool = False) -> list[dict[str, np.ndarray]]:
+    """The observations ``policy`` reads (its cameras at its own image size) at each 20 Hz tick of
+    ``seconds`` of an in-process episode of ``task``, in order, to replay: driven by the task's scripted
+    operator (as in a demonstration dataset), or by ``policy`` itself, synchronously."""
+    from episodes.inprocess import Recording, ScriptedDriver, play
+    from robots import DEFAULT_SPEC_PATH
+    from teleop_service.scripted.harness import OPERATORS
 
     seen: list[dict[str, np.ndarray]] = []
 
-    class Recorded(PolicyDriver):
-        def __call__(self, tick: DriverTick) -> PolicyCommand:
+    class Recorded:
+        """The driver, keeping the arrays of each of its ticks."""
+
+        def __init__(self, driver: object) -> None:
+            self.driver = driver
+
+        def __getattr__(self, name: str) -> object:
+            return getattr(self.driver, name)
+
+        def __call__(self, tick: DriverTick) -> object:
             seen.append(tick.arrays)
-            return super().__call__(tick)
+            return self.driver(tick)
+
+    def make_driver(spec: RobotSpec, _: dict) -> Recorded:
+        if driven_by_policy:
+            return Recorded(PolicyDriver(policy, spec))
+        return Recorded(ScriptedDriver(OPERATORS[task](spec, seed, None, DEFAULT_SPEC_PATH)))
 
     encoder = policy.config.encoder
-    play(task, seed, lambda spec, _: Recorded(policy, spec), seconds,
-         Recording(None, list(encoder.cameras), encoder.image_size, scene=True))
+    play(task, seed, make_driver, seconds, Recording(None, list(encoder.cameras), encoder.image_size, scene=True))
     return seen

@@ -201,7 +201,10 @@ def _replay(policy: Policy, spec: RobotSpec, observations: list[dict[str, np.nda
     loop, stop = RateLoop(rate_hz), threading.Event()
     period_ns = loop.period_ns
     targets: list[np.ndarray] = []
-    splice: list[bool] = []  # the tick's target is a new chunk's first step, or blended into it
+    # The tick's target is a new chunk's first step, or one of the blend_steps after it (the last of
+    # which finishes the blend): the ticks over which the jump between plans is spread.
+    splice: list[bool] = []
+    since_splice = [blend_steps + 1]
     lag_ms: list[float] = []  # publication time minus the time the executed step was planned for
     sync_chunk = {"capture_ns": 0, "index": -1, "predictions": 0}
 
@@ -224,7 +227,8 @@ def _replay(policy: Policy, spec: RobotSpec, observations: list[dict[str, np.nda
                 return
             upper_body = command[0]
             last = overlapped.last
-            fresh, due_ns = last.boundary or last.blend < 1.0, last.due_ns
+            since_splice[0] = 0 if last.boundary else since_splice[0] + 1
+            fresh, due_ns = since_splice[0] <= blend_steps, last.due_ns
         lag_ms.append((time.monotonic_ns() - due_ns) / 1e6)
         targets.append(upper_body)
         splice.append(fresh and len(targets) > 1)
@@ -249,7 +253,8 @@ def _replay(policy: Policy, spec: RobotSpec, observations: list[dict[str, np.nda
 def overlap(policy: Policy, spec: RobotSpec, observations: list[dict[str, np.ndarray]], rate_hz: float = 20.0,
             lead_steps: int = 2, blend_steps: int = 3, rounds: int = 2) -> list[dict[str, Any]]:
     """Synchronous against overlapped inference on the same observations replayed at ``rate_hz`` with
-    real inference: the largest joint-target step at chunk boundaries (async: the splice and its blend)
+    real inference: the largest joint-target step at chunk boundaries (async: the splice and the
+    ``blend_steps`` ticks after it)
     and inside chunks, and how late each executed step went out after the time it was planned for. The
     modes take turns, ``rounds`` passes each, so a change of load hits both alike."""
     passes: dict[str, list[dict[str, Any]]] = {"sync": [], "async": []}

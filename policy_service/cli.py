@@ -446,7 +446,11 @@ def bench_policy_async(
                                                         "dishwasher Choice Policy)")] = None,
     task: Annotated[str, typer.Option(help="the simulated task whose observations are replayed")] = "dishwasher",
     seed: Annotated[int, typer.Option(help="seed of the episode the observations come from")] = 5000,
-    seconds: Annotated[float, typer.Option(min=1.0, help="seconds of observations (20 per second)")] = 10.0,
+    seconds: Annotated[float, typer.Option(min=1.0, help="seconds of observations (20 per second)")] = 20.0,
+    driver: Annotated[str, typer.Option(help="who drives the episode the observations come from: 'operator' (the "
+                                             "task's scripted operator, as in a demonstration dataset) or 'policy' "
+                                             "(the policy itself, synchronously: its replay then favours sync, "
+                                             "which re-plans at the very ticks the recording did)")] = "operator",
     rounds: Annotated[int, typer.Option(min=1, help="passes of each mode, taking turns")] = 2,
     lead_steps: Annotated[int, typer.Option(min=1, help="async: ticks ahead that the next chunk is requested")] = 2,
     blend_steps: Annotated[int, typer.Option(min=0, help="async: ticks a splice is blended over")] = 3,
@@ -459,7 +463,7 @@ def bench_policy_async(
     import torch
 
     from episodes.cli_demo import SHIPPED_POLICIES
-    from episodes.policy_driver import closed_loop_observations
+    from episodes.policy_driver import episode_observations
     from policy_service import bench
     from policy_service.checkpoint import CheckpointError
     from policy_service.policy import Policy
@@ -470,6 +474,8 @@ def bench_policy_async(
     torch.set_num_threads(threads)
     if task not in TASKS:
         fail(f"--task {task!r}: choose from {', '.join(TASKS)}")
+    if driver not in ("operator", "policy"):
+        fail(f"--driver {driver!r}: choose operator or policy")
     run = policy or SHIPPED_POLICIES.get(task)
     if run is None:
         fail(f"--policy: no shipped policy for {task}; name one")
@@ -479,14 +485,15 @@ def bench_policy_async(
         fail(f"--policy {run}: {error}")
     if loaded.config.temporal_ensemble is not None:
         fail(f"--policy {run} ensembles every tick's chunk: it has nothing to overlap")
-    observations = closed_loop_observations(loaded, task, seed, seconds)
+    observations = episode_observations(loaded, task, seed, seconds, driven_by_policy=driver == "policy")
     rows = bench.overlap(loaded, default_spec(), observations, lead_steps=lead_steps, blend_steps=blend_steps,
                          rounds=rounds)
     if json_output:
         print(json.dumps(rows))
         return
     config = loaded.config
-    table = Table(title=f"{run.name}: {len(observations)} observations of {task} seed {seed} replayed at 20 Hz, "
+    table = Table(title=f"{run.name}: {len(observations)} observations of {task} seed {seed} (driven by the {driver}) "
+                        f"replayed at 20 Hz, "
                         f"{rounds} passes per mode; T={config.horizon}, N={config.execute_steps}; async: lead "
                         f"{lead_steps}, blend {blend_steps}; step: largest joint-target change in a tick; kink: largest "
                         f"change of that change (the jump between plans); async boundary: the splice and its blend")

@@ -204,3 +204,18 @@ def test_temporal_ensembling_has_nothing_to_overlap():
     shaping = PolicyExecutor(policy, SPEC, 20.0)
     with pytest.raises(ValueError, match="temporal ensembling"):
         OverlappedExecutor(shaping, DeferredInference(lambda _: np.zeros(1), 0), lambda _: np.zeros(1), 20.0, 2, 2)
+
+
+def test_bench_replays_the_same_observations_with_inference_in_the_tick_and_overlapped():
+    from policy_service.bench import overlap
+
+    config = tiny_config("choice", horizon=HORIZON, execute_steps=4)
+    policy = Policy(build_network(_meta(config, SPEC)), _meta(config, SPEC))
+    observations = [observation_at(tick) for tick in range(16)]  # 0.8 s at 20 Hz
+    rows = overlap(policy, SPEC, observations, lead_steps=1, blend_steps=2, rounds=1)
+    sync, overlapped = rows
+    assert (sync["mode"], overlapped["mode"]) == ("sync", "async")
+    assert 0 < sync["ticks"] <= 16 and 0 < overlapped["ticks"] <= 16
+    # In the tick: a chunk every N = 4 executed ticks, each boundary but the first measured.
+    assert sync["chunks"] == -(-sync["ticks"] // 4) and sync["boundary_ticks"] == sync["chunks"] - 1
+    assert overlapped["chunks"] >= 2 and sync["boundary_max_vs_sync"] == 1.0
