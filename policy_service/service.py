@@ -29,8 +29,8 @@ from policy_service.inference import DeferredInference, InferenceWorker
 from policy_service.rollout import spec_refusal
 from schemas.messages import CameraFrame, PolicyCommand, RobotState, SceneState, TaskEvent, TraceHop
 from schemas.tracing import POLICY_INPUT, derived_trace, service_hop
-from services.logs import log_event
 from services.bus import Received
+from services.logs import log_event
 from services.rate_loop import Tick
 from services.recording.assembler import state_arrays
 from services.service import Service
@@ -54,7 +54,7 @@ class PolicyParams(BaseModel):
     lead_steps: int = Field(default=2, ge=1, description="async: ticks before a chunk's N-th step that its successor "
                                                          "is requested (the inference latency expected, in ticks)")
     blend_steps: int = Field(default=3, ge=0, description="async: ticks over which a new chunk is blended in")
-    lockstep_latency_steps: int = Field(default=1, ge=0, description=(
+    lockstep_latency_steps: int = Field(default=1, ge=1, description=(
         "async in lockstep: the ticks of sim time a prediction is taken to last (in real time: as long as it takes)"))
     shadow: bool = Field(default=False, description="run without publishing; compare with compare_with")
     compare_with: str | None = Field(default=None, description="NAME@VERSION of the policy that drives the robot")
