@@ -1,10 +1,12 @@
 """``chorus bench policy``: inference latency at batch 1 of Choice, BC and Diffusion Policy (DDPM-100 and
 DDIM-10) on one encoder, through the same inference path the service uses; and training time per epoch
-on a synthetic dataset shaped like the robot's (its cameras at full size)."""
+on a synthetic dataset shaped like the robot's (its cameras at full size). ``chorus bench policy-async``:
+inference in the tick against inference that overlaps execution, at chunk boundaries."""
 
 from __future__ import annotations
 
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -15,10 +17,13 @@ import torch
 from policy_service.checkpoint import PolicyMeta, build_network
 from policy_service.config import SIMULATION_ONLY_PREFIX, PolicyConfig
 from policy_service.encoders import image_key
+from policy_service.executor import OverlappedExecutor, PolicyExecutor
+from policy_service.inference import InferenceWorker
 from policy_service.policy import Policy
 from policy_service.synthetic import expected_action, write_two_mode_dataset
 from policy_service.train import train
 from schemas.robot_spec import RobotSpec
+from services.rate_loop import RateLoop, Tick
 from services.recording.episodes import DatasetReader
 
 CASES = (("Choice", "choice", {}), ("BC", "bc", {}), ("DP-DDPM100", "diffusion", {"sampler": "ddpm"}),
@@ -177,77 +182,73 @@ def _steps_rad(targets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return step, kink
 
 
-def _replay(policy: Policy, spec: RobotSpec, observations: list[dict[str, np.ndarray]], rate_hz: float,
-            mode: str, lead_steps: int, blend_steps: int) -> dict[str, Any]:
-    """One real-time pass over ``observations`` (tick k's is observation k, captured when tick k is
-    due) with inference in the tick (sync) or on a worker (async); what each tick published and why."""
-    import threading
+class _ReplayPass:
+    """One real-time pass over ``observations`` (tick k reads observation k, captured when tick k is
+    due) with inference in the tick (sync) or on a worker (async): each published target, whether it
+    belongs to a chunk boundary, and how late it went out after the time its step was planned for."""
 
-    from policy_service.executor import OverlappedExecutor, PolicyExecutor
-    from policy_service.inference import InferenceWorker
-    from services.rate_loop import RateLoop, Tick
+    def __init__(self, policy: Policy, spec: RobotSpec, observations: list[dict[str, np.ndarray]], rate_hz: float,
+                 mode: str, lead_steps: int, blend_steps: int) -> None:
+        self.policy, self.observations, self.blend_steps = policy, observations, blend_steps
+        self.inference_ms: list[float] = []
+        self.shaping = PolicyExecutor(policy, spec, rate_hz)
+        self.overlapped = (OverlappedExecutor(self.shaping, InferenceWorker(self.predict), self.predict, rate_hz,
+                                              lead_steps, blend_steps) if mode == "async" else None)
+        self.loop, self.stop = RateLoop(rate_hz), threading.Event()
+        self.targets: list[np.ndarray] = []
+        # A boundary tick: a new chunk's first step, or (async) one of the blend_steps after it, the last
+        # of which ends the blend: the ticks over which the jump between two plans is spread.
+        self.boundary: list[bool] = []
+        self.lag_ms: list[float] = []
+        self.since_splice = blend_steps + 1
+        self.sync_capture_ns, self.sync_index, self.sync_predictions = 0, -1, 0
 
-    inference_ms: list[float] = []
-
-    def predict(inputs: dict[str, np.ndarray]) -> np.ndarray:
+    def predict(self, inputs: dict[str, np.ndarray]) -> np.ndarray:
         started = time.perf_counter()
-        chunk = policy.predict(inputs).chunk
-        inference_ms.append((time.perf_counter() - started) * 1e3)
+        chunk = self.policy.predict(inputs).chunk
+        self.inference_ms.append((time.perf_counter() - started) * 1e3)
         return chunk
 
-    shaping = PolicyExecutor(policy, spec, rate_hz)
-    overlapped = (OverlappedExecutor(shaping, InferenceWorker(predict), predict, rate_hz, lead_steps, blend_steps)
-                  if mode == "async" else None)
-    loop, stop = RateLoop(rate_hz), threading.Event()
-    period_ns = loop.period_ns
-    targets: list[np.ndarray] = []
-    # The tick's target is a new chunk's first step, or one of the blend_steps after it (the last of
-    # which finishes the blend): the ticks over which the jump between plans is spread.
-    splice: list[bool] = []
-    since_splice = [blend_steps + 1]
-    lag_ms: list[float] = []  # publication time minus the time the executed step was planned for
-    sync_chunk = {"capture_ns": 0, "index": -1, "predictions": 0}
-
-    def step(tick: Tick) -> None:
-        if tick.index >= len(observations):
-            stop.set()
+    def step(self, tick: Tick) -> None:
+        if tick.index >= len(self.observations):
+            self.stop.set()
             return
-        capture_ns = tick.due_ns
-        observation = observations[tick.index]
-        if overlapped is None:
-            upper_body, _ = shaping.step(observation, predict)
-            fresh = shaping.chunker.predictions != sync_chunk["predictions"]
+        capture_ns, observation = tick.due_ns, self.observations[tick.index]
+        if self.overlapped is None:
+            upper_body, _ = self.shaping.step(observation, self.predict)
+            fresh = self.shaping.chunker.predictions != self.sync_predictions
             if fresh:
-                sync_chunk.update(capture_ns=capture_ns, index=-1, predictions=shaping.chunker.predictions)
-            sync_chunk["index"] += 1
-            due_ns = sync_chunk["capture_ns"] + sync_chunk["index"] * period_ns
+                self.sync_capture_ns, self.sync_index = capture_ns, -1
+                self.sync_predictions = self.shaping.chunker.predictions
+            self.sync_index += 1
+            due_ns = self.sync_capture_ns + self.sync_index * self.loop.period_ns
         else:
-            command = overlapped.step(observation, capture_ns, time.monotonic_ns())
+            command = self.overlapped.step(observation, capture_ns, time.monotonic_ns())
             if command is None:
                 return
-            upper_body = command[0]
-            last = overlapped.last
-            since_splice[0] = 0 if last.boundary else since_splice[0] + 1
-            fresh, due_ns = since_splice[0] <= blend_steps, last.due_ns
-        lag_ms.append((time.monotonic_ns() - due_ns) / 1e6)
-        targets.append(upper_body)
-        splice.append(fresh and len(targets) > 1)
+            upper_body, last = command[0], self.overlapped.last
+            self.since_splice = 0 if last.boundary else self.since_splice + 1
+            fresh, due_ns = self.since_splice <= self.blend_steps, last.due_ns
+        self.lag_ms.append((time.monotonic_ns() - due_ns) / 1e6)
+        self.targets.append(upper_body)
+        self.boundary.append(fresh and len(self.targets) > 1)
 
-    try:
-        loop.run(step, stop)
-    finally:
-        if overlapped is not None:
-            overlapped.close()
-    steps, kinks = _steps_rad(targets)
-    at_splice, inside = steps[np.array(splice)], steps[~np.array(splice)][1:]
-    stats = loop.stats()
-    counts = overlapped.splicer.counts if overlapped is not None else {}
-    return {"mode": mode, "ticks": len(targets), "chunks": overlapped.predictions if overlapped else shaping.chunker.predictions,
-            "boundary_ticks": int(len(at_splice)), "boundary_steps_rad": at_splice.tolist(),
-            "boundary_kinks_rad": kinks[np.array(splice)].tolist(),
-            "inside_steps_rad": inside.tolist(), "lag_ms": lag_ms, "inference_ms": inference_ms,
-            "overruns": stats.overruns, "missed_ticks": stats.missed_ticks,
-            "dropped_late": counts.get("dropped_late", 0), "held_ticks": counts.get("held_ticks", 0)}
+    def run(self) -> dict[str, Any]:
+        try:
+            self.loop.run(self.step, self.stop)
+        finally:
+            if self.overlapped is not None:
+                self.overlapped.close()
+        steps, kinks = _steps_rad(self.targets)
+        boundary = np.array(self.boundary)
+        stats = self.loop.stats()
+        counts = self.overlapped.splicer.counts if self.overlapped is not None else {}
+        chunks = self.overlapped.predictions if self.overlapped is not None else self.shaping.chunker.predictions
+        return {"ticks": len(self.targets), "chunks": chunks, "boundary_steps_rad": steps[boundary].tolist(),
+                "boundary_kinks_rad": kinks[boundary].tolist(), "inside_steps_rad": steps[~boundary][1:].tolist(),
+                "lag_ms": self.lag_ms, "inference_ms": self.inference_ms, "overruns": stats.overruns,
+                "missed_ticks": stats.missed_ticks, "dropped_late": counts.get("dropped_late", 0),
+                "held_ticks": counts.get("held_ticks", 0)}
 
 
 def overlap(policy: Policy, spec: RobotSpec, observations: list[dict[str, np.ndarray]], rate_hz: float = 20.0,
@@ -260,7 +261,7 @@ def overlap(policy: Policy, spec: RobotSpec, observations: list[dict[str, np.nda
     passes: dict[str, list[dict[str, Any]]] = {"sync": [], "async": []}
     for _ in range(rounds):
         for mode in passes:
-            passes[mode].append(_replay(policy, spec, observations, rate_hz, mode, lead_steps, blend_steps))
+            passes[mode].append(_ReplayPass(policy, spec, observations, rate_hz, mode, lead_steps, blend_steps).run())
     rows = []
     for mode, runs in passes.items():
         joined = lambda key: np.array([v for run in runs for v in run[key]])  # noqa: E731
