@@ -52,5 +52,9 @@ def test_who_drives_and_how_are_checked_before_anything_starts(tiny_run, tmp_pat
     assert both.returncode == 2 and "--scripted and --policy both choose who drives" in both.stderr
     wrong = chorus("policy", "eval", str(tiny_run), "--selection", "best")
     assert wrong.returncode == 2 and "--selection 'best': choose from score, random, mean, head" in wrong.stderr
+    fast = chorus("policy", "eval", str(tiny_run), "--inference", "fast")
+    assert fast.returncode == 2 and "--inference 'fast': choose sync or async" in fast.stderr
+    in_process = chorus("policy", "eval", str(tiny_run), "--in-process", "--inference", "async")
+    assert in_process.returncode == 2 and "--inference is the policy service's" in in_process.stderr
     missing = chorus("policy", "eval", str(tmp_path))
     assert missing.returncode == 2 and "not a policy directory" in missing.stderr
