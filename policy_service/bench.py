@@ -243,7 +243,8 @@ class _ReplayPass:
         boundary = np.array(self.boundary)
         stats = self.loop.stats()
         counts = self.overlapped.splicer.counts if self.overlapped is not None else {}
-        chunks = self.overlapped.predictions if self.overlapped is not None else self.shaping.chunker.predictions
+        chunks = (self.overlapped.splicer.counts["chunks"] if self.overlapped is not None
+                  else self.shaping.chunker.predictions)
         return {"ticks": len(self.targets), "chunks": chunks, "boundary_steps_rad": steps[boundary].tolist(),
                 "boundary_kinks_rad": kinks[boundary].tolist(), "inside_steps_rad": steps[~boundary][1:].tolist(),
                 "lag_ms": self.lag_ms, "inference_ms": self.inference_ms, "overruns": stats.overruns,

@@ -106,10 +106,7 @@ class OverlappedExecutor:
                                     min(lead_steps, chunker.execute_steps), blend_steps)
         self.last: SplicedStep | None = None
         self.planned_from: tuple[TraceHop, ...] = ()
-
-    @property
-    def predictions(self) -> int:
-        return self.splicer.counts["chunks"]
+        self.predictions = 0  # started, in the tick or by the source; a chunk dropped as late counts too
 
     def reset(self) -> None:
         """A new episode, or inputs that went stale: no chunk, in flight or executing, survives."""
@@ -128,11 +125,13 @@ class OverlappedExecutor:
         if arrived is not None:
             self.splicer.offer(arrived, now_ns)
         if not self.splicer.active:
+            self.predictions += 1
             self.splicer.offer(PlannedChunk(self.predict(inputs), capture_ns, observed), now_ns)
         step = self.splicer.next()
         if step is None:  # even the chunk predicted now was due before its observation was fresh
             return None
         if self.splicer.wants_prediction and not self.source.busy:
+            self.predictions += 1
             self.source.submit(inputs, capture_ns, observed, now_ns)
         self.last = step
         self.planned_from = step.trace

@@ -39,7 +39,8 @@ def test_async_policy_service_publishes_commands_while_its_worker_predicts(tmp_p
                  what="ten commands and four chunks spliced by the async service")
         custom = stats()
         received = [r.message for r in commands.drain()]
-    assert custom["inference"] == "async" and custom["predictions"] == custom["splice_chunks"]
+    # Every chunk spliced was predicted; a prediction still in flight, or dropped as late, is not spliced.
+    assert custom["inference"] == "async" and custom["predictions"] >= custom["splice_chunks"] >= 4
     assert len(received) >= 10 and all(m.policy == "choice" and m.version == "v1" for m in received)
     # Every command carries the trace of the observation its chunk was planned from.
     assert all(any(hop.stage == "policy_input" for hop in m.header.trace) for m in received[-5:])

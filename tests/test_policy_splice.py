@@ -137,6 +137,7 @@ def test_lockstep_overlap_is_deterministic_and_a_reset_clears_what_is_in_flight(
             upper_body, base = executor.step(observation_at(tick), tick * PERIOD, tick * PERIOD)
             assert base is None
             targets.append(float(upper_body[0] - middle[0]) * 1e3)
+        assert executor.predictions == len(predictor.calls)
         return targets, predictor.calls
 
     targets, calls = episode()
