@@ -1,10 +1,12 @@
 """``chorus bench policy``: inference latency at batch 1 of Choice, BC and Diffusion Policy (DDPM-100 and
 DDIM-10) on one encoder, through the same inference path the service uses; and training time per epoch
-on a synthetic dataset shaped like the robot's (its cameras at full size)."""
+on a synthetic dataset shaped like the robot's (its cameras at full size). ``chorus bench policy-async``:
+inference in the tick against inference that overlaps execution, at chunk boundaries."""
 
 from __future__ import annotations
 
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -15,10 +17,13 @@ import torch
 from policy_service.checkpoint import PolicyMeta, build_network
 from policy_service.config import SIMULATION_ONLY_PREFIX, PolicyConfig
 from policy_service.encoders import image_key
+from policy_service.executor import OverlappedExecutor, PolicyExecutor
+from policy_service.inference import InferenceWorker
 from policy_service.policy import Policy
 from policy_service.synthetic import expected_action, write_two_mode_dataset
 from policy_service.train import train
 from schemas.robot_spec import RobotSpec
+from services.rate_loop import RateLoop, Tick
 from services.recording.episodes import DatasetReader
 
 CASES = (("Choice", "choice", {}), ("BC", "bc", {}), ("DP-DDPM100", "diffusion", {"sampler": "ddpm"}),
@@ -164,4 +169,117 @@ def head_usage(spec: RobotSpec, proposals: int = 5, epsilons: tuple[float, ...] 
                          "executed_on_a_mode": float(np.mean(np.array(executed) < 0.25)),
                          "masked_executed_to_mode_d": float(np.mean(masked)),
                          "masked_executed_on_a_mode": float(np.mean(np.array(masked) < 0.25))})
+    return rows
+
+
+def _steps_rad(targets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per tick, the largest joint-target change from the previous tick (the step), and the largest
+    change of that change vector (the kink: a jump between plans, without the motion both agree on);
+    0 where there is no earlier tick to compare with."""
+    change = np.diff(np.stack(targets), axis=0)
+    step = np.concatenate([[0.0], np.abs(change).max(axis=1)])
+    kink = np.concatenate([[0.0, 0.0], np.abs(np.diff(change, axis=0)).max(axis=1)])
+    return step, kink
+
+
+class _ReplayPass:
+    """One real-time pass over ``observations`` (tick k reads observation k, captured when tick k is
+    due) with inference in the tick (sync) or on a worker (async): each published target, whether it
+    belongs to a chunk boundary, and how late it went out after the time its step was planned for."""
+
+    def __init__(self, policy: Policy, spec: RobotSpec, observations: list[dict[str, np.ndarray]], rate_hz: float,
+                 mode: str, lead_steps: int, blend_steps: int) -> None:
+        self.policy, self.observations, self.blend_steps = policy, observations, blend_steps
+        self.inference_ms: list[float] = []
+        self.shaping = PolicyExecutor(policy, spec, rate_hz)
+        self.overlapped = (OverlappedExecutor(self.shaping, InferenceWorker(self.predict), self.predict, rate_hz,
+                                              lead_steps, blend_steps) if mode == "async" else None)
+        self.loop, self.stop = RateLoop(rate_hz), threading.Event()
+        self.targets: list[np.ndarray] = []
+        # A boundary tick: a new chunk's first step, or (async) one of the blend_steps after it, the last
+        # of which ends the blend: the ticks over which the jump between two plans is spread.
+        self.boundary: list[bool] = []
+        self.lag_ms: list[float] = []
+        self.since_splice = blend_steps + 1
+        self.sync_capture_ns, self.sync_index, self.sync_predictions = 0, -1, 0
+
+    def predict(self, inputs: dict[str, np.ndarray]) -> np.ndarray:
+        started = time.perf_counter()
+        chunk = self.policy.predict(inputs).chunk
+        self.inference_ms.append((time.perf_counter() - started) * 1e3)
+        return chunk
+
+    def step(self, tick: Tick) -> None:
+        if tick.index >= len(self.observations):
+            self.stop.set()
+            return
+        capture_ns, observation = tick.due_ns, self.observations[tick.index]
+        if self.overlapped is None:
+            upper_body, _ = self.shaping.step(observation, self.predict)
+            fresh = self.shaping.chunker.predictions != self.sync_predictions
+            if fresh:
+                self.sync_capture_ns, self.sync_index = capture_ns, -1
+                self.sync_predictions = self.shaping.chunker.predictions
+            self.sync_index += 1
+            due_ns = self.sync_capture_ns + self.sync_index * self.loop.period_ns
+        else:
+            command = self.overlapped.step(observation, capture_ns, time.monotonic_ns())
+            if command is None:
+                return
+            upper_body, last = command[0], self.overlapped.last
+            self.since_splice = 0 if last.boundary else self.since_splice + 1
+            fresh, due_ns = self.since_splice <= self.blend_steps, last.due_ns
+        self.lag_ms.append((time.monotonic_ns() - due_ns) / 1e6)
+        self.targets.append(upper_body)
+        self.boundary.append(fresh and len(self.targets) > 1)
+
+    def run(self) -> dict[str, Any]:
+        try:
+            self.loop.run(self.step, self.stop)
+        finally:
+            if self.overlapped is not None:
+                self.overlapped.close()
+        steps, kinks = _steps_rad(self.targets)
+        boundary = np.array(self.boundary)
+        stats = self.loop.stats()
+        counts = self.overlapped.splicer.counts if self.overlapped is not None else {}
+        chunks = (self.overlapped.splicer.counts["chunks"] if self.overlapped is not None
+                  else self.shaping.chunker.predictions)
+        return {"ticks": len(self.targets), "chunks": chunks, "boundary_steps_rad": steps[boundary].tolist(),
+                "boundary_kinks_rad": kinks[boundary].tolist(), "inside_steps_rad": steps[~boundary][1:].tolist(),
+                "lag_ms": self.lag_ms, "inference_ms": self.inference_ms, "overruns": stats.overruns,
+                "missed_ticks": stats.missed_ticks, "dropped_late": counts.get("dropped_late", 0),
+                "held_ticks": counts.get("held_ticks", 0)}
+
+
+def overlap(policy: Policy, spec: RobotSpec, observations: list[dict[str, np.ndarray]], rate_hz: float = 20.0,
+            lead_steps: int = 2, blend_steps: int = 3, rounds: int = 2) -> list[dict[str, Any]]:
+    """Synchronous against overlapped inference on the same observations replayed at ``rate_hz`` with
+    real inference: the largest joint-target step at chunk boundaries (async: the splice and the
+    ``blend_steps`` ticks after it)
+    and inside chunks, and how late each executed step went out after the time it was planned for. The
+    modes take turns, ``rounds`` passes each, so a change of load hits both alike."""
+    passes: dict[str, list[dict[str, Any]]] = {"sync": [], "async": []}
+    for _ in range(rounds):
+        for mode in passes:
+            passes[mode].append(_ReplayPass(policy, spec, observations, rate_hz, mode, lead_steps, blend_steps).run())
+    rows = []
+    for mode, runs in passes.items():
+        joined = lambda key: np.array([v for run in runs for v in run[key]])  # noqa: E731
+        boundary, kinks, inside, lag, inference = (joined(k) for k in (
+            "boundary_steps_rad", "boundary_kinks_rad", "inside_steps_rad", "lag_ms", "inference_ms"))
+        rows.append({"mode": mode, "ticks": sum(r["ticks"] for r in runs), "chunks": sum(r["chunks"] for r in runs),
+                     "boundary_ticks": int(len(boundary)),
+                     "boundary_step_max_rad": float(boundary.max()) if len(boundary) else 0.0,
+                     "boundary_step_p50_rad": float(np.median(boundary)) if len(boundary) else 0.0,
+                     "boundary_kink_max_rad": float(kinks.max()) if len(kinks) else 0.0,
+                     "inside_step_max_rad": float(inside.max()) if len(inside) else 0.0,
+                     "lag_p50_ms": float(np.median(lag)), "lag_p90_ms": float(np.percentile(lag, 90)),
+                     "inference_p50_ms": float(np.median(inference)),
+                     "overruns": sum(r["overruns"] for r in runs), "missed_ticks": sum(r["missed_ticks"] for r in runs),
+                     "dropped_late": sum(r["dropped_late"] for r in runs), "held_ticks": sum(r["held_ticks"] for r in runs)})
+    sync_max, sync_kink = rows[0]["boundary_step_max_rad"], rows[0]["boundary_kink_max_rad"]
+    for row in rows:
+        row["boundary_max_vs_sync"] = row["boundary_step_max_rad"] / sync_max if sync_max else float("nan")
+        row["boundary_kink_vs_sync"] = row["boundary_kink_max_rad"] / sync_kink if sync_kink else float("nan")
     return rows
