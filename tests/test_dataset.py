@@ -269,3 +269,35 @@ def test_a_directory_that_is_not_a_dataset_is_not_written_into(tmp_path):
     with pytest.raises(DatasetError, match="is not a dataset"):
         DatasetWriter(tmp_path, SPEC)
     assert os.listdir(tmp_path) == ["notes.txt"]
+
+
+def test_streams_on_different_clocks_drop_the_episode_instead_of_filling_the_disk(tmp_path):
+    """The simulator's sim-time stamps beside a controller's wall-clock ones: without a common clock the
+    ticks in between would be written, millions of them."""
+    dataset = DatasetWriter(tmp_path / "ds", SPEC)
+    assembler = EpisodeAssembler(dataset, 20.0, [], reorder_s=0.0)
+    for message in (event(0, "episode_start"), state(0, 0.0), targets(0, 1.0), state(20, 0.0),
+                    targets(1.7e12, 1.0)):  # a wall-clock stamp, 54 years after sim time 0
+        assembler.add(message)
+    report = assembler.finish()
+    assert report.committed == [] and len(report.dropped) == 1
+    assert "streams stamped by different clocks" in report.dropped[0]
+    assert DatasetReader(tmp_path / "ds").episodes() == []
+
+
+def test_arrival_times_given_with_the_messages_replace_their_stamps(tmp_path):
+    """What the episode recorder does in real time: arrival is the one clock every stream shares."""
+    dataset = DatasetWriter(tmp_path / "ds", SPEC)
+    assembler = EpisodeAssembler(dataset, 10.0, [], reorder_s=0.0)
+    arrival_ns = 1_700_000_000_000_000_000
+    for k in range(12):
+        ms = 50 * k
+        for message in (state(ms, float(k)), targets(1.7e12 + ms, float(k))):  # sim time, wall time
+            assembler.add(message, stamp_ns=arrival_ns + ms * 1_000_000)
+        if k == 0:
+            assembler.add(event(0, "episode_start"), stamp_ns=arrival_ns)
+    assembler.add(event(0, "episode_end"), stamp_ns=arrival_ns + 551_000_000)
+    report = assembler.finish()
+    assert report.committed == [0]
+    episode = DatasetReader(tmp_path / "ds").load(0)
+    assert len(episode) == 6 and episode.arrays["action"][:, 0].tolist() == pytest.approx([0, 2, 4, 6, 8, 10])

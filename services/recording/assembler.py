@@ -77,6 +77,9 @@ class AssemblyReport:
     late_messages: int = 0  # older than the stream's latest sample when released: beyond the reorder window
 
 
+MAX_GAP_NS = 600 * 10**9  # no episode has ten minutes without a single sample
+
+
 class EpisodeAssembler:
     def __init__(self, dataset: DatasetWriter, rate_hz: float, cameras: Sequence[str],
                  action_source: ActionSource = "cmd/upper", task: str | None = None, strategy: Strategy = None,
@@ -118,14 +121,16 @@ class EpisodeAssembler:
 
     # -- input ----------------------------------------------------------------------------------------
 
-    def add(self, message: Message) -> None:
-        """Take one decoded message; what it is follows from its type (and a camera frame's name)."""
+    def add(self, message: Message, stamp_ns: int | None = None) -> None:
+        """Take one decoded message; what it is follows from its type (and a camera frame's name). Its
+        time is ``stamp_ns`` where given (the recorder's arrival time, when the streams' stamps come
+        from different clocks), else its capture time."""
         item = self._item(message)
         if item is None:
             self.report.ignored_messages += 1
             return
         stream, payload = item
-        stamp = message.header.stamp_ns
+        stamp = message.header.stamp_ns if stamp_ns is None else stamp_ns
         heapq.heappush(self._heap, (stamp, next(self._order), stream, payload))
         self._newest_ns = stamp if self._newest_ns is None else max(self._newest_ns, stamp)
         while self._heap and self._heap[0][0] <= self._newest_ns - self.reorder_ns:
@@ -193,6 +198,12 @@ class EpisodeAssembler:
 
     def _emit_ticks_until(self, stamp: int) -> None:
         """Every tick strictly before ``stamp``: all samples at or before those ticks are in."""
+        if self._episode is not None and self._next_tick is not None and stamp - self._next_tick > MAX_GAP_NS:
+            # Streams stamped by different clocks (sim time beside wall time) would otherwise fill the
+            # disk with the ticks in between.
+            self._drop(f"{self._episode_name}: capture times jump {(stamp - self._next_tick) / 1e9:.3g} s ahead "
+                       f"(streams stamped by different clocks?)")
+            return
         while self._episode is not None and self._next_tick is not None and self._next_tick < stamp:
             self._emit(self._next_tick)
             self._next_tick += self.period_ns
