@@ -20,6 +20,7 @@ import torch
 from episodes.inprocess import Driver, EpisodeResult, Recording, ScriptedDriver, play
 from episodes.noise import NoiseConfig
 from episodes.policy_driver import PolicyDriver
+from episodes.rollout_video import RolloutVideo
 from episodes.takeover import TakeoverDriver, draw_takeover_s
 from policy_service.policy import Policy
 from robots import DEFAULT_SPEC_PATH, default_spec
@@ -194,8 +195,9 @@ def _policy(run: Path, selection: str = "score", head: int = 0) -> Policy:
     return _POLICIES[key]
 
 
-def evaluate_policy_episode(config: EvalConfig, seed: int) -> Outcome:
-    """One closed-loop episode of a trained policy (its cameras at its own image size)."""
+def evaluate_policy_episode(config: EvalConfig, seed: int, video: Path | None = None, video_title: str = "") -> Outcome:
+    """One closed-loop episode of a trained policy (its cameras at its own image size); with ``video``, its
+    rollout as an MP4 there (episodes/rollout_video.py)."""
     torch.set_num_threads(config.threads)
     policy = _policy(config.policy, config.selection, config.head)
     policy.generator.manual_seed(seed)
@@ -207,8 +209,11 @@ def evaluate_policy_episode(config: EvalConfig, seed: int) -> Outcome:
         return drivers[-1]
 
     recording = Recording(None, list(encoder.cameras), encoder.image_size, scene=True)
+    rollout = RolloutVideo(video, default_spec(), video_title or f"seed {seed}") if video is not None else None
     result = play(config.task, seed, make_driver, config.max_episode_s, recording,
-                  out_of_distribution=config.out_of_distribution, ood_kind=config.ood_kind)
+                  out_of_distribution=config.out_of_distribution, ood_kind=config.ood_kind, watch=rollout)
+    if rollout is not None:
+        rollout.finish(result)
     return Outcome.of(seed, result, chosen=[index for _, index in drivers[0].chosen])
 
 

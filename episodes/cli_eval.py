@@ -1,5 +1,5 @@
-"""``chorus eval GRID``: an evaluation grid (episodes/grid.py) played in a pool of processes, resumable,
-with a summary table in the paper's layout."""
+"""``chorus eval GRID``: an evaluation grid (episodes/grid.py) played in a pool of processes or on a Ray
+cluster, resumable, with a summary table in the paper's layout and rollout videos."""
 
 from __future__ import annotations
 
@@ -20,7 +20,15 @@ def eval_command(
     grid_file: Annotated[Path, typer.Argument(help="a grid file (YAML): task, policies, conditions, seeds")],
     results: Annotated[Optional[Path], typer.Option(
         help="JSON-lines results file, appended to and resumed from (default: docs/results/grids/<grid>.jsonl)")] = None,
-    workers: Annotated[int, typer.Option(min=1, help="episodes run in this many processes")] = 1,
+    workers: Annotated[int, typer.Option(min=1, help="episodes run in this many processes (with --ray local: "
+                                                   "the local Ray instance's CPUs)")] = 1,
+    ray: Annotated[Optional[str], typer.Option(
+        "--ray", metavar="ADDRESS", help="run the episodes as tasks on a Ray cluster: ray://HOST:PORT, auto (the "
+                                         "cluster this machine belongs to), or local (a Ray instance started here); "
+                                         "every node needs chorus installed")] = None,
+    videos: Annotated[Optional[int], typer.Option(
+        min=0, help="record the first N episodes of each cell as MP4s (head camera beside a third-person view) "
+                    "into <results>_videos/ (default: the grid's videos)")] = None,
     summary_only: Annotated[bool, typer.Option("--summary-only", help="play nothing; the table of the results so far")] = False,
     json_output: Annotated[bool, typer.Option("--json", help="the summary as JSON")] = False,
     plot: Annotated[Optional[Path], typer.Option(
@@ -30,6 +38,7 @@ def eval_command(
     """Play every policy x condition x seed of the grid not yet in its results file, then the summary:
     stages reached per cell, x / N with a 95 % interval."""
     from episodes.grid import GridConfig, cells, read_results, run, summarize
+    from episodes.grid_ray import RayUnavailable
     from schemas.config_files import ConfigError, load_yaml_model
 
     try:
@@ -47,12 +56,16 @@ def eval_command(
                       highlight=False)
     if not summary_only:
         todo = grid.episodes * sum(c.config is not None for c in grid_cells)
+        where = f"on Ray at {ray}" if ray is not None else f"{workers} workers"
         console.print(f"chorus eval: {grid_file} → {results}: {len(grid_cells)} cells, {len(done)} of {todo} episodes "
-                      f"already played, {workers} workers", highlight=False)
+                      f"already played, {where}", highlight=False)
         signal.signal(signal.SIGTERM, interrupt)
         try:
             wall_s = run(grid, grid_cells, done, results, workers,
-                         lambda cell, o: console.print(f"{cell.policy} / {cell.condition}: {o.line()}", highlight=False))
+                         lambda cell, o: console.print(f"{cell.policy} / {cell.condition}: {o.line()}", highlight=False),
+                         videos=videos, ray_address=ray)
+        except RayUnavailable as error:
+            fail(str(error))
         except KeyboardInterrupt:
             fail(f"interrupted; every episode that ended is in {results}, and the grid resumes from there", code=130)
         before, (done, _) = len(done), read_results(results)

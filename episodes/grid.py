@@ -4,7 +4,9 @@ the paper's tables as one reproducible, resumable experiment.
 A grid file names the task, the policies (run directories or exported policies, by a short name), the
 conditions and the seeds. Every episode is an independent job; its outcome is appended to a JSON-lines
 results file as soon as it ends, so a grid that is killed, or moved to another machine with its results
-file, continues where it stopped: episodes already in the file are not played again.
+file, continues where it stopped: episodes already in the file are not played again. Episodes run in a local
+process pool or as tasks on a Ray cluster (episodes/grid_ray.py); the first ``videos`` of each cell are
+filmed (episodes/rollout_video.py) into a folder beside the results file.
 
 Conditions: ``in_distribution``; ``ood_colour`` (the green plate) and ``ood_position`` (just outside the
 training range); and, for a Choice Policy, the selection ablations ``select_random``, ``select_mean``,
@@ -17,6 +19,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import re
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -47,6 +50,7 @@ class GridConfig(BaseModel):
     execute_steps: int | None = Field(default=None, ge=1, description="executed steps of a chunk (None: each policy's)")
     policies: dict[str, Path] = Field(min_length=1, description="short name -> run directory or exported policy")
     conditions: list[str] = Field(default=["in_distribution"], min_length=1)
+    videos: int = Field(default=0, ge=0, le=10_000, description="the first episodes of each cell recorded as MP4")
 
     @field_validator("task")
     @classmethod
@@ -136,50 +140,99 @@ def read_results(path: Path) -> tuple[list[dict], int]:
     return rows, unreadable
 
 
-def pending(grid: GridConfig, grid_cells: list[Cell], done: list[dict]) -> Iterator[tuple[Cell, int]]:
+@dataclass(frozen=True)
+class Job:
+    cell: Cell
+    seed: int
+    video_title: str | None  # None: no video of this episode
+
+
+@dataclass
+class Played:
+    outcome: Outcome
+    video: bytes | None  # the MP4, carried back as bytes from whichever process or machine played it
+
+
+def pending(grid: GridConfig, grid_cells: list[Cell], done: list[dict], videos: int = 0) -> Iterator[Job]:
+    """The episodes not yet in ``done``; the first ``videos`` seeds of each cell are filmed."""
     played = {(r["policy"], r["condition"], r["seed"]) for r in done}
     for cell in grid_cells:
         if cell.config is None:
             continue
         for seed in range(grid.seed, grid.seed + grid.episodes):
             if (cell.policy, cell.condition, seed) not in played:
-                yield cell, seed
+                filmed = seed < grid.seed + videos
+                yield Job(cell, seed, f"{cell.policy} / {cell.condition}, seed {seed}" if filmed else None)
+
+
+def play_job(config: EvalConfig, seed: int, video_title: str | None) -> Played:
+    """One grid episode in this process. A video is written to a scratch file and read back, so that it
+    travels with the outcome (from a pool worker or a Ray node) to the machine writing the results."""
+    if video_title is None:
+        return Played(evaluate_policy_episode(config, seed), None)
+    with tempfile.TemporaryDirectory(prefix="chorus-rollout-") as scratch:
+        path = Path(scratch) / "rollout.mp4"
+        outcome = evaluate_policy_episode(config, seed, path, video_title)
+        return Played(outcome, path.read_bytes())
+
+
+def videos_dir(results: Path) -> Path:
+    return results.with_name(f"{results.stem}_videos")
+
+
+Writer = Callable[[Job, Played], None]
 
 
 def run(grid: GridConfig, grid_cells: list[Cell], done: list[dict], results: Path, workers: int,
-        on_episode: Callable[[Cell, Outcome], None]) -> float:
+        on_episode: Callable[[Cell, Outcome], None], videos: int | None = None, ray_address: str | None = None) -> float:
     """Play every episode of ``grid_cells`` not in ``done`` (what ``results`` holds), appending each to
-    ``results`` as it ends; wall seconds spent. Ctrl-C lets the episodes under way finish (and be
-    written) and starts no more."""
-    jobs = list(pending(grid, grid_cells, done))
+    ``results`` as it ends; wall seconds spent. ``videos`` (default the grid's): the first seeds of each
+    cell recorded as MP4s beside the results (``<results>_videos/``; each row names its file relative to
+    the results' folder). Episodes run in ``workers`` local processes, or as tasks on the Ray cluster at
+    ``ray_address`` (episodes/grid_ray.py). Ctrl-C lets the episodes under way finish (and be written)
+    and starts no more."""
+    jobs = list(pending(grid, grid_cells, done, grid.videos if videos is None else videos))
     started = time.perf_counter()
     results.parent.mkdir(parents=True, exist_ok=True)
     with results.open("a") as sink:
-        def write(cell: Cell, outcome: Outcome) -> None:
-            sink.write(json.dumps({"policy": cell.policy, "condition": cell.condition, "seed": outcome.seed,
-                                   "path": str(cell.config.policy), "outcome": asdict(outcome)}) + "\n")
+        def write(job: Job, played: Played) -> None:
+            row = {"policy": job.cell.policy, "condition": job.cell.condition, "seed": played.outcome.seed,
+                   "path": str(job.cell.config.policy), "outcome": asdict(played.outcome)}
+            if played.video is not None:  # the file first: a row never names a video that is not there
+                video = videos_dir(results) / f"{job.cell.policy}_{job.cell.condition}_{job.seed}.mp4"
+                video.parent.mkdir(exist_ok=True)
+                video.write_bytes(played.video)
+                row["video"] = str(video.relative_to(results.parent))
+            sink.write(json.dumps(row) + "\n")
             sink.flush()
-            on_episode(cell, outcome)
+            on_episode(job.cell, played.outcome)
 
-        if workers <= 1:
-            for cell, seed in jobs:
-                write(cell, evaluate_policy_episode(cell.config, seed))
+        if ray_address is not None and jobs:  # no pending episode: no cluster to connect to
+            from episodes.grid_ray import run_on_ray
+
+            run_on_ray(ray_address, jobs, write, local_cpus=workers)
+        elif workers <= 1:
+            for job in jobs:
+                write(job, play_job(job.cell.config, job.seed, job.video_title))
         else:
-            with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-                futures = {pool.submit(evaluate_policy_episode, cell.config, seed): cell for cell, seed in jobs}
-                written = set()
-                try:
-                    for future in as_completed(futures):
-                        write(futures[future], future.result())
-                        written.add(future)
-                except KeyboardInterrupt:
-                    pool.shutdown(wait=True, cancel_futures=True)
-                    for future, cell in futures.items():
-                        if future not in written and future.done() and not future.cancelled() \
-                                and future.exception() is None:
-                            write(cell, future.result())
-                    raise
+            _run_pool(jobs, workers, write)
     return time.perf_counter() - started
+
+
+def _run_pool(jobs: list[Job], workers: int, write: Writer) -> None:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(play_job, job.cell.config, job.seed, job.video_title): job for job in jobs}
+        written = set()
+        try:
+            for future in as_completed(futures):
+                write(futures[future], future.result())
+                written.add(future)
+        except KeyboardInterrupt:
+            pool.shutdown(wait=True, cancel_futures=True)
+            for future, job in futures.items():
+                if future not in written and future.done() and not future.cancelled() and future.exception() is None:
+                    write(job, future.result())
+            raise
 
 
 def summarize(grid: GridConfig, grid_cells: list[Cell], done: list[dict]) -> list[dict]:

@@ -182,12 +182,14 @@ def observation_arrays(sim: Simulation, spec: RobotSpec, cameras: list[CameraSpe
 
 def play(task: str, seed: int, make_driver: Callable[[RobotSpec, dict], Driver], max_seconds: float,
          recording: Recording | None = None, noise: NoiseConfig | None = None, trace: list | None = None,
-         out_of_distribution: bool = False, ood_kind: str | None = None, base: str = KINEMATIC) -> EpisodeResult:
+         out_of_distribution: bool = False, ood_kind: str | None = None, base: str = KINEMATIC,
+         watch: Callable[[Simulation, dict[str, float]], None] | None = None) -> EpisodeResult:
     """One episode of ``task`` with seed ``seed``. ``make_driver(spec, episode_info)`` builds the driver
     after the reset. With ``noise``, the simulator executes the controller's targets plus an execution
     offset (episodes/noise.py) and the recording keeps the clean targets as the action. ``trace``
     collects (time, phase, what the driver saw) per driver tick. ``base``: how a free-standing robot
-    moves (KINEMATIC or a locomotion policy)."""
+    moves (KINEMATIC or a locomotion policy). ``watch(sim, stages so far)`` is called at every driver
+    tick (a rollout video draws its frames there)."""
     started = time.perf_counter()
     built = stack(task, base)
     sim, spec = built.sim, built.spec
@@ -228,6 +230,8 @@ def play(task: str, seed: int, make_driver: Callable[[RobotSpec, dict], Driver],
                 policy = command
             if trace is not None:
                 trace.append((tick.time_ns / 1e9, driver.phase, driver.seen))
+            if watch is not None:
+                watch(sim, stages)
         out = controller.step(sim.control_dt, teleop, 0.0, policy, 0.0 if policy is not None else float("inf"))
         if driver_tick and writer is not None and driver.records:
             writer.append(sim.time_ns, {**arrays, "action": out.upper_body.astype(np.float32),

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import av
 import numpy as np
 import pytest
 from PIL import Image
@@ -176,6 +177,33 @@ def test_an_evaluation_grid_plays_each_cell_resumes_and_summarises(tiny_run, tmp
         grid.write_text(text)
         refused = chorus("eval", str(grid), "--results", str(tmp_path / "other.jsonl"))
         assert refused.returncode != 0 and message in refused.stdout + refused.stderr, text
+
+
+def test_a_grid_runs_on_a_local_ray_instance_as_in_process_and_films_its_first_episodes(tiny_run, tmp_path):
+    grid = tmp_path / "grid.yaml"
+    grid.write_text(f"task: dishwasher\nepisodes: 2\nseed: 40\nmax_episode_s: 0.5\nvideos: 1\n"
+                    f"policies:\n  tiny: {tiny_run}\nconditions: [in_distribution]\n")
+    results = tmp_path / "results.jsonl"
+    ran = chorus("eval", str(grid), "--results", str(results), "--ray", "local", "--workers", "2", timeout=240)
+    assert ran.returncode == 0, ran.stdout + ran.stderr
+    assert "on Ray at local" in ran.stdout
+    rows = {r["seed"]: r for r in map(json.loads, results.read_text().splitlines())}
+    assert sorted(rows) == [40, 41] and "video" not in rows[41]
+    # A Ray task plays the episode this process plays: same stages, same proposals chosen.
+    here = evaluate_policy_episode(EvalConfig(task="dishwasher", policy=tiny_run, max_episode_s=0.5), 41)
+    assert rows[41]["outcome"]["chosen"] == here.chosen and rows[41]["outcome"]["stages"] == here.stages
+    assert rows[41]["outcome"]["scene"] == json.loads(json.dumps(here.scene))
+    video = results.parent / rows[40]["video"]
+    assert video.parent.name == "results_videos"
+    with av.open(str(video)) as container:
+        stream = container.streams.video[0]
+        assert (stream.width, stream.height) == (560, 268)  # head 240 px beside a 4:3 view, and the caption
+        frames = [frame.to_ndarray(format="rgb24") for frame in container.decode(stream)]
+    assert len(frames) == 10 + 20  # 0.5 s at 20 Hz, then the outcome held for a second
+    assert frames[5][28:].std() > 10  # a scene, not a blank picture
+    again = chorus("eval", str(grid), "--results", str(results), "--ray", "local")
+    assert again.returncode == 0 and "2 of 2 episodes already played" in again.stdout
+    assert len(results.read_text().splitlines()) == 2
 
 
 def test_the_operator_takes_over_from_a_policy_and_only_its_part_is_recorded(tiny_run, tmp_path):

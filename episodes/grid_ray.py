@@ -1,0 +1,106 @@
+"""An evaluation grid's episodes as tasks on a Ray cluster (``chorus eval GRID --ray ADDRESS``).
+
+Ray schedules; this module only submits. Each episode is one Ray task of one CPU, played by
+``grid.play_job`` in a Ray worker process, which builds its simulator and controller once and keeps them
+for the episodes it plays after (as a pool worker does). In-process episodes use no bus, so no router
+port is taken on a node. The policies travel through Ray's object store (their policy.json and
+weights, put once per grid), so a node needs the chorus package, not the run directories; the outcome
+and its video come back to this process, which writes the results file exactly as the local pool does.
+At most as many tasks as the cluster has CPUs are submitted at a time, so that Ctrl-C leaves only the
+episodes under way to finish.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from episodes.batch import EvalConfig
+from policy_service.checkpoint import POLICY_FILE
+
+if TYPE_CHECKING:
+    from episodes.grid import Job, Played, Writer
+
+LOCAL = "local"  # a Ray instance started by this command on this machine
+SERVED_FILES = (f"{POLICY_FILE}.json", f"{POLICY_FILE}.safetensors")  # what Policy.load reads
+
+
+class RayUnavailable(RuntimeError):
+    pass
+
+
+def policy_files(path: Path) -> dict[str, bytes]:
+    missing = [name for name in SERVED_FILES if not (path / name).is_file()]
+    if missing:
+        raise ValueError(f"policy {path}: no {', '.join(missing)}")
+    return {name: (path / name).read_bytes() for name in SERVED_FILES}
+
+
+def materialized(files: dict[str, bytes]) -> Path:
+    """The policy ``files`` as a directory on this node, written once per content."""
+    digest = hashlib.sha256(b"".join(files[name] for name in sorted(files))).hexdigest()[:16]
+    directory = Path(tempfile.gettempdir()) / "chorus-ray-policies" / digest
+    if not directory.is_dir():
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        scratch = Path(tempfile.mkdtemp(dir=directory.parent))
+        for name, content in files.items():
+            (scratch / name).write_bytes(content)
+        try:
+            os.rename(scratch, directory)
+        except OSError:  # another worker of this node wrote it first
+            for name in files:
+                (scratch / name).unlink()
+            scratch.rmdir()
+    return directory
+
+
+def play_shipped(files: dict[str, bytes], config: EvalConfig, seed: int, video_title: str | None) -> Played:
+    from episodes.grid import play_job
+
+    return play_job(dataclasses.replace(config, policy=materialized(files)), seed, video_title)
+
+
+def run_on_ray(address: str, jobs: list[Job], write: Writer, local_cpus: int) -> None:
+    """Play ``jobs`` on the cluster at ``address`` (``ray://HOST:PORT``, ``auto``, or LOCAL: a new instance
+    here with ``local_cpus`` CPUs), ``write`` each as it ends."""
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailable("--ray needs Ray: pip install 'chorus[ray]'") from None
+    if address == LOCAL:
+        ray.init(address=LOCAL, num_cpus=local_cpus, include_dashboard=False, log_to_driver=False)
+    else:
+        try:
+            ray.init(address=address, log_to_driver=False)
+        except (ConnectionError, ValueError, RuntimeError) as error:
+            raise RayUnavailable(f"--ray {address}: {error}") from None
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(play_shipped)
+        shipped = {path: ray.put(policy_files(path)) for path in {job.cell.config.policy for job in jobs}}
+        capacity = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        queue = iter(jobs)
+        running: dict = {}
+
+        def submit() -> None:
+            job = next(queue, None)
+            if job is not None:
+                running[remote.remote(shipped[job.cell.config.policy], job.cell.config, job.seed, job.video_title)] = job
+
+        for _ in range(capacity):
+            submit()
+        try:
+            while running:
+                (ready,), _ = ray.wait(list(running), num_returns=1)
+                job = running.pop(ready)
+                write(job, ray.get(ready))
+                submit()
+        except KeyboardInterrupt:
+            for ref, job in running.items():  # the episodes under way finish and are written
+                write(job, ray.get(ref))
+            raise
+    finally:
+        ray.shutdown()
