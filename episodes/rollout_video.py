@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from episodes.demo import HEAD_CAMERA, THIRD_PERSON
 from episodes.inprocess import EpisodeResult, camera_specs
@@ -38,6 +38,7 @@ class RolloutVideo:
         self.path, self.title, self.height = path, title, height
         self.head = camera_specs(spec, [HEAD_CAMERA], height)[0]
         self.view_width = 2 * round(height * 2 / 3)  # 4:3
+        self._font = ImageFont.load_default(size=12)
         self._writer: Mp4Writer | None = None
         self._last: np.ndarray | None = None
 
@@ -64,8 +65,8 @@ class RolloutVideo:
         frame[CAPTION_PX:] = pictures
         image = Image.fromarray(frame)
         draw = ImageDraw.Draw(image)
-        draw.text((6, 2), self.title, fill=(255, 255, 255))
-        draw.text((6, 15), caption, fill=(255, 220, 120))
+        draw.text((6, 1), self.title, fill=(255, 255, 255), font=self._font)
+        draw.text((6, 14), caption, fill=(255, 220, 120), font=self._font)
         if self._writer is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = Mp4Writer(self.path, FPS, frame.shape[1], frame.shape[0])
