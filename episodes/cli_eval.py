@@ -110,5 +110,27 @@ def summary_table(grid_file: Path, rows: list[dict]) -> Table:
     return table
 
 
+def figures_command(
+    figures_file: Annotated[Path, typer.Argument(help="a figures file (YAML), e.g. docs/figures.yaml")],
+    images: Annotated[Optional[Path], typer.Option(
+        help="where the PNGs go (default: images/ beside the figures file)")] = None,
+) -> None:
+    """Draw the figures of committed evaluation reports (stage success with 95 % intervals, and the
+    proposal executed at each re-plan of one episode), without playing any episode."""
+    from episodes.figures import FiguresFile, draw
+    from schemas.config_files import ConfigError, load_yaml_model
+
+    try:
+        figures = load_yaml_model(FiguresFile, figures_file)
+    except ConfigError as error:
+        fail(str(error).replace("\n", "; "))
+    try:
+        written = draw(figures, figures_file.parent, images or figures_file.parent / "images")
+    except ValueError as error:
+        fail(f"{figures_file}: {error}")
+    console.print("drawn: " + ", ".join(str(p) for p in written), highlight=False)
+
+
 def register(app: typer.Typer) -> None:
     app.command("eval")(eval_command)
+    app.command("figures")(figures_command)

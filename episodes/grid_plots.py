@@ -34,11 +34,14 @@ def plot_stages(summary: list[dict], out: Path, title: str) -> Path:
         x = np.arange(len(stages)) - 0.4 + (k + 0.5) * width
         axis.bar(x, rates, width, yerr=[rates - bounds[:, 0], bounds[:, 1] - rates], capsize=3,
                  label=f"{row['policy']} / {row['condition']} (N={n})")
+        for xi, top, stage in zip(x, bounds[:, 1], stages):  # the count above its interval
+            axis.text(xi, top + 0.01, f"{row['stages'][stage]}/{n}", ha="center", va="bottom", fontsize=7)
     axis.set_xticks(np.arange(len(stages)), stages)
-    axis.set_ylim(0, 1.05)
+    axis.set_ylim(0, 1.1)
     axis.set_ylabel("episodes reaching the stage")
     axis.set_title(title)
-    axis.legend(fontsize=7, loc="upper right")
+    # Below the axes: a legend inside would cover the bars of the first stages, where rates are highest.
+    axis.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=min(len(played), 2), frameon=False)
     axis.grid(axis="y", alpha=0.3)
     return _save(figure, out)
 
