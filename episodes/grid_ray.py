@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
+import socket
 import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -26,11 +27,28 @@ if TYPE_CHECKING:
     from episodes.grid import Job, Played, Writer
 
 LOCAL = "local"  # a Ray instance started by this command on this machine
+AUTO = "auto"  # the cluster this machine is a node of (Ray finds it)
+CONNECT_TIMEOUT_S = 5.0
 SERVED_FILES = (f"{POLICY_FILE}.json", f"{POLICY_FILE}.safetensors")  # what Policy.load reads
 
 
 class RayUnavailable(RuntimeError):
     pass
+
+
+def check_reachable(address: str) -> None:
+    """Refuse at once an address that is not one or where nothing answers: Ray itself retries an
+    unreachable cluster for minutes."""
+    if address == AUTO:
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise RayUnavailable(f"--ray {address!r}: give ray://HOST:PORT (Ray Client), HOST:PORT (the head's GCS), "
+                             f"{AUTO} or {LOCAL}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as error:
+        raise RayUnavailable(f"--ray {address}: nothing answers at {host}:{port} ({error.strerror or error})") from None
 
 
 def policy_files(path: Path) -> dict[str, bytes]:
@@ -74,6 +92,7 @@ def run_on_ray(address: str, jobs: list[Job], write: Writer, local_cpus: int) ->
     if address == LOCAL:
         ray.init(address=LOCAL, num_cpus=local_cpus, include_dashboard=False, log_to_driver=False)
     else:
+        check_reachable(address)
         try:
             ray.init(address=address, log_to_driver=False)
         except (ConnectionError, ValueError, RuntimeError) as error:
