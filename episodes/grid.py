@@ -35,6 +35,7 @@ from sim_service.tasks import TASKS
 FIXED_CONDITIONS = ("in_distribution", "ood_colour", "ood_position", "select_random", "select_mean",
                     "head_best", "head_worst")
 HEAD = re.compile(r"head_(\d+)")
+NAME = re.compile(r"[A-Za-z0-9_.-]+")
 SELECTIONS = {"select_random": "random", "select_mean": "mean"}
 
 
@@ -58,6 +59,14 @@ class GridConfig(BaseModel):
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; there are: {', '.join(TASKS)}")
         return task
+
+    @field_validator("policies")
+    @classmethod
+    def _plain_names(cls, policies: dict[str, Path]) -> dict[str, Path]:
+        odd = [name for name in policies if not NAME.fullmatch(name)]
+        if odd:  # a name is part of a video's file name
+            raise ValueError(f"policy names {odd}: use letters, digits, '_', '-' and '.' only")
+        return policies
 
     @field_validator("conditions")
     @classmethod

@@ -323,3 +323,8 @@ def test_a_scene_condition_parses_numbers_and_text():
 def test_every_shipped_grid_file_is_a_valid_grid(grid_file):
     grid = load_yaml_model(GridConfig, grid_file)
     assert grid.episodes >= 30 and grid.policies  # the paper's tables: at least 30 held-out seeds a cell
+
+
+def test_grid_policy_names_are_plain_file_name_parts():
+    with pytest.raises(ValueError, match=r"policy names \['a/b'\]: use letters"):
+        GridConfig(policies={"a/b": "runs/x", "ok_1.2-b": "runs/y"})
