@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
+import signal
 import socket
 import tempfile
 from pathlib import Path
@@ -89,6 +90,7 @@ def run_on_ray(address: str, jobs: list[Job], write: Writer, local_cpus: int) ->
         import ray
     except ImportError:
         raise RayUnavailable("--ray needs Ray: pip install 'chorus[ray]'") from None
+    on_sigterm = signal.getsignal(signal.SIGTERM)
     if address == LOCAL:
         ray.init(address=LOCAL, num_cpus=local_cpus, include_dashboard=False, log_to_driver=False)
     else:
@@ -97,6 +99,7 @@ def run_on_ray(address: str, jobs: list[Job], write: Writer, local_cpus: int) ->
             ray.init(address=address, log_to_driver=False)
         except (ConnectionError, ValueError, RuntimeError) as error:
             raise RayUnavailable(f"--ray {address}: {error}") from None
+    signal.signal(signal.SIGTERM, on_sigterm)  # ray.init installs its own; a kill stops as Ctrl-C does
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(play_shipped)
         shipped = {path: ray.put(policy_files(path)) for path in {job.cell.config.policy for job in jobs}}
