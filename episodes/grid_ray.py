@@ -30,6 +30,8 @@ if TYPE_CHECKING:
 LOCAL = "local"  # a Ray instance started by this command on this machine
 AUTO = "auto"  # the cluster this machine is a node of (Ray finds it)
 CONNECT_TIMEOUT_S = 5.0
+# A grid's objects are its policies and videos, a few MB each; Ray's default reserves 30 % of the memory.
+LOCAL_OBJECT_STORE_BYTES = 512 * 2**20
 SERVED_FILES = (f"{POLICY_FILE}.json", f"{POLICY_FILE}.safetensors")  # what Policy.load reads
 
 
@@ -92,7 +94,8 @@ def run_on_ray(address: str, jobs: list[Job], write: Writer, local_cpus: int) ->
         raise RayUnavailable("--ray needs Ray: pip install 'chorus[ray]'") from None
     on_sigterm = signal.getsignal(signal.SIGTERM)
     if address == LOCAL:
-        ray.init(address=LOCAL, num_cpus=local_cpus, include_dashboard=False, log_to_driver=False)
+        ray.init(address=LOCAL, num_cpus=local_cpus, include_dashboard=False, log_to_driver=False,
+                 object_store_memory=LOCAL_OBJECT_STORE_BYTES)
     else:
         check_reachable(address)
         try:

@@ -12,6 +12,7 @@ from PIL import Image
 
 from episodes.batch import DemoConfig, EvalConfig, evaluate_policy_episode, record_demonstration
 from episodes.grid import GridConfig
+from episodes.grid_ray import RayUnavailable, check_reachable
 from episodes.noise import ExecutionNoise, NoiseConfig
 from episodes.scene_filter import SceneCondition, matching_seeds, parse_condition
 from policy_service.train import train
@@ -328,3 +329,10 @@ def test_every_shipped_grid_file_is_a_valid_grid(grid_file):
 def test_grid_policy_names_are_plain_file_name_parts():
     with pytest.raises(ValueError, match=r"policy names \['a/b'\]: use letters"):
         GridConfig(policies={"a/b": "runs/x", "ok_1.2-b": "runs/y"})
+
+
+def test_a_ray_address_that_is_not_one_or_answers_nothing_is_refused_at_once():
+    for address, message in (("nonsense", "give ray://HOST:PORT"), ("ray://127.0.0.1:1", "nothing answers at 127.0.0.1:1"),
+                             ("127.0.0.1:1", "nothing answers at 127.0.0.1:1")):
+        with pytest.raises(RayUnavailable, match=message):
+            check_reachable(address)
