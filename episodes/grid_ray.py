@@ -32,6 +32,7 @@ AUTO = "auto"  # the cluster this machine is a node of (Ray finds it)
 CONNECT_TIMEOUT_S = 5.0
 # A grid's objects are its policies and videos, a few MB each; Ray's default reserves 30 % of the memory.
 LOCAL_OBJECT_STORE_BYTES = 512 * 2**20
+LOCAL_START_TRIES = 3
 SERVED_FILES = (f"{POLICY_FILE}.json", f"{POLICY_FILE}.safetensors")  # what Policy.load reads
 
 
@@ -85,6 +86,21 @@ def play_shipped(files: dict[str, bytes], config: EvalConfig, seed: int, video_t
     return play_job(dataclasses.replace(config, policy=materialized(files)), seed, video_title)
 
 
+def start_local(ray, cpus: int) -> None:
+    """A new Ray instance on this machine. Ray gives its node a fixed 30 s to register, which a loaded
+    machine can miss: then it is started again (the processes of the failed start stay idle until this
+    command exits, when Ray's reaper ends them)."""
+    for attempt in range(1, LOCAL_START_TRIES + 1):
+        try:
+            ray.init(address=LOCAL, num_cpus=cpus, include_dashboard=False, log_to_driver=False,
+                     object_store_memory=LOCAL_OBJECT_STORE_BYTES)
+            return
+        except Exception as error:  # Ray raises a bare Exception for a node that missed its start
+            ray.shutdown()
+            if "timed out during startup" not in str(error) or attempt == LOCAL_START_TRIES:
+                raise RayUnavailable(f"--ray local: {error} ({attempt} tries)") from None
+
+
 def run_on_ray(address: str, jobs: list[Job], write: Writer, local_cpus: int) -> None:
     """Play ``jobs`` on the cluster at ``address`` (``ray://HOST:PORT``, ``auto``, or LOCAL: a new instance
     here with ``local_cpus`` CPUs), ``write`` each as it ends."""
@@ -94,8 +110,7 @@ def run_on_ray(address: str, jobs: list[Job], write: Writer, local_cpus: int) ->
         raise RayUnavailable("--ray needs Ray: pip install 'chorus[ray]'") from None
     on_sigterm = signal.getsignal(signal.SIGTERM)
     if address == LOCAL:
-        ray.init(address=LOCAL, num_cpus=local_cpus, include_dashboard=False, log_to_driver=False,
-                 object_store_memory=LOCAL_OBJECT_STORE_BYTES)
+        start_local(ray, local_cpus)
     else:
         check_reachable(address)
         try:
