@@ -86,10 +86,12 @@ def play_shipped(files: dict[str, bytes], config: EvalConfig, seed: int, video_t
     return play_job(dataclasses.replace(config, policy=materialized(files)), seed, video_title)
 
 
-def start_local(ray, cpus: int) -> None:
+def start_local(cpus: int) -> None:
     """A new Ray instance on this machine. Ray gives its node a fixed 30 s to register, which a loaded
     machine can miss: then it is started again (the processes of the failed start stay idle until this
     command exits, when Ray's reaper ends them)."""
+    import ray
+
     for attempt in range(1, LOCAL_START_TRIES + 1):
         try:
             ray.init(address=LOCAL, num_cpus=cpus, include_dashboard=False, log_to_driver=False,
@@ -110,7 +112,7 @@ def run_on_ray(address: str, jobs: list[Job], write: Writer, local_cpus: int) ->
         raise RayUnavailable("--ray needs Ray: pip install 'chorus[ray]'") from None
     on_sigterm = signal.getsignal(signal.SIGTERM)
     if address == LOCAL:
-        start_local(ray, local_cpus)
+        start_local(local_cpus)
     else:
         check_reachable(address)
         try:

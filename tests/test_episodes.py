@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from episodes.batch import DemoConfig, EvalConfig, evaluate_policy_episode, record_demonstration
-from episodes.grid import GridConfig
+from episodes.grid import GridConfig, play_job
 from episodes.grid_ray import RayUnavailable, check_reachable
 from episodes.noise import ExecutionNoise, NoiseConfig
 from episodes.scene_filter import SceneCondition, matching_seeds, parse_condition
@@ -185,7 +185,7 @@ def test_a_grid_runs_on_a_local_ray_instance_as_in_process_and_films_its_first_e
     grid.write_text(f"task: dishwasher\nepisodes: 2\nseed: 40\nmax_episode_s: 0.5\nvideos: 1\n"
                     f"policies:\n  tiny: {tiny_run}\nconditions: [in_distribution]\n")
     results = tmp_path / "results.jsonl"
-    ran = chorus("eval", str(grid), "--results", str(results), "--ray", "local", "--workers", "2", timeout=240)
+    ran = chorus("eval", str(grid), "--results", str(results), "--ray", "local", "--workers", "1", timeout=240)
     assert ran.returncode == 0, ran.stdout + ran.stderr
     assert "on Ray at local" in ran.stdout
     rows = {r["seed"]: r for r in map(json.loads, results.read_text().splitlines())}
@@ -205,6 +205,15 @@ def test_a_grid_runs_on_a_local_ray_instance_as_in_process_and_films_its_first_e
     again = chorus("eval", str(grid), "--results", str(results), "--ray", "local")
     assert again.returncode == 0 and "2 of 2 episodes already played" in again.stdout
     assert len(results.read_text().splitlines()) == 2
+
+
+def test_a_filmed_episode_in_this_process_comes_back_with_its_mp4(tiny_run, tmp_path):
+    played = play_job(EvalConfig(task="dishwasher", policy=tiny_run, max_episode_s=0.3), 43, "tiny, seed 43")
+    assert played.outcome.seed == 43 and played.video is not None
+    (tmp_path / "rollout.mp4").write_bytes(played.video)
+    with av.open(str(tmp_path / "rollout.mp4")) as container:
+        assert sum(1 for _ in container.decode(video=0)) == 6 + 20  # 0.3 s at 20 Hz, then the outcome
+    assert play_job(EvalConfig(task="dishwasher", policy=tiny_run, max_episode_s=0.3), 43, None).video is None
 
 
 def test_the_operator_takes_over_from_a_policy_and_only_its_part_is_recorded(tiny_run, tmp_path):
