@@ -23,7 +23,7 @@ def eval_command(
     workers: Annotated[int, typer.Option(min=1, help="episodes run in this many processes (with --ray local: "
                                                    "the local Ray instance's CPUs)")] = 1,
     ray: Annotated[Optional[str], typer.Option(
-        "--ray", metavar="ADDRESS", help="run the episodes as tasks on a Ray cluster: ray://HOST:PORT, auto (the "
+        "--ray", metavar="ADDRESS", help="run the episodes as tasks on a Ray cluster: ray://HOST:PORT, HOST:PORT (its GCS), auto (the "
                                          "cluster this machine belongs to), or local (a Ray instance started here); "
                                          "every node needs chorus installed")] = None,
     videos: Annotated[Optional[int], typer.Option(
