@@ -23,9 +23,9 @@ def eval_command(
     workers: Annotated[int, typer.Option(min=1, help="episodes run in this many processes (with --ray local: "
                                                    "the local Ray instance's CPUs)")] = 1,
     ray: Annotated[Optional[str], typer.Option(
-        "--ray", metavar="ADDRESS", help="run the episodes as tasks on a Ray cluster: ray://HOST:PORT, HOST:PORT (its GCS), auto (the "
-                                         "cluster this machine belongs to), or local (a Ray instance started here); "
-                                         "every node needs chorus installed")] = None,
+        "--ray", metavar="ADDRESS", help="run the episodes as tasks on a Ray cluster: ray://HOST:PORT, HOST:PORT "
+                                         "(its GCS), auto (the cluster this machine belongs to), or local (a Ray "
+                                         "instance started here); every node needs chorus installed")] = None,
     videos: Annotated[Optional[int], typer.Option(
         min=0, help="record the first N episodes of each cell as MP4s (head camera beside a third-person view) "
                     "into <results>_videos/ (default: the grid's videos)")] = None,

@@ -193,7 +193,8 @@ Writer = Callable[[Job, Played], None]
 
 
 def run(grid: GridConfig, grid_cells: list[Cell], done: list[dict], results: Path, workers: int,
-        on_episode: Callable[[Cell, Outcome], None], videos: int | None = None, ray_address: str | None = None) -> float:
+        on_episode: Callable[[Cell, Outcome], None], videos: int | None = None,
+        ray_address: str | None = None) -> float:
     """Play every episode of ``grid_cells`` not in ``done`` (what ``results`` holds), appending each to
     ``results`` as it ends; wall seconds spent. ``videos`` (default the grid's): the first seeds of each
     cell recorded as MP4s beside the results (``<results>_videos/``; each row names its file relative to

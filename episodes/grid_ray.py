@@ -130,7 +130,8 @@ def run_on_ray(address: str, jobs: list[Job], write: Writer, local_cpus: int) ->
         def submit() -> None:
             job = next(queue, None)
             if job is not None:
-                running[remote.remote(shipped[job.cell.config.policy], job.cell.config, job.seed, job.video_title)] = job
+                ref = remote.remote(shipped[job.cell.config.policy], job.cell.config, job.seed, job.video_title)
+                running[ref] = job
 
         for _ in range(capacity):
             submit()
