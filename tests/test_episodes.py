@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import json
 
+import av
 import numpy as np
 import pytest
 from PIL import Image
 
 from episodes.batch import DemoConfig, EvalConfig, evaluate_policy_episode, record_demonstration
-from episodes.grid import GridConfig
+from episodes.grid import GridConfig, play_job
+from episodes.grid_ray import RayUnavailable, check_reachable
 from episodes.noise import ExecutionNoise, NoiseConfig
 from episodes.scene_filter import SceneCondition, matching_seeds, parse_condition
 from policy_service.train import train
@@ -178,6 +180,42 @@ def test_an_evaluation_grid_plays_each_cell_resumes_and_summarises(tiny_run, tmp
         assert refused.returncode != 0 and message in refused.stdout + refused.stderr, text
 
 
+def test_a_grid_runs_on_a_local_ray_instance_as_in_process_and_films_its_first_episodes(tiny_run, tmp_path):
+    grid = tmp_path / "grid.yaml"
+    grid.write_text(f"task: dishwasher\nepisodes: 2\nseed: 40\nmax_episode_s: 0.5\nvideos: 1\n"
+                    f"policies:\n  tiny: {tiny_run}\nconditions: [in_distribution]\n")
+    results = tmp_path / "results.jsonl"
+    ran = chorus("eval", str(grid), "--results", str(results), "--ray", "local", "--workers", "1", timeout=240)
+    assert ran.returncode == 0, ran.stdout + ran.stderr
+    assert "on Ray at local" in ran.stdout
+    rows = {r["seed"]: r for r in map(json.loads, results.read_text().splitlines())}
+    assert sorted(rows) == [40, 41] and "video" not in rows[41]
+    # A Ray task plays the episode this process plays: same stages, same proposals chosen.
+    here = evaluate_policy_episode(EvalConfig(task="dishwasher", policy=tiny_run, max_episode_s=0.5), 41)
+    assert rows[41]["outcome"]["chosen"] == here.chosen and rows[41]["outcome"]["stages"] == here.stages
+    assert rows[41]["outcome"]["scene"] == json.loads(json.dumps(here.scene))
+    video = results.parent / rows[40]["video"]
+    assert video.parent.name == "results_videos"
+    with av.open(str(video)) as container:
+        stream = container.streams.video[0]
+        assert (stream.width, stream.height) == (560, 268)  # head 240 px beside a 4:3 view, and the caption
+        frames = [frame.to_ndarray(format="rgb24") for frame in container.decode(stream)]
+    assert len(frames) == 10 + 20  # 0.5 s at 20 Hz, then the outcome held for a second
+    assert frames[5][28:].std() > 10  # a scene, not a blank picture
+    again = chorus("eval", str(grid), "--results", str(results), "--ray", "local")
+    assert again.returncode == 0 and "2 of 2 episodes already played" in again.stdout
+    assert len(results.read_text().splitlines()) == 2
+
+
+def test_a_filmed_episode_in_this_process_comes_back_with_its_mp4(tiny_run, tmp_path):
+    played = play_job(EvalConfig(task="dishwasher", policy=tiny_run, max_episode_s=0.3), 43, "tiny, seed 43")
+    assert played.outcome.seed == 43 and played.video is not None
+    (tmp_path / "rollout.mp4").write_bytes(played.video)
+    with av.open(str(tmp_path / "rollout.mp4")) as container:
+        assert sum(1 for _ in container.decode(video=0)) == 6 + 20  # 0.3 s at 20 Hz, then the outcome
+    assert play_job(EvalConfig(task="dishwasher", policy=tiny_run, max_episode_s=0.3), 43, None).video is None
+
+
 def test_the_operator_takes_over_from_a_policy_and_only_its_part_is_recorded(tiny_run, tmp_path):
     out = tmp_path / "corrections"
     config = DemoConfig(task="dishwasher", out=out, cameras=CAMERAS, resolution=32, keep_failures=True,
@@ -295,3 +333,15 @@ def test_a_scene_condition_parses_numbers_and_text():
 def test_every_shipped_grid_file_is_a_valid_grid(grid_file):
     grid = load_yaml_model(GridConfig, grid_file)
     assert grid.episodes >= 30 and grid.policies  # the paper's tables: at least 30 held-out seeds a cell
+
+
+def test_grid_policy_names_are_plain_file_name_parts():
+    with pytest.raises(ValueError, match=r"policy names \['a/b'\]: use letters"):
+        GridConfig(policies={"a/b": "runs/x", "ok_1.2-b": "runs/y"})
+
+
+def test_a_ray_address_that_is_not_one_or_answers_nothing_is_refused_at_once():
+    for address, message in (("nonsense", "give ray://HOST:PORT"), ("ray://127.0.0.1:1", "nothing answers at 127.0.0.1:1"),
+                             ("127.0.0.1:1", "nothing answers at 127.0.0.1:1")):
+        with pytest.raises(RayUnavailable, match=message):
+            check_reachable(address)
