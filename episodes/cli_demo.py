@@ -37,7 +37,8 @@ def demo_command(
                                                         "task, or the scripted operator where there is none")] = None,
     scripted: Annotated[bool, typer.Option(help="the scripted operator drives instead of a policy")] = False,
     episodes: Annotated[int, typer.Option(help="episodes to play")] = 1,
-    seed: Annotated[int, typer.Option(help="seed of the first episode")] = 0,
+    seed: Annotated[int, typer.Option(help="seed of the first episode (3: the first of seeds 0-9 the shipped "
+                                                 "policy completes over the bus)")] = 3,
     realtime: Annotated[bool, typer.Option("--realtime/--lockstep",
                                            help="wall-clock services as on a robot (needs a simulator that keeps "
                                                 "up with the wall clock), or the simulator as the clock")] = False,

@@ -74,6 +74,8 @@ class StackReport:
             "episodes_per_minute": round(60 * len(self.outcomes) / self.wall_s, 2) if self.wall_s else 0.0,
             "real_time_factor": round(sim_s / self.wall_s, 3) if self.wall_s else 0.0,
             "strategies": self.strategy_histogram(),
+            "outcomes": [{"episode": o.episode, "seed": o.seed, "success": o.success, "end": o.end,
+                          "stages": o.stages, "sim_s": round(o.sim_s, 2)} for o in self.outcomes],
         }
 
 
