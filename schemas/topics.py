@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import zenoh
 
@@ -136,6 +137,7 @@ def topic_patterns_of(cls: type[Message]) -> list[str]:
     return [f"{ROOT}/*/{pattern}" for pattern, carried in _TOPIC_TYPES if carried is cls]
 
 
+@lru_cache(maxsize=4096)  # asked for every received sample; bounded, as keys come from the network
 def message_type_of(key: str) -> type[Message] | None:
     """The message type a concrete key carries, whatever the robot id; None for keys outside the table."""
     parts = key.split("/", 2)

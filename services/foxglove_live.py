@@ -19,7 +19,6 @@ import foxglove
 import zenoh
 
 from schemas.codec import DecodeError, decode
-from schemas.messages import Message
 from schemas.topics import Topics, message_type_of
 from services.bus import Bus
 from services.recording.foxglove import FoxgloveConverter, FoxgloveMessage
@@ -47,7 +46,6 @@ class FoxgloveBridge:
         self.server = foxglove.start_server(name="chorus", host=host, port=port, context=self._context)
         self._channels: dict[str, foxglove.Channel] = {}
         self._outputs: dict[str, list[str]] = {}  # bus key -> the Foxglove topics its messages become
-        self._types: dict[str, type[Message] | None] = {}
         self._samples: deque[tuple[str, bytes, int]] = deque(maxlen=capacity)
         self.report = BridgeReport()
         bus.raw_subscriber(topics.all, self._on_sample)
@@ -76,9 +74,7 @@ class FoxgloveBridge:
         self.server.stop()
 
     def _serve(self, key: str, payload: bytes, received_ns: int) -> None:
-        if key not in self._types:
-            self._types[key] = message_type_of(key)
-        cls = self._types[key]
+        cls = message_type_of(key)
         if cls is None:
             return  # not a topic of the table (another tool's key)
         self.report.received += 1

@@ -9,8 +9,9 @@ import json
 import math
 import ssl
 import time
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -306,56 +307,63 @@ RIGHT = {"position": {"x": -0.2, "y": 1.0, "z": -0.5}, "orientation": {"x": 0.0,
 FRAME_LOOP = "s => { window.chorusSnapshot = s; setInterval(() => chorusTest.sendControllers(window.chorusSnapshot), 15); }"
 
 
-@pytest.mark.timeout(60)
-def test_browser_to_device_and_reconnect(cert: tuple[Path, Path]) -> None:
+@contextmanager
+def headset_page(device: WebXRDevice) -> Iterator[tuple[object, list[str]]]:
+    """The headset page in headless Chromium, opened at the address the terminal prints (with its pairing
+    code) and connected; yields the page and the errors it raised."""
     if not CHROMIUM.exists():
         pytest.skip("needs Debian's chromium at /usr/bin/chromium: apt-get install chromium")
     playwright_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright (a pinned dependency)")
+    with playwright_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
+        try:
+            page = browser.new_context(ignore_https_errors=True).new_page()
+            errors: list[str] = []
+            page.on("pageerror", lambda err: errors.append(str(err)))
+            page.goto(device.url)
+            page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=10_000)
+            yield page, errors
+        finally:
+            browser.close()
 
+
+@pytest.mark.timeout(60)
+def test_browser_to_device_and_reconnect(cert: tuple[Path, Path]) -> None:
     cert_path, key_path = cert
     device = WebXRDevice(cert_path, key_path, host="127.0.0.1", port=0)
     port = device.server.port
     try:
-        with playwright_api.sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
-            try:
-                page = browser.new_context(ignore_https_errors=True).new_page()
-                errors: list[str] = []
-                page.on("pageerror", lambda err: errors.append(str(err)))
-                page.goto(device.url)  # the address the terminal prints, with its pairing code
-                page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=10_000)
-                page.evaluate(FRAME_LOOP, {"left": LEFT, "right": RIGHT})
+        with headset_page(device) as (page, errors):
+            page.evaluate(FRAME_LOOP, {"left": LEFT, "right": RIGHT})
 
-                state = wait_for(device.poll, what="the first state from the page")
-                np.testing.assert_allclose(state.left.position, [0.2, 1.1, -0.4])
-                np.testing.assert_allclose(state.left.orientation, [_S, 0.0, _S, 0.0])  # reordered to w, x, y, z
-                np.testing.assert_allclose(state.right.orientation, [1.0, 0.0, 0.0, 0.0])
-                assert state.left.trigger == pytest.approx(0.9) and state.left.grip == pytest.approx(0.3)
-                np.testing.assert_allclose(state.left.joystick, [0.25, 0.8])  # y forward positive
-                np.testing.assert_allclose(state.right.joystick, [-0.5, -0.5])
-                assert state.left.joystick_pressed and not state.right.joystick_pressed
-                assert state.right.grip == 1.0 and state.right.trigger == 0.0
-                assert state.head_track_left and state.head_track_off  # left X; right B alone
-                assert not state.head_track_right and not state.takeover
-                page.wait_for_function("() => /^connected · ack \\d+ ms/.test(chorusTest.status())", timeout=5_000)
+            state = wait_for(device.poll, what="the first state from the page")
+            np.testing.assert_allclose(state.left.position, [0.2, 1.1, -0.4])
+            np.testing.assert_allclose(state.left.orientation, [_S, 0.0, _S, 0.0])  # reordered to w, x, y, z
+            np.testing.assert_allclose(state.right.orientation, [1.0, 0.0, 0.0, 0.0])
+            assert state.left.trigger == pytest.approx(0.9) and state.left.grip == pytest.approx(0.3)
+            np.testing.assert_allclose(state.left.joystick, [0.25, 0.8])  # y forward positive
+            np.testing.assert_allclose(state.right.joystick, [-0.5, -0.5])
+            assert state.left.joystick_pressed and not state.right.joystick_pressed
+            assert state.right.grip == 1.0 and state.right.trigger == 0.0
+            assert state.head_track_left and state.head_track_off  # left X; right B alone
+            assert not state.head_track_right and not state.takeover
+            page.wait_for_function("() => /^connected · ack \\d+ ms/.test(chorusTest.status())", timeout=5_000)
 
-                # Kill the websocket: the page must notice and come back by itself to the same port.
-                device.server.stop()
-                assert device.poll() is None
-                page.wait_for_function("() => chorusTest.status().startsWith('reconnecting')", timeout=5_000)
-                device.server.start()  # same object, same port
-                assert device.server.port == port
-                left_y = dict(LEFT, buttons=[*LEFT["buttons"][:4], {"value": 0, "pressed": False},
-                                             {"value": 1, "pressed": True}])
-                page.evaluate("s => { window.chorusSnapshot = s; }", {"left": left_y, "right": None})
-                state = wait_for(lambda: (s := device.poll()) is not None and not s.right.connected and s,
-                                 timeout=10.0, what="states after the reconnect")
-                assert state.head_track_off and not state.head_track_left and not state.takeover
-                assert state.left.connected and state.left.trigger == pytest.approx(0.9)
-                page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=5_000)
-                assert errors == []
-            finally:
-                browser.close()
+            # Kill the websocket: the page must notice and come back by itself to the same port.
+            device.server.stop()
+            assert device.poll() is None
+            page.wait_for_function("() => chorusTest.status().startsWith('reconnecting')", timeout=5_000)
+            device.server.start()  # same object, same port
+            assert device.server.port == port
+            left_y = dict(LEFT, buttons=[*LEFT["buttons"][:4], {"value": 0, "pressed": False},
+                                         {"value": 1, "pressed": True}])
+            page.evaluate("s => { window.chorusSnapshot = s; }", {"left": left_y, "right": None})
+            state = wait_for(lambda: (s := device.poll()) is not None and not s.right.connected and s,
+                             timeout=10.0, what="states after the reconnect")
+            assert state.head_track_off and not state.head_track_left and not state.takeover
+            assert state.left.connected and state.left.trigger == pytest.approx(0.9)
+            page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=5_000)
+            assert errors == []
     finally:
         device.close()
 
@@ -364,53 +372,40 @@ def test_browser_to_device_and_reconnect(cert: tuple[Path, Path]) -> None:
 def test_browser_shows_the_camera_panel(cert: tuple[Path, Path]) -> None:
     """Frames offered to the server reach the page's panel (its pixels change with them), with a latency,
     and the operator's status arrives beside them."""
-    if not CHROMIUM.exists():
-        pytest.skip("needs Debian's chromium at /usr/bin/chromium: apt-get install chromium")
-    playwright_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright (a pinned dependency)")
-
     cert_path, key_path = cert
     device = WebXRDevice(cert_path, key_path, host="127.0.0.1", port=0)
     try:
-        with playwright_api.sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
-            try:
-                page = browser.new_context(ignore_https_errors=True).new_page()
-                errors: list[str] = []
-                page.on("pageerror", lambda err: errors.append(str(err)))
-                page.goto(device.url)
-                page.wait_for_function("() => chorusTest.status().startsWith('connected')", timeout=10_000)
-                device.server.offer_frame(camera_image(3, (220, 20, 20), width=160, height=120))
-                page.wait_for_function("() => chorusTest.camera().seq === 3", timeout=10_000)
-                shown = page.evaluate("chorusTest.camera()")
-                assert (shown["name"], shown["width"], shown["height"]) == ("head_rgb", 160, 120)
-                assert shown["latencyMs"] >= 0 and shown["operator"] is None
-                red = page.evaluate("chorusTest.panelPixel(0.5, 0.4)")
-                assert red[0] > 180 and max(red[1:]) < 60, red
+        with headset_page(device) as (page, errors):
+            device.server.offer_frame(camera_image(3, (220, 20, 20), width=160, height=120))
+            page.wait_for_function("() => chorusTest.camera().seq === 3", timeout=10_000)
+            shown = page.evaluate("chorusTest.camera()")
+            assert (shown["name"], shown["width"], shown["height"]) == ("head_rgb", 160, 120)
+            assert shown["latencyMs"] >= 0 and shown["operator"] is None
+            red = page.evaluate("chorusTest.panelPixel(0.5, 0.4)")
+            assert red[0] > 180 and max(red[1:]) < 60, red
 
-                device.show_status(OperatorStatusTracker().update(
-                    DeviceState(left=ControllerState(trigger=1.0), head_track_left=True)))
-                page.wait_for_function("() => chorusTest.camera().operator !== null", timeout=10_000)
-                assert page.evaluate("chorusTest.camera().operator") == {
-                    "type": "status", "left": {"clutch": True}, "right": {"clutch": False}, "head": "left",
-                    "walking": False, "connected": True}
-                for seq in range(4, 12):  # a stream: the panel follows it and counts its rate
-                    device.server.offer_frame(camera_image(seq, (20, 20, 220), width=160, height=120))
-                    time.sleep(0.05)
-                page.wait_for_function("() => chorusTest.camera().seq === 11", timeout=10_000)
-                blue = page.evaluate("chorusTest.panelPixel(0.5, 0.4)")
-                assert blue[2] > 180 and max(blue[:2]) < 60, blue
-                shown = page.evaluate("chorusTest.camera()")
-                assert shown["frames"] >= 2 and shown["fps"] > 0 and shown["latencyMs"] >= 0
-                # As VR draws it (WebGL, the panel floating ahead): the picture above, the status bar below,
-                # and the room around it.
-                above, middle, below, outside = page.evaluate("chorusTest.renderPanelInGL(64, [0.68, 0.5, 0.26, 0.95])")
-                for pixel in (above, middle):
-                    assert pixel[2] > 180 and max(pixel[:2]) < 60, (above, middle)
-                assert not (below[2] > 180 and max(below[:2]) < 60), below
-                assert outside == [18, 18, 26], outside  # the clear colour: the panel is not everywhere
-                assert errors == []
-            finally:
-                browser.close()
+            device.show_status(OperatorStatusTracker().update(
+                DeviceState(left=ControllerState(trigger=1.0), head_track_left=True)))
+            page.wait_for_function("() => chorusTest.camera().operator !== null", timeout=10_000)
+            assert page.evaluate("chorusTest.camera().operator") == {
+                "type": "status", "left": {"clutch": True}, "right": {"clutch": False}, "head": "left",
+                "walking": False, "connected": True}
+            for seq in range(4, 12):  # a stream: the panel follows it and counts its rate
+                device.server.offer_frame(camera_image(seq, (20, 20, 220), width=160, height=120))
+                time.sleep(0.05)
+            page.wait_for_function("() => chorusTest.camera().seq === 11", timeout=10_000)
+            blue = page.evaluate("chorusTest.panelPixel(0.5, 0.4)")
+            assert blue[2] > 180 and max(blue[:2]) < 60, blue
+            shown = page.evaluate("chorusTest.camera()")
+            assert shown["frames"] >= 2 and shown["fps"] > 0 and shown["latencyMs"] >= 0
+            # As VR draws it (WebGL, the panel floating ahead): the picture above, the status bar below,
+            # and the room around it.
+            above, middle, below, outside = page.evaluate("chorusTest.renderPanelInGL(64, [0.68, 0.5, 0.26, 0.95])")
+            for pixel in (above, middle):
+                assert pixel[2] > 180 and max(pixel[:2]) < 60, (above, middle)
+            assert not (below[2] > 180 and max(below[:2]) < 60), below
+            assert outside == [18, 18, 26], outside  # the clear colour: the panel is not everywhere
+            assert errors == []
     finally:
         device.close()
 

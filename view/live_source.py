@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 import zenoh
 
 from schemas.codec import DecodeError, decode
-from schemas.messages import Message
 from schemas.topics import Topics, message_type_of
 from services.bus import Bus
 from view.logger import ViewLogger
@@ -34,7 +33,6 @@ class LiveReport:
 class LiveSource:
     def __init__(self, bus: Bus, topics: Topics, capacity: int = QUEUE_CAPACITY) -> None:
         self._samples: deque[tuple[str, bytes, int]] = deque(maxlen=capacity)
-        self._types: dict[str, type[Message] | None] = {}
         self.report = LiveReport()
         bus.raw_subscriber(topics.all, self._on_sample)
 
@@ -61,9 +59,7 @@ class LiveSource:
         return self.report
 
     def _log(self, logger: ViewLogger, key: str, payload: bytes, received_ns: int) -> None:
-        if key not in self._types:
-            self._types[key] = message_type_of(key)
-        cls = self._types[key]
+        cls = message_type_of(key)
         if cls is None:
             return  # not a topic of the table (another tool's key)
         self.report.received += 1
