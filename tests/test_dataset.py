@@ -284,20 +284,3 @@ def test_streams_on_different_clocks_drop_the_episode_instead_of_filling_the_dis
     assert "streams stamped by different clocks" in report.dropped[0]
     assert DatasetReader(tmp_path / "ds").episodes() == []
 
-
-def test_arrival_times_given_with_the_messages_replace_their_stamps(tmp_path):
-    """What the episode recorder does in real time: arrival is the one clock every stream shares."""
-    dataset = DatasetWriter(tmp_path / "ds", SPEC)
-    assembler = EpisodeAssembler(dataset, 10.0, [], reorder_s=0.0)
-    arrival_ns = 1_700_000_000_000_000_000
-    for k in range(12):
-        ms = 50 * k
-        for message in (state(ms, float(k)), targets(1.7e12 + ms, float(k))):  # sim time, wall time
-            assembler.add(message, stamp_ns=arrival_ns + ms * 1_000_000)
-        if k == 0:
-            assembler.add(event(0, "episode_start"), stamp_ns=arrival_ns)
-    assembler.add(event(0, "episode_end"), stamp_ns=arrival_ns + 551_000_000)
-    report = assembler.finish()
-    assert report.committed == [0]
-    episode = DatasetReader(tmp_path / "ds").load(0)
-    assert len(episode) == 6 and episode.arrays["action"][:, 0].tolist() == pytest.approx([0, 2, 4, 6, 8, 10])

@@ -121,16 +121,14 @@ class EpisodeAssembler:
 
     # -- input ----------------------------------------------------------------------------------------
 
-    def add(self, message: Message, stamp_ns: int | None = None) -> None:
-        """Take one decoded message; what it is follows from its type (and a camera frame's name). Its
-        time is ``stamp_ns`` where given (the recorder's arrival time, when the streams' stamps come
-        from different clocks), else its capture time."""
+    def add(self, message: Message) -> None:
+        """Take one decoded message; what it is follows from its type (and a camera frame's name)."""
         item = self._item(message)
         if item is None:
             self.report.ignored_messages += 1
             return
         stream, payload = item
-        stamp = message.header.stamp_ns if stamp_ns is None else stamp_ns
+        stamp = message.header.stamp_ns
         heapq.heappush(self._heap, (stamp, next(self._order), stream, payload))
         self._newest_ns = stamp if self._newest_ns is None else max(self._newest_ns, stamp)
         while self._heap and self._heap[0][0] <= self._newest_ns - self.reorder_ns:

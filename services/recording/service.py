@@ -134,11 +134,8 @@ class EpisodeRecorderService(Service):
 
     def step(self, tick: Tick) -> None:
         received = [r for subscription in self.subscriptions for r in subscription.drain()]
-        # In real time only the simulator stamps with its own (sim) clock and every other service with
-        # the wall clock: arrival here is the one time base they share.
-        by_arrival = self.context.timing == "realtime"
         for item in received:
-            self.assembler.add(item.message, item.received_ns if by_arrival else None)
+            self.assembler.add(item.message)
 
     def teardown(self) -> None:
         if hasattr(self, "assembler"):
