@@ -27,4 +27,4 @@ services:
     host: local
     rates: {loop: 100}
     # Until a teleop device or a policy is active the controller holds the robot where it is.
-    params: {source: teleop, variant: shelf, device_frame: webxr}
+    params: {source: teleop, variant: shelf}

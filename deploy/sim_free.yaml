@@ -23,7 +23,7 @@ services:
   - name: wbc
     kind: wbc
     host: local
-    params: {source: teleop, variant: free, device_frame: webxr}
+    params: {source: teleop, variant: free}
   - name: state_monitor
     kind: stream_monitor
     host: local

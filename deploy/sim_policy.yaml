@@ -24,7 +24,7 @@ services:
     kind: wbc
     host: local
     rates: {loop: 100}
-    params: {source: "policy:choice@v1", variant: shelf, device_frame: webxr}
+    params: {source: "policy:choice@v1", variant: shelf}
   - name: policy_v1
     kind: policy
     host: local

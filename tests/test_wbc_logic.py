@@ -10,6 +10,7 @@ from schemas.messages import (BaseCommand, ControllerInput, PolicyCommand, Pose,
 from tests.test_codec import header
 from wbc_service.arms import ArmClutch
 from wbc_service.controller import ControllerConfig, WholeBodyController, switch_refusal
+from wbc_service.device_frames import FRAMES
 from wbc_service.hands import STAND, JoystickMode, WalkLimits, hand_targets, walk_command
 from wbc_service.head import HeadTracker, look_at
 from wbc_service.ik import ArmIK
@@ -149,8 +150,8 @@ def controller_input(position, trigger=0.0, grip=0.0, joystick=(0.0, 0.0), press
                            trigger=trigger, grip=grip, joystick=np.array(joystick, float), joystick_pressed=pressed)
 
 
-def teleop(left: ControllerInput, right: ControllerInput | None = None, **buttons) -> TeleopCommand:
-    return TeleopCommand(header=header(), device="test", left=left, right=right or controller_input((0, 0, 0)),
+def teleop(left: ControllerInput, right: ControllerInput | None = None, device: str = "test", **buttons) -> TeleopCommand:
+    return TeleopCommand(header=header(), device=device, left=left, right=right or controller_input((0, 0, 0)),
                          buttons=TeleopButtons(**buttons))
 
 
@@ -172,6 +173,38 @@ def test_holding_the_trigger_moves_the_hand_and_releasing_holds_it(ik):
     assert np.allclose(ik.forward(controller.q)["left_hand"][:3, 3], moved, atol=1e-3)
     right = ik.forward(controller.q)["right_hand"][:3, 3]
     assert np.allclose(right, ik.forward(SPEC.default_positions())["right_hand"][:3, 3], atol=1e-6)
+
+
+def test_a_keyboard_and_a_headset_meaning_the_same_move_the_hand_the_same_way(ik):
+    """Each command's device names its frame: 5 cm forward and 3 cm up from the keyboard (the robot's
+    frame) and from the headset (WebXR's: forward is -z, up is +y) move the hand alike, under one
+    configuration."""
+    moved = {}
+    for device, delta in (("keyboard", (0.05, 0.0, 0.03)), ("webxr", (0.0, 0.03, -0.05))):
+        controller = WholeBodyController(SPEC, ik, ControllerConfig(), SPEC.default_positions())
+        start = ik.forward(controller.q)["left_hand"][:3, 3]
+        run(controller, teleop(controller_input((0, 0, 0), trigger=1.0), device=device), 5)
+        run(controller, teleop(controller_input(delta, trigger=1.0), device=device), 150)
+        moved[device] = ik.forward(controller.q)["left_hand"][:3, 3] - start
+        assert controller.teleop_device == device
+    assert np.allclose(moved["keyboard"], [0.05, 0.0, 0.03], atol=0.005)
+    assert np.allclose(moved["webxr"], moved["keyboard"], atol=1e-9)
+
+
+def test_a_device_unknown_by_name_uses_the_configured_frame_and_a_new_device_latches_anew(ik):
+    config = ControllerConfig(robot_R_device=FRAMES["webxr"])  # what the wbc's param device_frame: webxr gives
+    controller = WholeBodyController(SPEC, ik, config, SPEC.default_positions())
+    start = ik.forward(controller.q)["left_hand"][:3, 3]
+    run(controller, teleop(controller_input((0, 0, 0), trigger=1.0), device="quest"), 5)
+    run(controller, teleop(controller_input((0, 0, -0.05), trigger=1.0), device="quest"), 150)  # forward in WebXR
+    held = ik.forward(controller.q)["left_hand"][:3, 3]
+    assert np.allclose(held - start, [0.05, 0.0, 0.0], atol=0.005)
+    # The keyboard takes over with its trigger held at a pose unrelated to the headset's: nothing jumps,
+    # and its own motion then counts in its own (the robot's) frame.
+    run(controller, teleop(controller_input((0.4, -0.3, 0.2), trigger=1.0), device="keyboard"), 150)
+    assert np.allclose(ik.forward(controller.q)["left_hand"][:3, 3], held, atol=1e-3)
+    run(controller, teleop(controller_input((0.4, -0.3, 0.23), trigger=1.0), device="keyboard"), 150)
+    assert np.allclose(ik.forward(controller.q)["left_hand"][:3, 3] - held, [0.0, 0.0, 0.03], atol=0.005)
 
 
 def test_the_head_follows_the_hand_it_was_told_to(ik):

@@ -45,6 +45,12 @@ class ArmClutch:
             self.base_T_target = target
         return self.base_T_target
 
+    def use_frame(self, robot_R_device: np.ndarray) -> None:
+        """Poses now come in another frame (from another device, unrelated to the last one's): let go,
+        as ``release`` does, so that the next held trigger latches the new device's pose."""
+        self.robot_R_device = np.asarray(robot_R_device, dtype=float)
+        self.release()
+
     def release(self) -> None:
         """As if the trigger had been let go: the target holds, and the next held trigger latches both
         poses again, rising edge or not (after an input outage the trigger may never have dropped)."""

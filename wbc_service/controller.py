@@ -14,6 +14,7 @@ from schemas.messages import BaseCommand, PolicyCommand, TeleopCommand
 from schemas.robot_spec import RobotSpec
 from services.watchdog import Watchdog
 from wbc_service.arms import TRIGGER_ENGAGE, ArmClutch
+from wbc_service.device_frames import known_device_frames
 from wbc_service.hands import STAND, JoystickMode, WalkLimits, hand_targets, walk_command
 from wbc_service.head import HEAD_BUTTONS, HeadTracker
 from wbc_service.ik import ArmIK
@@ -25,7 +26,10 @@ SIDES = ("left", "right")
 
 @dataclass
 class ControllerConfig:
-    robot_R_device: np.ndarray = field(default_factory=lambda: np.eye(3))  # controller frame -> robot base frame
+    # Each teleop device's frame -> the robot's base frame, by the name a TeleopCommand carries in ``device``;
+    # ``robot_R_device`` is the frame of any other device.
+    device_frames: dict[str, np.ndarray] = field(default_factory=known_device_frames)
+    robot_R_device: np.ndarray = field(default_factory=lambda: np.eye(3))
     arm_motion_scale: float = 1.0
     trigger_engage: float = TRIGGER_ENGAGE
     head_max_speed: float = 2.0  # rad/s
@@ -112,6 +116,7 @@ class WholeBodyController:
         self.mux = SourceMux(source, config.blend_s)
         self.clutches = {s: ArmClutch(config.robot_R_device, config.arm_motion_scale, config.trigger_engage)
                          for s in SIDES}
+        self.teleop_device: str | None = None  # the device of the teleop commands followed last
         self.hand_goals = {s: PoseInterpolator(config.command_period_s) for s in SIDES}
         head = self.idx["head"]
         self.head = HeadTracker(lower[head], upper[head], config.head_max_speed, self.q[head])
@@ -179,7 +184,18 @@ class WholeBodyController:
         self._buttons[button] = now
         return rising
 
+    def _use_device(self, device: str) -> None:
+        """Follow the commands of ``device`` in its own frame. Another device's poses are unrelated to the
+        last one's, so on a change each arm lets go and latches anew at its next held trigger."""
+        if device == self.teleop_device:
+            return
+        frame = self.config.device_frames.get(device, self.config.robot_R_device)
+        for clutch in self.clutches.values():
+            clutch.use_frame(frame)
+        self.teleop_device = device
+
     def _follow_teleop(self, command: TeleopCommand, dt: float, events: list[str]) -> BaseCommand:
+        self._use_device(command.device)
         for button, mode in HEAD_BUTTONS:
             if self._pressed(command, button):
                 self.head.mode = mode

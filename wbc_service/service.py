@@ -7,7 +7,6 @@ import logging
 from collections import deque
 from typing import Literal
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from robots import DEFAULT_SPEC_PATH, variant_path
@@ -22,23 +21,18 @@ from services.rate_loop import Tick
 from services.service import Service
 from services.watchdog import Watchdog
 from wbc_service.controller import ControllerConfig, WholeBodyController, switch_refusal
+from wbc_service.device_frames import DEVICE_FRAMES, FRAMES, FrameName
 from wbc_service.hands import WalkLimits
 from wbc_service.ik import ArmIK
 from wbc_service.mux import TELEOP, parse_source
-
-# Controller frames into the robot's base frame (x forward, y left, z up).
-DEVICE_FRAMES = {
-    "robot": np.eye(3),
-    # WebXR / OpenXR: x right, y up, z toward the operator.
-    "webxr": np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
-}
-
 
 class WbcParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
     source: str = Field(default=TELEOP, description="teleop or policy:NAME@VERSION")
     variant: Literal["shelf", "free"] = "shelf"
-    device_frame: Literal["robot", "webxr"] = "webxr"
+    device_frame: FrameName = Field(default="robot", description=(
+        "the frame of teleop commands from a device not known by name; the known ones ("
+        + ", ".join(DEVICE_FRAMES) + ") each come in their own"))
     arm_motion_scale: float = Field(default=1.0, gt=0, le=5)
     head_max_speed: float = Field(default=2.0, gt=0, le=10, description="rad/s")
     blend_s: float = Field(default=0.5, ge=0, le=5)
@@ -69,7 +63,7 @@ class WbcService(Service):
         spec_path = self.context.spec_path or DEFAULT_SPEC_PATH
         self.ik = ArmIK(spec, variant_path(spec_path, spec, params.variant))
         config = ControllerConfig(
-            robot_R_device=DEVICE_FRAMES[params.device_frame], arm_motion_scale=params.arm_motion_scale,
+            robot_R_device=FRAMES[params.device_frame], arm_motion_scale=params.arm_motion_scale,
             head_max_speed=params.head_max_speed, blend_s=params.blend_s, watchdog_s=params.watchdog_s,
             command_period_s=1.0 / 20.0,
             walk=WalkLimits(params.walk_dead_zone, params.max_vx, params.max_vy, params.max_yaw_rate))
@@ -230,5 +224,5 @@ class WbcService(Service):
             return {"active_source": self.initial_source, "started": False, **restarts}
         c = self.controller
         return {"active_source": c.mux.active, "started": True, "stale": c.stale, "watchdog_trips": c.watchdog_trips,
-                "walking": c.joystick.walking, "head_mode": c.head.mode, "clamped_ticks": c.limiter.clamped,
+                "teleop_device": c.teleop_device or "", "walking": c.joystick.walking, "head_mode": c.head.mode, "clamped_ticks": c.limiter.clamped,
                 "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches, **restarts}

@@ -6,8 +6,8 @@ already mapped from the device's own inputs onto the modular primitives:
 - joystick (x right, y forward, each -1..1): the thumb, or walking after a press of the stick;
 - head buttons: track the left hand, the right hand, or hold; takeover: teleop takes the robot back.
 
-Poses are in the device's own frame (the controller's frame alignment is the whole-body controller's
-configuration).
+Poses are in the device's own frame: the whole-body controller knows each device's frame by the name
+its commands carry (``wbc_service/device_frames.py``).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ A pad has no 6-DoF pose, so each hand controller's pose is *virtual*: the device
 yaw per side and integrates the sticks into them (velocity × dt) while that side's arm is engaged. The
 whole-body controller only uses the pose's change since engagement (DESIGN.md §5), so where the virtual
 pose starts does not matter. Poses are in the robot's base frame convention — x forward, y left, z up —
-so the whole-body controller runs this device with ``device_frame: robot``.
+which the whole-body controller knows this device's commands (``device: gamepad``) to be in.
 
 Mapping (SDL game-controller names; A, Back/View and Guide are unused):
 
