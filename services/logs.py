@@ -7,7 +7,7 @@ import logging
 import sys
 import threading
 import time
-from typing import Any
+from typing import Any, TextIO
 
 LOGGER_NAME = "chorus"
 
@@ -31,8 +31,9 @@ def _quote(value: Any) -> str:
     return json.dumps(text) if (not text or " " in text or "=" in text) else text
 
 
-def setup_logging(level: str = "INFO", json_lines: bool = False) -> None:
-    handler = logging.StreamHandler(sys.stderr)
+def setup_logging(level: str = "INFO", json_lines: bool = False, stream: TextIO | None = None) -> None:
+    """Log lines to ``stream`` (stderr by default)."""
+    handler = logging.StreamHandler(sys.stderr if stream is None else stream)
     handler.setFormatter(_JsonFormatter() if json_lines else _KeyValueFormatter())
     root = logging.getLogger(LOGGER_NAME)
     root.handlers[:] = [handler]

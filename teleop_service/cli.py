@@ -23,12 +23,17 @@ def run(
     view: Annotated[bool, typer.Option("--view", help="open the Rerun viewer on the robot beside it (chorus view; "
                                                       "its log in .chorus/view-ROBOT.log)")] = False,
 ) -> None:
-    """Run the teleop service here, in the foreground (the keyboard needs this terminal)."""
+    """Run the teleop service here, in the foreground (the keyboard needs this terminal). With the keyboard
+    or the gamepad a status line says what the robot does with it (redrawn in place on a terminal, a line
+    per change otherwise)."""
+    import sys
+
     from robots import default_spec
     from services.bus import BusConfig
     from services.logs import setup_logging
     from services.service import ServiceContext
     from teleop_service.service import TeleopService
+    from teleop_service.status_line import StatusLine
 
     if device not in ("webxr", "gamepad", "keyboard"):
         fail(f"unknown device {device!r}; choose webxr, gamepad or keyboard")
@@ -36,7 +41,8 @@ def run(
         from teleop_service.devices import keyboard
 
         typer.echo(keyboard.__doc__)
-    setup_logging()
+    status_line = StatusLine(sys.stdout, device) if device in ("keyboard", "gamepad") else None
+    setup_logging(stream=status_line.log_stream(sys.stderr) if status_line is not None else None)
     endpoints = router_endpoints(connect, manifest)
     context = ServiceContext(name="teleop", kind="teleop", host="cli", robot=robot, spec=default_spec(),
                              bus_config=BusConfig(mode="client", connect=endpoints, listen=[]),
@@ -50,10 +56,12 @@ def run(
         log.parent.mkdir(exist_ok=True)
         viewer = start_view(endpoints[0], robot, log)
     try:
-        TeleopService(context).run()
+        TeleopService(context, status_line).run()
     except RuntimeError as error:  # e.g. no terminal for the keyboard
         fail(str(error))
     finally:
+        if status_line is not None:
+            status_line.close()
         if viewer is not None:
             from view.beside import stop_view
 

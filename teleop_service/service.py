@@ -21,9 +21,10 @@ from schemas.messages import CameraFrame, ControllerInput, Pose, TaskEvent, Tele
 from services.bus import Received
 from services.logs import log_event
 from services.rate_loop import Tick
-from services.service import Service
+from services.service import Service, ServiceContext
 from teleop_service.devices.base import ControllerState, Device, DeviceState
 from teleop_service.operator_status import OperatorStatusTracker
+from teleop_service.status_line import StatusLine
 from teleop_service.webxr.camera import CameraImage, CameraLimits
 
 JOIN_TIMEOUT_S = 1.0  # how long a starting scripted operator asks the simulator for a running episode
@@ -89,6 +90,10 @@ class TeleopService(Service):
     default_rates = {"loop": 20.0}
     warm_imports = ("teleop_service.devices.webxr", "teleop_service.webxr.certs")  # the default device's
 
+    def __init__(self, context: ServiceContext, status_line: StatusLine | None = None) -> None:
+        super().__init__(context)
+        self.status_line = status_line  # the operator's status on the terminal running it (chorus teleop run)
+
     def setup(self) -> None:
         self.device = open_device(self.params)
         self.publisher = self.bus.publisher(self.topics.teleop_command, TeleopCommand)
@@ -116,8 +121,12 @@ class TeleopService(Service):
                       "device.connected" if self.connected else "device.disconnected", device=self.device.name)
         if state is not None:
             self.publisher.publish(**command_fields(state, self.device.name))
-        if self.headset is not None:
-            self.headset.show_status(self.operator_status.update(state))
+        if self.headset is not None or self.status_line is not None:
+            status = self.operator_status.update(state)
+            if self.headset is not None:
+                self.headset.show_status(status)
+            if self.status_line is not None:
+                self.status_line.show(status, state.last_input if state is not None else None)
 
     def teardown(self) -> None:
         if hasattr(self, "device"):

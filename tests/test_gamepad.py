@@ -99,6 +99,16 @@ def test_thumb_grip_stick_press_and_buttons() -> None:
     assert not st.left.joystick_pressed and st.right.joystick_pressed
 
 
+def test_the_last_button_pressed_is_named_for_the_status_line() -> None:
+    m = GamepadMapper()
+    assert m.step(PadSnapshot(), DT).last_input is None
+    assert m.step(snap({}, "leftshoulder"), DT).last_input == "button LB"
+    assert m.step(snap({}, "leftshoulder"), DT).last_input == "button LB"  # held is one press
+    m.step(PadSnapshot(), DT)
+    assert m.step(snap({}, "leftshoulder"), DT).last_input == "button LB x2"
+    assert m.step(snap({}, "leftshoulder", "x"), DT).last_input == "button X"
+
+
 # -- events into the snapshot --------------------------------------------------------------------------------
 def test_controller_and_raw_events_fold_into_the_snapshot() -> None:
     s = PadSnapshot()

@@ -2,6 +2,7 @@
 with the keyboard (through a pseudo-terminal) and with the headset page in a real headless Chromium
 (controllers to the bus; the robot's head camera and the operator's status back to the page)."""
 
+import io
 import os
 import pty
 import time
@@ -13,7 +14,9 @@ from schemas.messages import CameraFrame, Intrinsics, Pose, TeleopCommand
 from schemas.topics import Topics
 from teleop_service.devices.base import ControllerState, DeviceState
 from teleop_service.devices.keyboard import KeyboardMapper
+from teleop_service.operator_status import OperatorStatusTracker
 from teleop_service.service import command_fields
+from teleop_service.status_line import CLEAR_LINE, StatusLine
 from tests.conftest import client, free_port, start_service, wait_for, write_manifest
 from tests.test_webxr import CHROMIUM, CHROMIUM_ARGS, FRAME_LOOP, LEFT, RIGHT
 
@@ -46,6 +49,52 @@ def test_keyboard_engages_moves_grips_and_presses_buttons():
     clock.now = 0.5  # impulses fade: a terminal reports no key releases
     state = keys.state()
     assert np.allclose(state.left.joystick, [0.0, 0.0]) and not state.head_track_left
+
+
+def test_the_status_line_says_what_the_keys_did_a_line_per_change_off_a_terminal():
+    keys, tracker = KeyboardMapper(Clock()), OperatorStatusTracker()
+    out = io.StringIO()
+    line = StatusLine(out, "keyboard")
+    assert not line.in_place  # a buffer is no terminal
+
+    def press(sequence: str) -> list[str]:
+        before = len(out.getvalue().splitlines())
+        for key in sequence:
+            keys.feed(key)
+            state = keys.state()
+            line.show(tracker.update(state), state.last_input)
+        return out.getvalue().splitlines()[before:]
+
+    shown = press("t1" + "w" * 8 + "r" * 4)  # the new user's session: take over, engage left, forward, up
+    assert len(shown) == 14  # every key changed the line: a repeated key shows its count
+    assert shown[0] == ("keyboard connected | arms: none engaged (holding) | grips L 0.00 R 0.00 | head fixed | "
+                        "sticks move thumbs | last key t")
+    assert shown[1].startswith("keyboard connected | arms: left engaged | ") and shown[1].endswith("last key 1")
+    assert shown[9].endswith("last key w x8") and shown[-1].endswith("last key r x4")
+    assert press("2]]}.")[-1] == ("keyboard connected | arms: left + right engaged | grips L 0.50 R 0.25 | "
+                                  "head tracks right hand | sticks move thumbs | last key .")
+    assert press(" ")[-1].endswith("| sticks WALK | last key space")
+    assert press("q")[-1].endswith("last key q (no action)")
+    state = keys.state()
+    line.show(tracker.update(state), state.last_input)  # nothing changed: no line
+    assert len(out.getvalue().splitlines()) == 21
+    line.show(tracker.update(None), None)  # the device is gone: the robot holds, the modes are kept
+    assert out.getvalue().splitlines()[-1] == ("keyboard DISCONNECTED: the robot holds | grips L 0.50 R 0.25 | "
+                                               "head tracks right hand | sticks WALK | last key q (no action)")
+
+
+def test_on_a_terminal_the_status_line_is_redrawn_in_place_below_the_log():
+    keys, tracker = KeyboardMapper(Clock()), OperatorStatusTracker()
+    out, log = io.StringIO(), io.StringIO()
+    line = StatusLine(out, "keyboard", in_place=True)
+    keys.feed("1")
+    line.show(tracker.update(keys.state()), keys.state().last_input)
+    first = out.getvalue()
+    assert first.startswith(CLEAR_LINE) and "arms: left engaged" in first and "\n" not in first
+    line.log_stream(log).write("device.connected\n")  # a log line: the status line is cleared, then drawn again
+    assert log.getvalue() == "device.connected\n" and out.getvalue() == first + CLEAR_LINE + first
+    line.close()
+    assert out.getvalue().endswith("\n")  # the shell's prompt comes on a line of its own
 
 
 def test_commands_are_clipped_into_range_and_normalised():

@@ -37,6 +37,26 @@ class DeviceState:
     head_track_right: bool = False
     head_track_off: bool = False
     takeover: bool = False
+    last_input: str | None = None  # the operator's last key or button, for the status line (see LastInput)
+
+
+@dataclass
+class LastInput:
+    """The last key or button pressed and how many times in a row, as the status line echoes it: a
+    repeated key shows its count, so eight presses of w read as eight."""
+
+    kind: str  # "key" or "button"
+    name: str | None = None
+    repeats: int = 0
+
+    def press(self, name: str) -> None:
+        self.repeats = self.repeats + 1 if name == self.name else 1
+        self.name = name
+
+    def describe(self) -> str | None:
+        if self.name is None:
+            return None
+        return f"{self.kind} {self.name}" + (f" x{self.repeats}" if self.repeats > 1 else "")
 
 
 class Device(Protocol):

@@ -76,7 +76,7 @@ except ImportError:  # pragma: no cover - a pygame without it reads every pad as
     sdl_controller = None
 
 from geometry.rotations import yaw_quat  # noqa: E402
-from teleop_service.devices.base import ControllerState, DeviceState  # noqa: E402
+from teleop_service.devices.base import ControllerState, DeviceState, LastInput  # noqa: E402
 
 STICK_AXES = ("leftx", "lefty", "rightx", "righty")  # −1..1; SDL's y is positive *down*
 TRIGGER_AXES = ("lefttrigger", "righttrigger")  # 0..1
@@ -93,6 +93,10 @@ RAW_BUTTONS = ("a", "b", "x", "y", "leftshoulder", "rightshoulder", "back", "sta
 AXIS_MAX = 32767.0  # game-controller axes are int16; triggers 0..32767
 
 SIDES = ("left", "right")
+# The buttons as printed on an Xbox pad, for the status line.
+BUTTON_LABELS = {"a": "A", "b": "B", "x": "X", "y": "Y", "back": "Back", "guide": "Guide", "start": "Start",
+                 "leftstick": "L3", "rightstick": "R3", "leftshoulder": "LB", "rightshoulder": "RB",
+                 "dpup": "D-pad up", "dpdown": "D-pad down", "dpleft": "D-pad left", "dpright": "D-pad right"}
 
 
 @dataclass
@@ -140,6 +144,8 @@ class GamepadMapper:
     def __init__(self, config: GamepadConfig | None = None) -> None:
         self.config = config or GamepadConfig()
         self.reset_poses()
+        self.last_button = LastInput("button")
+        self._held: set[str] = set()
 
     def reset_poses(self) -> None:
         self.start = {s: np.array(self.config.start_positions[s], float) for s in SIDES}
@@ -150,6 +156,10 @@ class GamepadMapper:
         c = self.config
         dt = min(max(dt, 0.0), c.max_dt)
         b = snap.buttons
+        held = {name for name, down in b.items() if down}
+        for name in sorted(held - self._held):
+            self.last_button.press(BUTTON_LABELS[name])
+        self._held = held
         dz = (1.0 if b["dpup"] else 0.0) - (1.0 if b["dpdown"] else 0.0)
         dyaw = (1.0 if b["dpleft"] else 0.0) - (1.0 if b["dpright"] else 0.0)
         sides = {}
@@ -170,7 +180,8 @@ class GamepadMapper:
                 joystick=np.zeros(2) if engaged else np.array([right, forward]),
                 joystick_pressed=bool(b[f"{side}stick"]) and not engaged)
         return DeviceState(left=sides["left"], right=sides["right"], head_track_left=b["x"],
-                           head_track_right=b["b"], head_track_off=b["y"], takeover=b["start"])
+                           head_track_right=b["b"], head_track_off=b["y"], takeover=b["start"],
+                           last_input=self.last_button.describe())
 
 
 def apply_event(snap: PadSnapshot, event: Any, kind: str) -> bool:

@@ -1,7 +1,7 @@
 """The keyboard, for a user with nothing else: a terminal that reads single keys.
 
 A terminal reports key presses but not releases, so engagement is a toggle and the sticks are impulses
-that fade out. Mapping (shown by ``chorus teleop --device keyboard`` at start):
+that fade out. Mapping (shown by ``chorus teleop run --device keyboard`` at start):
 
 | key | primitive |
 |---|---|
@@ -13,6 +13,9 @@ that fade out. Mapping (shown by ``chorus teleop --device keyboard`` at start):
 | space | press the left stick (thumb ↔ walking) |
 | , . / | head tracks the left hand / the right hand / holds |
 | t | takeover: teleop drives the robot |
+
+Below the map a status line says what the controller does with them: the arms engaged, the grips, the
+head, thumbs or walking, and the last key.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from typing import Callable
 
 import numpy as np
 
-from teleop_service.devices.base import ControllerState, DeviceState
+from teleop_service.devices.base import ControllerState, DeviceState, LastInput
 
 STEP_M = 0.01
 GRIP_STEP = 0.25
@@ -36,6 +39,13 @@ STICK_HOLD_S = 0.3
 MOVES = {"w": (0, 1.0), "s": (0, -1.0), "a": (1, 1.0), "d": (1, -1.0), "r": (2, 1.0), "f": (2, -1.0)}
 STICK = {"i": (1, 1.0), "k": (1, -1.0), "j": (0, -1.0), "l": (0, 1.0)}
 BUTTON_HOLD_S = 0.2  # a key press stands for a button held this long
+MAPPED = set("12[]{} ,./t") | set(MOVES) | set(STICK)
+
+
+def key_name(key: str) -> str:
+    """A key as the status line shows it: printable ones as themselves, a key with no action flagged."""
+    name = "space" if key == " " else key if key.isprintable() else repr(key)
+    return name if key in MAPPED else f"{name} (no action)"
 
 
 class KeyboardMapper:
@@ -48,9 +58,11 @@ class KeyboardMapper:
         self._stick_until = 0.0
         self._stick = np.zeros(2)
         self._held_until: dict[str, float] = {}
+        self.last_key = LastInput("key")
 
     def feed(self, key: str) -> None:
         now = self.clock()
+        self.last_key.press(key_name(key))
         if key in ("1", "2"):
             side = "left" if key == "1" else "right"
             self.engaged[side] = not self.engaged[side]
@@ -83,7 +95,7 @@ class KeyboardMapper:
         return DeviceState(
             left=ControllerState(**vars(left)), right=ControllerState(**vars(right)),
             head_track_left="," in held, head_track_right="." in held, head_track_off="/" in held,
-            takeover="t" in held)
+            takeover="t" in held, last_input=self.last_key.describe())
 
 
 class Keyboard:
@@ -94,7 +106,7 @@ class Keyboard:
     def __init__(self, fd: int | None = None, clock: Callable[[], float] = time.monotonic) -> None:
         self.fd = sys.stdin.fileno() if fd is None else fd
         if not os.isatty(self.fd):
-            raise RuntimeError("the keyboard device needs a terminal on stdin (run `chorus teleop --device keyboard` in one)")
+            raise RuntimeError("the keyboard device needs a terminal on stdin (run `chorus teleop run --device keyboard` in one)")
         self.mapper = KeyboardMapper(clock)
         self._lock = threading.Lock()
         self._saved = termios.tcgetattr(self.fd)
