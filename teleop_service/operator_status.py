@@ -39,8 +39,8 @@ class OperatorStatusTracker:
     def update(self, state: DeviceState | None) -> OperatorStatus:
         """Feed this tick's device state (None while disconnected: the arms hold, modes are kept)."""
         if state is None:
-            return OperatorStatus(False, False, self.head, self._joystick.walking, connected=False, left_grip=self._grips[0],
-                                  right_grip=self._grips[1])
+            return OperatorStatus(False, False, self.head, self._joystick.walking, connected=False,
+                                  left_grip=self._grips[0], right_grip=self._grips[1])
         for button, mode in HEAD_BUTTONS:
             now = getattr(state, button)
             if now and not self._held[button]:

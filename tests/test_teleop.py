@@ -97,6 +97,16 @@ def test_on_a_terminal_the_status_line_is_redrawn_in_place_below_the_log():
     assert out.getvalue().endswith("\n")  # the shell's prompt comes on a line of its own
 
 
+def test_the_whole_body_controller_knows_every_device_by_the_name_its_commands_carry():
+    from teleop_service.devices.gamepad import Gamepad
+    from teleop_service.devices.keyboard import Keyboard
+    from teleop_service.devices.scripted import ScriptedDevice
+    from teleop_service.devices.webxr import WebXRDevice
+    from wbc_service.device_frames import DEVICE_FRAMES
+
+    assert {device.name for device in (Gamepad, Keyboard, ScriptedDevice, WebXRDevice)} == set(DEVICE_FRAMES)
+
+
 def test_commands_are_clipped_into_range_and_normalised():
     wild = ControllerState(orientation=np.array([2.0, 0.0, 0.0, 0.0]), trigger=1.2, grip=-0.1,
                            joystick=np.array([1.5, -2.0]))

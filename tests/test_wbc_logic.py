@@ -150,7 +150,8 @@ def controller_input(position, trigger=0.0, grip=0.0, joystick=(0.0, 0.0), press
                            trigger=trigger, grip=grip, joystick=np.array(joystick, float), joystick_pressed=pressed)
 
 
-def teleop(left: ControllerInput, right: ControllerInput | None = None, device: str = "test", **buttons) -> TeleopCommand:
+def teleop(left: ControllerInput, right: ControllerInput | None = None, device: str = "test",
+           **buttons) -> TeleopCommand:
     return TeleopCommand(header=header(), device=device, left=left, right=right or controller_input((0, 0, 0)),
                          buttons=TeleopButtons(**buttons))
 

@@ -26,6 +26,7 @@ from wbc_service.hands import WalkLimits
 from wbc_service.ik import ArmIK
 from wbc_service.mux import TELEOP, parse_source
 
+
 class WbcParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
     source: str = Field(default=TELEOP, description="teleop or policy:NAME@VERSION")
@@ -224,5 +225,6 @@ class WbcService(Service):
             return {"active_source": self.initial_source, "started": False, **restarts}
         c = self.controller
         return {"active_source": c.mux.active, "started": True, "stale": c.stale, "watchdog_trips": c.watchdog_trips,
-                "teleop_device": c.teleop_device or "", "walking": c.joystick.walking, "head_mode": c.head.mode, "clamped_ticks": c.limiter.clamped,
-                "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches, **restarts}
+                "teleop_device": c.teleop_device or "", "walking": c.joystick.walking, "head_mode": c.head.mode,
+                "clamped_ticks": c.limiter.clamped, "rate_limited_ticks": c.limiter.rate_limited,
+                "source_switches": c.mux.switches, **restarts}
