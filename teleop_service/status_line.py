@@ -12,19 +12,18 @@ from typing import TextIO
 from teleop_service.operator_status import OperatorStatus
 
 CLEAR_LINE = "\r\x1b[K"  # back to the line's start, and erase it
-HEAD = {"off": "head fixed", "left": "head tracks left hand", "right": "head tracks right hand"}
+HEAD = {"off": "head fixed", "left": "head on left hand", "right": "head on right hand"}
 
 
 def describe(device: str, status: OperatorStatus, last_input: str | None) -> str:
     """One line saying what the controller does with the operator's commands."""
     if status.connected:
         engaged = [side for side, on in (("left", status.left_clutch), ("right", status.right_clutch)) if on]
-        arms = f"arms: {' + '.join(engaged)} engaged" if engaged else "arms: none engaged (holding)"
-        parts = [f"{device} connected", arms]
+        parts = [f"{device} connected", f"engaged: {'+'.join(engaged) or 'none'}"]
     else:
         parts = [f"{device} DISCONNECTED: the robot holds"]
-    parts += [f"grips L {status.left_grip:.2f} R {status.right_grip:.2f}", HEAD[status.head],
-              "sticks WALK" if status.walking else "sticks move thumbs"]
+    parts += [f"grips L{status.left_grip:.2f} R{status.right_grip:.2f}", HEAD[status.head],
+              "sticks: WALK" if status.walking else "sticks: thumbs"]
     if last_input is not None:
         parts.append(f"last {last_input}")
     return " | ".join(parts)
@@ -65,7 +64,9 @@ class StatusLine:
             columns = os.get_terminal_size(self.stream.fileno()).columns
         except (OSError, ValueError, AttributeError):  # not a real terminal (a test's buffer)
             return text
-        return text if len(text) < columns else text[:max(columns - 2, 1)] + "~"
+        if columns <= 0:  # a terminal that reports no size
+            return text
+        return text if len(text) < columns else text[:columns - 2] + "~"
 
     def log_stream(self, stream: TextIO) -> TextIO:
         """``stream`` for the log, so that log lines on the same terminal go above the status line

@@ -2,9 +2,12 @@
 with the keyboard (through a pseudo-terminal) and with the headset page in a real headless Chromium
 (controllers to the bus; the robot's head camera and the operator's status back to the page)."""
 
+import fcntl
 import io
 import os
 import pty
+import struct
+import termios
 import time
 
 import numpy as np
@@ -67,20 +70,19 @@ def test_the_status_line_says_what_the_keys_did_a_line_per_change_off_a_terminal
 
     shown = press("t1" + "w" * 8 + "r" * 4)  # the new user's session: take over, engage left, forward, up
     assert len(shown) == 14  # every key changed the line: a repeated key shows its count
-    assert shown[0] == ("keyboard connected | arms: none engaged (holding) | grips L 0.00 R 0.00 | head fixed | "
-                        "sticks move thumbs | last key t")
-    assert shown[1].startswith("keyboard connected | arms: left engaged | ") and shown[1].endswith("last key 1")
+    assert shown[0] == "keyboard connected | engaged: none | grips L0.00 R0.00 | head fixed | sticks: thumbs | last key t"
+    assert shown[1].startswith("keyboard connected | engaged: left | ") and shown[1].endswith("last key 1")
     assert shown[9].endswith("last key w x8") and shown[-1].endswith("last key r x4")
-    assert press("2]]}.")[-1] == ("keyboard connected | arms: left + right engaged | grips L 0.50 R 0.25 | "
-                                  "head tracks right hand | sticks move thumbs | last key .")
-    assert press(" ")[-1].endswith("| sticks WALK | last key space")
+    assert press("2]]}.")[-1] == ("keyboard connected | engaged: left+right | grips L0.50 R0.25 | head on right hand | "
+                                  "sticks: thumbs | last key .")
+    assert press(" ")[-1].endswith("| sticks: WALK | last key space")
     assert press("q")[-1].endswith("last key q (no action)")
     state = keys.state()
     line.show(tracker.update(state), state.last_input)  # nothing changed: no line
     assert len(out.getvalue().splitlines()) == 21
     line.show(tracker.update(None), None)  # the device is gone: the robot holds, the modes are kept
-    assert out.getvalue().splitlines()[-1] == ("keyboard DISCONNECTED: the robot holds | grips L 0.50 R 0.25 | "
-                                               "head tracks right hand | sticks WALK | last key q (no action)")
+    assert out.getvalue().splitlines()[-1] == ("keyboard DISCONNECTED: the robot holds | grips L0.50 R0.25 | "
+                                               "head on right hand | sticks: WALK | last key q (no action)")
 
 
 def test_on_a_terminal_the_status_line_is_redrawn_in_place_below_the_log():
@@ -90,11 +92,23 @@ def test_on_a_terminal_the_status_line_is_redrawn_in_place_below_the_log():
     keys.feed("1")
     line.show(tracker.update(keys.state()), keys.state().last_input)
     first = out.getvalue()
-    assert first.startswith(CLEAR_LINE) and "arms: left engaged" in first and "\n" not in first
+    assert first.startswith(CLEAR_LINE) and "engaged: left" in first and "\n" not in first
     line.log_stream(log).write("device.connected\n")  # a log line: the status line is cleared, then drawn again
     assert log.getvalue() == "device.connected\n" and out.getvalue() == first + CLEAR_LINE + first
     line.close()
     assert out.getvalue().endswith("\n")  # the shell's prompt comes on a line of its own
+
+
+def test_a_status_line_wider_than_its_terminal_is_cut_to_fit():
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 40, 0, 0))  # 24 rows, 40 columns
+    with os.fdopen(slave, "w") as terminal:
+        line = StatusLine(terminal, "keyboard")
+        assert line.in_place
+        line.show(OperatorStatusTracker().update(DeviceState()), "key w")
+    drawn = os.read(master, 4096).decode()
+    os.close(master)
+    assert drawn == CLEAR_LINE + "keyboard connected | engaged: none | g~"  # 39 columns: it never wraps
 
 
 def test_the_whole_body_controller_knows_every_device_by_the_name_its_commands_carry():
