@@ -1,7 +1,8 @@
 """The teleop service: a device's state turned into TeleopCommand at 20 Hz. While the device is
 disconnected nothing is published, and the whole-body controller's watchdog holds the robot.
 With the headset, the service also shows the operator the robot's head camera (subscribed on the bus,
-relayed to the page as it arrives) and the status of the clutches and the head mode (each tick).
+relayed to the page as it arrives) and the status of the clutches and the head mode (each tick); run
+from ``chorus teleop run`` with the keyboard or the gamepad, the same status goes to a line on its terminal.
 
 ``ScriptedTeleopService`` is the same shell around the scripted operator: in lockstep it steps on the
 simulator's clock (a person's device runs on the wall clock and is never waited for)."""
