@@ -5,3 +5,4 @@ from pathlib import Path
 DEPLOY_DIR = Path(__file__).resolve().parent
 DEFAULT_MANIFEST = DEPLOY_DIR / "sim.yaml"
 RESTART_BENCH_MANIFEST = DEPLOY_DIR / "restart_bench.yaml"  # chorus bench restart
+WATCHDOG_BENCH_MANIFEST = DEPLOY_DIR / "watchdog_bench.yaml"  # chorus bench watchdog

@@ -16,7 +16,7 @@ import typer
 from rich.live import Live
 from rich.table import Table
 
-from deploy import DEFAULT_MANIFEST, RESTART_BENCH_MANIFEST
+from deploy import DEFAULT_MANIFEST, RESTART_BENCH_MANIFEST, WATCHDOG_BENCH_MANIFEST
 from schemas.agent import MAX_LOG_BYTES, AgentService, LogRequest, StartServices, StopServices
 from schemas.codec import DecodeError, decode
 from schemas.config_files import ConfigError
@@ -697,6 +697,46 @@ def bench_restart(
     console.print(f"logs in {work_dir}", highlight=False)
 
 
+def bench_watchdog(
+    manifest: Annotated[Path, typer.Argument(help="a manifest of one host with a wbc and a teleop source")] = WATCHDOG_BENCH_MANIFEST,
+    duration: Annotated[float, typer.Option(min=1.0, help="seconds each mode runs loaded, once the controller follows")] = 180.0,
+    load: Annotated[int, typer.Option(min=0, max=64, help="busy processes beside the stack, at this command's niceness")] = 2,
+    timeout: Annotated[float, typer.Option(min=1.0, help="seconds the stack may take to start")] = 300.0,
+    work_dir: Annotated[Optional[Path], typer.Option(help="where the runs' manifests and logs go")] = None,
+    json_output: JsonOption = False,
+) -> None:
+    """False trips of the controller's 200 ms command watchdog beside busy processes, with every service at
+    normal priority and at the priorities of their kinds (or manifest), in the same run."""
+    from services import bench_watchdog as bench
+
+    work_dir = work_dir or Path(".chorus") / "bench" / f"watchdog-{time.strftime('%Y%m%d-%H%M%S')}"
+    work_dir.mkdir(parents=True, exist_ok=True)
+    load_before = os.getloadavg()
+    try:
+        runs = bench.run_watchdog_bench(manifest, duration, load, timeout, work_dir,
+                                        report=lambda line: err.print(line, highlight=False))
+    except ConfigError as error:
+        fail(str(error))
+    except (RuntimeError, EndpointInUse) as error:
+        fail(str(error), code=1)
+    if json_output:
+        print(json.dumps({"runs": [{**vars(r), "trips_per_10_min": r.trips_per_10_min} for r in runs],
+                          "load": {"before": load_before, "cpus": os.cpu_count(), "busy_processes": load}}))
+        return
+    table = Table(title=f"{manifest.name}: 200 ms command watchdog with {load} busy processes on {os.cpu_count()} "
+                        f"CPUs; load average {load_before[0]:.1f} before")
+    for column in ("priorities", "niceness", "s", "trips", "trips / 10 min", "state trips", "teleop Hz",
+                   "wbc missed ticks", "wbc lateness p99 ms", "load avg"):
+        table.add_column(column)
+    for r in runs:
+        table.add_row(r.mode, ", ".join(f"{name} {n}" for name, n in r.niceness.items()), f"{r.seconds:.0f}",
+                      str(r.watchdog_trips), f"{r.trips_per_10_min:.1f}", str(r.state_watchdog_trips),
+                      f"{r.teleop_hz:.1f}", str(r.missed_ticks), f"{r.period_error_p99_us / 1000:.1f}",
+                      f"{r.load_average:.1f}")
+    console.print(table)
+    console.print(f"logs in {work_dir}", highlight=False)
+
+
 def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.command()(up)
     app.command()(agent)
@@ -711,3 +751,4 @@ def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.command()(certs)
     bench_app.command("bus")(bench_bus)
     bench_app.command("restart")(bench_restart)
+    bench_app.command("watchdog")(bench_watchdog)

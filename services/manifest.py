@@ -17,7 +17,8 @@ from schemas.config_files import ConfigError, problems_of, read_yaml
 from schemas.robot_spec import RobotSpec
 from schemas.topics import Topics
 from services.bus import BusConfig
-from services.registry import SERVICE_KINDS, service_class
+from services.priority import Priority
+from services.registry import KIND_PRIORITY, SERVICE_KINDS, service_class
 
 CHUNK = r"^[A-Za-z0-9_][A-Za-z0-9_.\-]{0,63}$"  # a Zenoh key chunk without wildcards
 ENDPOINT = r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+"
@@ -60,7 +61,16 @@ class ServiceEntry(BaseModel):
     restart: Literal["always", "on-failure", "never"] = "on-failure"
     standby: bool | None = Field(default=None, description="a warm standby process that takes over when this "
                                                            "one dies (None: the manifest's standby)")
+    priority: Priority | None = Field(
+        default=None, description="scheduling: control (niceness -10 relative to the supervisor), command (-5), "
+                                  "normal (0) or tool (+10); None: by kind (the simulator and controllers control, "
+                                  "teleop and policies command, monitors and recorders tool)")
     enabled: bool = True
+
+    @property
+    def scheduling(self) -> Priority:
+        """The priority this service runs at: its own, else its kind's."""
+        return self.priority or KIND_PRIORITY[self.kind]
 
     @field_validator("kind")
     @classmethod

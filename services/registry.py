@@ -1,5 +1,5 @@
 """Service kinds a manifest may name, imported only when used (a simulator pulls in MuJoCo, a policy
-torch). A new kind is one line here."""
+torch). A new kind is one line here, and one in KIND_PRIORITY."""
 
 from __future__ import annotations
 
@@ -17,6 +17,22 @@ SERVICE_KINDS: dict[str, str] = {
     "recorder": "services.recording.service:RecorderService",
     "episode_recorder": "services.recording.service:EpisodeRecorderService",
     "policy": "policy_service.service:PolicyService",
+}
+
+# How each kind is scheduled (services.priority) unless its manifest entry says otherwise: the simulator
+# or robot driver and the controllers first, then what commands them, tools last.
+KIND_PRIORITY: dict[str, str] = {
+    "sim": "control",
+    "wbc": "control",
+    "locomotion": "control",
+    "teleop": "command",
+    "scripted_teleop": "command",
+    "policy": "command",
+    "signal_generator": "control",  # stands in for a robot's driver
+    "joint_exerciser": "control",  # stands in for the controller
+    "stream_monitor": "tool",
+    "recorder": "tool",
+    "episode_recorder": "tool",
 }
 
 

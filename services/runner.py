@@ -6,6 +6,9 @@ leaves no orphan running: on Linux the kernel sends it SIGTERM the moment the su
 while it is still importing, which can take many seconds), and everywhere a watcher stops it when its
 parent is gone and ends it if that stop hangs.
 
+With ``--niceness`` it sets its scheduling priority (services.priority) before anything else, so every
+thread it starts later inherits it; where raising it is not permitted it logs so once and runs on.
+
 With ``--status-fd`` it writes ``ready`` there once imported and ``live`` once the service has announced
 itself. With ``--standby`` it is a warm standby (see services.supervisor): it imports everything the
 service needs, then waits for ``take-over`` on its stdin before it opens a bus session; an end of its
@@ -24,6 +27,8 @@ import sys
 import threading
 import time
 from typing import Callable
+
+from services.priority import MAX_NICENESS, MIN_NICENESS, apply_niceness
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 STOP_GRACE_S = 3.0  # as long as the supervisor's own stop waits before it kills
@@ -62,7 +67,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log-json", action="store_true")
     parser.add_argument("--status-fd", type=int, default=None, help="a pipe for the supervisor: ready, live")
     parser.add_argument("--standby", action="store_true", help="import, then wait for take-over on stdin")
+    parser.add_argument("--niceness", type=int, default=None, choices=range(MIN_NICENESS, MAX_NICENESS + 1),
+                        metavar=f"{{{MIN_NICENESS}..{MAX_NICENESS}}}", help="the scheduling priority to run at")
     args = parser.parse_args(argv)
+    niceness = apply_niceness(args.niceness) if args.niceness is not None else None
     if args.parent_pid is not None:
         die_with_parent(args.parent_pid)
     # Imported only now, with the parent-death signal armed: on a loaded machine they take many seconds.
@@ -80,13 +88,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     host = args.host or entry.host
+    log = get_logger(f"{manifest.robot}.{entry.name}")
+    if niceness is not None and niceness != args.niceness:
+        log_event(log, logging.WARNING, "service.priority_refused", wanted=args.niceness, running_at=niceness,
+                  reason="raising a priority needs root or CAP_SYS_NICE (or a RLIMIT_NICE that allows it)")
     cls = service_class(entry.kind)
     for module in cls.warm_imports:  # what its setup imports lazily: a standby has it ready too
         importlib.import_module(module)
     report = _reporter(args.status_fd)
     report(READY)
     if args.standby:
-        log_event(get_logger(f"{manifest.robot}.{entry.name}"), logging.INFO, "service.standby", pid=os.getpid())
+        log_event(log, logging.INFO, "service.standby", pid=os.getpid())
         if sys.stdin.readline().strip() != TAKE_OVER:
             return 0
     context = ServiceContext(

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Literal
 
 from services.manifest import Manifest, ServiceEntry
+from services.priority import niceness_for
 
 State = Literal["running", "backoff", "exited", "failed", "stopped"]
 READY, LIVE, TAKE_OVER = "ready", "live", "take-over"  # the runner's protocol
@@ -140,8 +141,12 @@ class Supervisor:
 
     def _launch(self, child: Child, standby: bool) -> tuple[subprocess.Popen, StatusPipe]:
         read_fd, write_fd = os.pipe()
+        # A standby runs at its service's priority: it may take over at any moment, and without root a
+        # process can lower its priority but never raise it back.
+        niceness = niceness_for(child.entry.scheduling, os.getpriority(os.PRIO_PROCESS, 0))
         command = [*self.runner, str(self.manifest.path), child.entry.name, "--host", self.host,
-                   "--parent-pid", str(os.getpid()), "--status-fd", str(write_fd), *(["--standby"] if standby else [])]
+                   "--parent-pid", str(os.getpid()), "--status-fd", str(write_fd), "--niceness", str(niceness),
+                   *(["--standby"] if standby else [])]
         log = open(child.log_path, "ab")
         try:
             # A session of its own: a Ctrl-C in the terminal reaches the supervisor only, which then

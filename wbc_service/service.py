@@ -89,6 +89,7 @@ class WbcService(Service):
         self._restart_after_ns: int | None = None
         self.episodes_started = 0
         self.driver_restarts = 0
+        self.past_watchdog_trips = 0  # of the controllers dropped so far
         self._state_seq: int | None = None
         self._started_from_ns = 0  # the stamp of the state the controller started from
         self.state_watchdog = Watchdog(params.state_watchdog_s)
@@ -139,14 +140,20 @@ class WbcService(Service):
             self._restart_after_ns = None
         if self.controller is None or not (new_episode or driver_restarted):
             return
-        self.initial_source = self.controller.mux.active
-        self.controller = None
+        self._drop_controller()
         if driver_restarted:
             self.driver_restarts += 1
         else:
             self.episodes_started += 1
         log_event(self.log, logging.INFO, "controller.restarted",
                   reason="state_restarted" if driver_restarted else "episode_start", source=self.initial_source)
+
+    def _drop_controller(self) -> None:
+        """Let the controller go (the next starts from the robot's state) and keep its source and its count of
+        watchdog trips, which the stats report over the whole run."""
+        self.initial_source = self.controller.mux.active
+        self.past_watchdog_trips += self.controller.watchdog_trips
+        self.controller = None
 
     def _serve_switches(self) -> None:
         while (query := self.switch_requests.try_recv()) is not None:
@@ -185,8 +192,7 @@ class WbcService(Service):
         over from its next state."""
         event = self.state_watchdog.update(self.age_s(self.state.latest()))
         if event == "watchdog.tripped" and self.controller is not None:
-            self.initial_source = self.controller.mux.active
-            self.controller = None
+            self._drop_controller()
         if event is not None:
             log_event(self.log, logging.WARNING if event == "watchdog.tripped" else logging.INFO, event,
                       topic=self.topics.state)
@@ -227,8 +233,10 @@ class WbcService(Service):
         restarts = {"episode_restarts": self.episodes_started, "driver_restarts": self.driver_restarts,
                     "state_stale": self.state_watchdog.stale, "state_watchdog_trips": self.state_watchdog.trips}
         if self.controller is None:
-            return {"active_source": self.initial_source, "started": False, **restarts}
+            return {"active_source": self.initial_source, "started": False,
+                    "watchdog_trips": self.past_watchdog_trips, **restarts}
         c = self.controller
-        return {"active_source": c.mux.active, "started": True, "stale": c.stale, "watchdog_trips": c.watchdog_trips,
+        return {"active_source": c.mux.active, "started": True, "stale": c.stale,
+                "watchdog_trips": self.past_watchdog_trips + c.watchdog_trips,
                 "walking": c.joystick.walking, "head_mode": c.head.mode, "clamped_ticks": c.limiter.clamped,
                 "rate_limited_ticks": c.limiter.rate_limited, "source_switches": c.mux.switches, **restarts}
