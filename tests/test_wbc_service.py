@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
-from schemas.messages import (PolicyCommand, RobotState, SourceState, SwitchSource, TeleopButtons, TeleopCommand,
-                              UpperBodyTargets)
+from schemas.messages import (PolicyCommand, ResetRequest, RobotState, SourceState, SwitchSource, TeleopButtons,
+                              TeleopCommand, UpperBodyTargets)
 from schemas.topics import Topics
 from tests.conftest import chorus, client, start_service, wait_for, write_manifest
 from tests.test_codec import header
@@ -70,7 +70,14 @@ def test_teleop_brings_the_simulated_hand_to_a_target_and_the_head_follows(stack
 
         time.sleep(0.5)  # the operator stops sending: the watchdog holds the arm where it is
         [(_, stats)] = bus.query("chorus/services/local/wbc/stats")
-        assert stats.custom["stale"] is True and stats.custom["watchdog_trips"] >= 1
+        trips = stats.custom["watchdog_trips"]
+        assert stats.custom["stale"] is True and trips >= 1
+
+        # A new episode starts the controller over; its trips still count in the service's stats.
+        bus.request(TOPICS.sim_reset, ResetRequest(header=header(), seed=1))
+        restarted = wait_for(lambda: [s for _, s in bus.query("chorus/services/local/wbc/stats")
+                                      if s.custom["episode_restarts"] == 1], 30, what="the controller started over")
+        assert restarted[0].custom["watchdog_trips"] == trips
 
 
 def test_switching_to_a_policy_by_query_and_rejecting_its_bad_targets(stack):
