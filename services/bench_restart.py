@@ -27,7 +27,7 @@ import zenoh
 from schemas.config_files import ConfigError
 from schemas.service_info import ServiceStats
 from schemas.topics import SERVICES, parse_service_token, service_query
-from services.bus import Bus, BusConfig, EndpointInUse, free_tcp_port, open_router
+from services.bus import Bus, BusConfig, on_a_free_port, open_router
 from services.manifest import Manifest, load_manifest
 from services.supervisor import Child, Supervisor
 
@@ -226,19 +226,14 @@ def run_restart_bench(manifest_path: Path, repeats: int, only: list[str] | None,
         raise KeyError(f"--only names {unknown}, which {manifest_path} does not run; it runs {', '.join(names)}")
     restarts: list[Restart] = []
     for mode in MODES:
-        for attempt in range(3):  # a drawn port taken before the router binds it: draw again
+        def start(port: int, mode: str = mode) -> RestartBench:
             path = work_dir / f"{mode}.yaml"
-            path.write_text(yaml.safe_dump(bench_manifest(data, free_tcp_port(), mode == "warm", manifest_path),
-                                           sort_keys=False))
+            path.write_text(yaml.safe_dump(bench_manifest(data, port, mode == "warm", manifest_path), sort_keys=False))
             manifest = load_manifest(path)
-            host = next(iter(manifest.hosts))
-            try:
-                bench = RestartBench(manifest, host, mode == "warm", work_dir / "logs" / mode, timeout_s,
-                                     stable_after_s)
-                break
-            except EndpointInUse:
-                if attempt == 2:
-                    raise
+            return RestartBench(manifest, next(iter(manifest.hosts)), mode == "warm", work_dir / "logs" / mode,
+                                timeout_s, stable_after_s)
+
+        bench = on_a_free_port(start)
         try:
             report(f"{mode}: starting {', '.join(c.entry.name for c in bench.supervisor.children)}")
             bench.start()

@@ -23,7 +23,7 @@ import yaml
 from schemas.config_files import ConfigError
 from schemas.service_info import ServiceStats
 from schemas.topics import Topics, service_query
-from services.bus import Bus, BusConfig, EndpointInUse, free_tcp_port, open_router
+from services.bus import Bus, BusConfig, on_a_free_port, open_router
 from services.manifest import Manifest, load_manifest
 from services.supervisor import Supervisor
 
@@ -175,17 +175,12 @@ def run_watchdog_bench(manifest_path: Path, duration_s: float, load: int, timeou
     data = yaml.safe_load(manifest_path.read_text())
     runs = []
     for mode in MODES:
-        for attempt in range(3):  # a drawn port taken before the router binds it: draw again
+        def start(port: int, mode: str = mode) -> WatchdogBench:
             path = work_dir / f"{mode.replace(' ', '_')}.yaml"
-            path.write_text(yaml.safe_dump(bench_manifest(data, free_tcp_port(), mode == "by kind", manifest_path),
-                                           sort_keys=False))
-            manifest = load_manifest(path)
-            try:
-                bench = WatchdogBench(manifest, mode, work_dir / "logs" / mode.replace(" ", "_"), timeout_s)
-                break
-            except EndpointInUse:
-                if attempt == 2:
-                    raise
+            path.write_text(yaml.safe_dump(bench_manifest(data, port, mode == "by kind", manifest_path), sort_keys=False))
+            return WatchdogBench(load_manifest(path), mode, work_dir / "logs" / mode.replace(" ", "_"), timeout_s)
+
+        bench = on_a_free_port(start)
         try:
             report(f"{mode}: starting {', '.join(c.entry.name for c in bench.supervisor.children)}")
             before = bench.start()

@@ -27,6 +27,7 @@ from schemas.self_description import BUS_TYPES
 from services.logs import RateLimitedLog, get_logger, log_event
 
 M = TypeVar("M", bound=Message)
+T = TypeVar("T")
 log = get_logger("bus")
 
 
@@ -526,6 +527,17 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
         probe.bind((host, 0))
         return probe.getsockname()[1]
+
+
+def on_a_free_port(start: Callable[[int], T], attempts: int = 3) -> T:
+    """``start(port)`` on a free port, drawn again while another process takes the drawn one first."""
+    for attempt in range(attempts):
+        try:
+            return start(free_tcp_port())
+        except EndpointInUse:
+            if attempt == attempts - 1:
+                raise
+    raise ValueError(f"attempts must be at least 1, not {attempts}")
 
 
 def loopback_endpoint(endpoint: str | None = None) -> str:

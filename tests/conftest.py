@@ -99,9 +99,10 @@ def services_running(manifest: Path, names: tuple[str, ...]) -> Iterator[dict[st
 
 
 def stop_service(process: subprocess.Popen) -> str:
-    """SIGTERM, wait, and the service's output."""
+    """SIGTERM, wait (as long as services_running does: a loaded machine can take that long), and the
+    service's output."""
     process.terminate()
-    out, _ = process.communicate(timeout=20)
+    out, _ = process.communicate(timeout=30)
     return out
 
 
