@@ -163,13 +163,26 @@ class Service:
     def request_stop(self, *_: Any) -> None:
         self.stop_event.set()
 
+    def _stop_on_signals(self) -> None:
+        """SIGINT and SIGTERM stop the service. The handler only writes a byte to a pipe, and a thread of
+        its own sets the stop event: setting it in the handler could deadlock, as the handler may run in
+        the main thread while that thread is inside the same event's wait, holding the event's lock."""
+        read_fd, write_fd = os.pipe()
+
+        def relay() -> None:
+            os.read(read_fd, 1)
+            self.request_stop()
+
+        threading.Thread(target=relay, name="stop-on-signal", daemon=True).start()
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, lambda *_: os.write(write_fd, b"\0"))
+
     def run(self, install_signal_handlers: bool = True, max_ticks: int | None = None,
             on_live: Callable[[], None] | None = None) -> None:
         """Open the bus, announce the service, run the loop until stopped, and always clean up.
         ``on_live`` is called once the service has announced itself (its token is declared)."""
         if install_signal_handlers:
-            signal.signal(signal.SIGINT, self.request_stop)
-            signal.signal(signal.SIGTERM, self.request_stop)
+            self._stop_on_signals()
         bus_config = self.context.bus_config
         if self.context.timing == "lockstep":
             bus_config = dataclasses.replace(bus_config, lossless=True)  # the loop waits for every sample
