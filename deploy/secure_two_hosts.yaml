@@ -7,9 +7,10 @@
 # Services reach their own router over loopback TCP; only the router-to-router link crosses the network,
 # and it is TLS with mutual authentication. The robot's router denies by default: its own services
 # (loopback TCP) may do anything; the workstation's certificate may send teleop and policy commands (which
-# the robot's controller vets), read every stream, use the services' introspection and source switch, and
-# ask the robot's agent to start and stop the robot's services (`chorus up` on the workstation), never
-# joint or base commands (cmd/**) or a reset; any other certificate, even of the same CA, nothing.
+# the robot's controller vets), read every stream, use the services' introspection and source switch, ask
+# which episode is running, and ask the robot's agent to start and stop the robot's services (`chorus up`
+# on the workstation), never joint or base commands (cmd/**) or a reset; any other certificate, even of
+# the same CA, nothing.
 robot: robot1
 hosts:
   workstation:
@@ -92,6 +93,18 @@ hosts:
               flows: [egress]
               messages: [reply, declare_queryable]
               key_exprs: ["chorus/schemas/**", "chorus/*/spec"]
+            # The running episode (sim/episode), so that an operator or recorder restarted on the
+            # workstation joins it instead of waiting for the next start; asking never starts or ends one.
+            - id: workstation_asks_the_episode
+              permission: allow
+              flows: [ingress]
+              messages: [query]
+              key_exprs: ["chorus/*/sim/episode"]
+            - id: workstation_hears_the_episode
+              permission: allow
+              flows: [egress]
+              messages: [reply, declare_queryable]
+              key_exprs: ["chorus/*/sim/episode"]
             # The workstation's `chorus up` asks the robot's agent to start, stop and report the robot's
             # services (and `chorus logs`, `chorus policy deploy`), and owns what it started with a
             # liveliness token: when that goes, the agent stops them. No other certificate reaches the
@@ -123,7 +136,8 @@ hosts:
               subjects: [on_the_robot]
             - rules: [workstation_commands, workstation_learns_command_subscribers, workstation_subscribes,
                       workstation_receives, workstation_services, workstation_asks_descriptions,
-                      workstation_hears_descriptions, workstation_asks_the_agent, workstation_owns_robot_services,
+                      workstation_hears_descriptions, workstation_asks_the_episode, workstation_hears_the_episode,
+                      workstation_asks_the_agent, workstation_owns_robot_services,
                       workstation_hears_the_agent]
               subjects: [workstation]
 services:

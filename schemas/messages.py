@@ -45,11 +45,11 @@ class TraceHop(Model):
 
 class Header(Model):
     seq: int = Field(ge=0, description="per-publisher sequence number; gaps mean loss")
-    stamp_ns: int = Field(ge=0, description="capture time in ns (sim time in simulation)")
+    stamp_ns: int = Field(ge=0, description="capture time in ns (sim time in a lockstep simulation, else the wall clock)")
     producer: str = Field(min_length=1, max_length=128, description="producing service")
     schema_version: int = Field(description="SCHEMA_VERSION of the producer")
     wall_ns: int | None = Field(default=None, ge=0, description="wall clock (time.time_ns) when the content was "
-                                "captured or computed: stamp_ns is sim time in simulation; None before version 2")
+                                "captured or computed: stamp_ns is sim time in lockstep; None before version 2")
     trace: tuple[TraceHop, ...] = Field(default=(), max_length=MAX_TRACE_HOPS, description=(
         "the observations this message was computed from (stage capture) and every stage since, oldest first; "
         "empty for an observation"))

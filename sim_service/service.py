@@ -133,9 +133,15 @@ class SimService(Service):
         if self.leader is None and params.autostart:
             self._start_episode(params.seed)  # in lockstep ``drive`` starts it, once every follower listens
 
-    def now_ns(self) -> int:
-        # Sim time from the tick count: monotonic across episode resets, unlike MuJoCo's data.time.
+    def sim_time_ns(self) -> int:
+        # From the tick count: monotonic across episode resets, unlike MuJoCo's data.time.
         return int(round(self.tick_index * 1e9 / self.rates["loop"]))
+
+    def now_ns(self) -> int:
+        """Stamps: sim time in lockstep, where the simulator is everyone's clock; in real time the wall
+        clock, as a robot's driver stamps, so that the state and cameras share a timeline with the
+        commands of the services around them (a recorder aligns them all by these stamps)."""
+        return self.sim_time_ns() if self.context.timing == "lockstep" else time.time_ns()
 
     # -- episodes -----------------------------------------------------------------------------------------
 
@@ -270,7 +276,7 @@ class SimService(Service):
             if self.tick_index % self.leader.cycle_ticks == 0:
                 self._serve_resets()
             self.publish_outputs()
-            self.leader.tick(self.tick_index, self.now_ns(), self.stop_event)
+            self.leader.tick(self.tick_index, self.sim_time_ns(), self.stop_event)
             self.advance()
 
     def custom_stats(self) -> dict[str, float | int | str | bool]:
@@ -280,7 +286,7 @@ class SimService(Service):
         else:
             rtf = 0.0
         stats: dict[str, float | int | str | bool] = {
-            "real_time_factor": rtf, "sim_time_s": self.now_ns() / 1e9, "episode": self.episode,
+            "real_time_factor": rtf, "sim_time_s": self.sim_time_ns() / 1e9, "episode": self.episode,
             "task": self.task_name, "base_mode": self.sim.base_mode, "timing": self.context.timing}
         if self.sim.kinematic_base:
             stats.update(base_stale=self.base_watchdog.stale, base_watchdog_trips=self.base_watchdog.trips)

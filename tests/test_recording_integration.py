@@ -20,13 +20,14 @@ from mcap.reader import make_reader
 
 from robots import default_spec
 from schemas.codec import decode
-from schemas.messages import (MESSAGE_TYPES, BaseCommand, BaseVelocity, CameraFrame, Intrinsics, Pose, RobotState,
-                              TaskEvent, UpperBodyTargets)
+from schemas.messages import (MESSAGE_TYPES, BaseCommand, BaseVelocity, CameraFrame, Intrinsics, Pose, ResetRequest,
+                              RobotState, TaskEvent, UpperBodyTargets)
 from schemas.topics import Topics
 from services.bus import Bus, BusConfig, sequence_gap
 from services.recording.episodes import PARTIAL_PREFIX, DatasetReader, DatasetWriter
 from services.recording.mcap_log import STATS_METADATA, RecordingReader
-from tests.conftest import ROOT, chorus, client, free_port, wait_for, write_manifest
+from tests.conftest import ROOT, chorus, client, free_port, services_running, wait_for, write_manifest
+from tests.test_codec import header
 from tests.test_recording import state
 
 pytestmark = pytest.mark.integration
@@ -383,3 +384,32 @@ def test_cli_input_errors_are_clear(run, tmp_path):
     assert result.returncode == 2 and "no camera channel for ['left_wrist_rgb']" in result.stderr
     result = chorus("data", "info", str(tmp_path))
     assert result.returncode == 2 and "dataset.json: missing" in result.stderr
+
+
+def test_a_real_time_simulated_stack_records_its_episodes(router, tmp_path):
+    """The simulator, the controller and the episode recorder in real time: every stream is stamped with
+    the wall clock (the simulator's too), so the recorder lines them up into a whole episode."""
+    manifest = write_manifest(tmp_path / "m.yaml", router, [
+        {"name": "sim", "kind": "sim", "params": {"task": "dishwasher", "cameras": ["head_rgb"],
+                                                  "camera_resolution": [32, 32]}},
+        {"name": "wbc", "kind": "wbc", "params": {"source": "teleop", "variant": "shelf"}},
+        {"name": "episodes", "kind": "episode_recorder",
+         "params": {"output": str(tmp_path / "live"), "cameras": ["head_rgb"]}},
+    ])
+    with client(router) as bus, services_running(manifest, ("episodes", "wbc", "sim")):
+        states = bus.subscriber(TOPICS.state, RobotState, spec=SPEC)
+        wait_for(lambda: states.latest(), 60, what="the simulator's state")
+        assert abs(states.latest().message.header.stamp_ns - time.time_ns()) < 5e9  # the wall clock
+        [(_, started)] = wait_for(lambda: bus.request(TOPICS.sim_reset, ResetRequest(header=header(), seed=4)), 30,
+                                  what="a reset answered")
+        time.sleep(3.0)
+        [(_, ended)] = bus.request(TOPICS.sim_reset, ResetRequest(header=header(), seed=0, end_only=True))
+        assert (started.kind, ended.kind, ended.episode) == ("episode_start", "episode_end", started.episode)
+        wait_for(lambda: DatasetReader(tmp_path / "live", SPEC).episode_indices(), 30, what="the episode committed")
+    episode = DatasetReader(tmp_path / "live", SPEC).load(0)
+    seconds = (ended.header.stamp_ns - started.header.stamp_ns) / 1e9
+    assert 0.9 < len(episode) / 20.0 / seconds < 1.1  # every tick of the episode, none in between
+    assert episode.arrays["observation.images.head_rgb"].shape == (len(episode), 32, 32, 3)
+    for stream in ("state", "camera.head_rgb", "action"):
+        age = episode.arrays["timestamp_ns"] - episode.arrays[f"capture_ns.{stream}"]
+        assert np.all(age >= 0) and np.all(age < 500_000_000), stream

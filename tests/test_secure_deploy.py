@@ -46,6 +46,7 @@ def test_the_robot_admits_only_the_workstation_and_only_its_commands(tmp_path):
             (str(s.key_expr), msgpack.unpackb(s.payload.to_bytes())["value"])))
         on_robot.queryable("chorus/services/robot/sim/info", lambda: Heartbeat(header=header(), value=0.0))
         on_robot.session.declare_queryable(TOPICS.sim_reset, lambda query: query.reply(TOPICS.sim_reset, beat(0.0)))
+        on_robot.session.declare_queryable(TOPICS.sim_episode, lambda query: query.reply(TOPICS.sim_episode, beat(0.0)))
         on_robot.documents_queryable(f"{SCHEMAS}/**", schema_documents())
         on_robot.documents_queryable(TOPICS.spec, {TOPICS.spec: b"{}"})
         remote = {}
@@ -74,9 +75,12 @@ def test_the_robot_admits_only_the_workstation_and_only_its_commands(tmp_path):
 
         assert answers("workstation", "chorus/services/robot/sim/info") == 1  # chorus list / info / swap
         assert answers("workstation", TOPICS.sim_reset) == 0
+        assert answers("workstation", TOPICS.sim_episode) == 1  # a restarted operator joins the running episode
         assert answers("workstation", schema_key("RobotState")) == 1 and answers("workstation", TOPICS.spec) == 1
         assert answers("workstation", "chorus/**") == 0  # a wildcard reaches no queryable (sim/reset) through them
+        assert answers("workstation", "chorus/*/sim/*") == 0
         assert answers("intruder", "chorus/services/robot/sim/info") == 0
+        assert answers("intruder", TOPICS.sim_episode) == 0
         assert answers("intruder", schema_key("RobotState")) == 0 and answers("intruder", TOPICS.spec) == 0
     finally:
         for session in reversed(sessions):

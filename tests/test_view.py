@@ -169,9 +169,10 @@ def test_a_live_stack_and_its_recording_are_recorded(tmp_path, router):
     assert recorded.rows[entities.joint_target("left_elbow_pitch")] == shown_counts["joint targets"] > 0
     assert recorded.rows[entities.camera_image("head_depth")] == shown_counts["camera head_depth"] > 0
     assert recorded.rows[entities.camera("head_depth")] >= shown_counts["camera head_depth"]  # each frame's pose
-    assert {entities.SIM_TIME, entities.LOG_TIME} <= recorded.timelines[entities.joint_position("head_yaw")]
-    # The exerciser keeps no sim time: its wall-clock stamps have their own timeline.
-    assert {entities.CAPTURE_TIME, entities.LOG_TIME} <= recorded.timelines[entities.joint_target("head_yaw")]
+    # In real time the simulator stamps with the wall clock, as the exerciser does: one timeline for both.
+    for entity in (entities.joint_position("head_yaw"), entities.joint_target("head_yaw")):
+        assert {entities.CAPTURE_TIME, entities.LOG_TIME} <= recorded.timelines[entity]
+        assert entities.SIM_TIME not in recorded.timelines[entity]
     assert recorded.rows[entities.EVENTS] == 0  # no task, no events
 
     again = chorus("view", str(mcap), "--save", str(replayed))
