@@ -52,6 +52,9 @@ def demo_command(
     port: Annotated[int, typer.Option(help="local port of the stack's Zenoh router (0: a free one)")] = 0,
     view: Annotated[bool, typer.Option("--view", help="open the Rerun viewer on the stack beside it (chorus view; "
                                                       "its log in OUT/logs/view.log)")] = False,
+    view_save: Annotated[Optional[Path], typer.Option(
+        help="save the live view of the stack to this .rrd (beside --view, or without a display; "
+             "`chorus view FILE.rrd --screenshot FILE.png` draws it)", show_default=False)] = None,
 ) -> None:
     """Run simulator, controller, driver and recorder; show their status live; write OUT/demo.mp4."""
     from episodes.conductor import conduct
@@ -65,6 +68,8 @@ def demo_command(
         fail("--scripted and --policy both choose who drives: give one")
     if not scripted and policy is None and task in SHIPPED_POLICIES and SHIPPED_POLICIES[task].is_dir():
         policy = SHIPPED_POLICIES[task]  # else (no shipped policy for the task) the scripted operator drives
+    if view_save is not None and (view_save.suffix != ".rrd" or view_save.exists() or not view_save.parent.is_dir()):
+        fail(f"--view-save {view_save}: must be a new .rrd file in an existing directory")
     if resolution is None:
         resolution = _policy_image_size(policy) if policy is not None else 96
     try:
@@ -86,11 +91,11 @@ def demo_command(
     def on_start(client, supervisor):
         nonlocal video, viewer
         video = SideBySideVideo(client, Topics(ROBOT), out / "demo.mp4", fps=20.0, height=240)
-        if view:
+        if view or view_save is not None:
             from view.beside import start_view
 
             router = supervisor.manifest.hosts[HOST].zenoh.listen[0]  # the port drawn when --port is 0
-            viewer = start_view(router, ROBOT, out / "logs" / "view.log")
+            viewer = start_view(router, ROBOT, out / "logs" / "view.log", save=view_save, spawn=view)
         shown_at = 0.0
 
         def refresh() -> None:

@@ -7,23 +7,30 @@ import io
 import os
 import pty
 import struct
+import subprocess
+import sys
 import termios
+import threading
 import time
 
 import numpy as np
 import pytest
 
-from schemas.messages import CameraFrame, Intrinsics, Pose, TeleopCommand
+from robots import DEFAULT_SPEC_PATH, default_spec, variant_path
+from schemas.messages import CameraFrame, Intrinsics, Pose, RobotState, TeleopCommand
 from schemas.topics import Topics
 from teleop_service.devices.base import ControllerState, DeviceState
 from teleop_service.devices.keyboard import KeyboardMapper
 from teleop_service.operator_status import OperatorStatusTracker
 from teleop_service.service import command_fields
 from teleop_service.status_line import CLEAR_LINE, StatusLine
-from tests.conftest import client, free_port, start_service, wait_for, write_manifest
+from tests.conftest import ROOT, client, free_port, services_running, start_service, wait_for, write_manifest
 from tests.test_webxr import CHROMIUM, CHROMIUM_ARGS, FRAME_LOOP, LEFT, RIGHT
 
+from wbc_service.ik import ArmIK
+
 TOPICS = Topics("sim0")
+SPEC = default_spec()
 
 
 class Clock:
@@ -136,6 +143,60 @@ def _header():
 
 
 @pytest.mark.integration
+@pytest.mark.integration
+def test_chorus_teleop_run_with_the_keyboard_moves_the_simulated_hand_and_says_so(tmp_path, router):
+    """What a user does: a stack (the simulator, and the controller with its default device frame), then
+    `chorus teleop run --device keyboard` on a terminal; t, 1, w x8 and r x4 take the left hand 8 cm forward
+    and 4 cm up, and the status line on that terminal says the left arm is engaged."""
+    manifest = write_manifest(tmp_path / "stack.yaml", router, [
+        {"name": "sim", "kind": "sim", "params": {"task": "none", "cameras": []}},
+        {"name": "wbc", "kind": "wbc", "params": {"source": "teleop", "variant": "shelf"}},
+    ])
+    ik = ArmIK(SPEC, variant_path(DEFAULT_SPEC_PATH, SPEC, "shelf"))
+    with client(router) as bus, services_running(manifest, ("sim", "wbc")):
+        states = bus.subscriber(TOPICS.state, RobotState, spec=SPEC)
+        wait_for(lambda: states.latest(), 60, what="the simulator's state")
+
+        def left_hand() -> np.ndarray:
+            return ik.forward(states.latest().message.position)["left_hand"][:3, 3]
+
+        start_hand = left_hand()
+        master, slave = pty.openpty()
+        fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 200, 0, 0))
+        teleop = subprocess.Popen([sys.executable, "-m", "cli", "teleop", "run", "--device", "keyboard",
+                                   "--connect", router], cwd=ROOT, stdin=slave, stdout=slave, stderr=slave)
+        os.close(slave)
+        shown = bytearray()
+
+        def read_terminal() -> None:
+            while True:
+                try:
+                    chunk = os.read(master, 4096)
+                except OSError:  # the terminal's other end closed
+                    return
+                if not chunk:
+                    return
+                shown.extend(chunk)
+
+        reader = threading.Thread(target=read_terminal, daemon=True)
+        reader.start()
+        try:
+            wait_for(lambda: b"keyboard connected" in shown, 60, what="the status line")
+            for key in "t1" + "w" * 8 + "r" * 4:
+                os.write(master, key.encode())
+                time.sleep(0.05)
+            target = start_hand + np.array([0.08, 0.0, 0.04])
+            wait_for(lambda: np.linalg.norm(left_hand() - target) < 0.015, 20,
+                     what="the left hand 8 cm forward and 4 cm up")
+            wait_for(lambda: b"engaged: left |" in shown and b"last key r" in shown, 10,
+                     what="the status line saying the left arm is engaged")
+        finally:
+            teleop.terminate()
+            teleop.wait(timeout=30)
+            os.close(master)
+            reader.join(timeout=5)
+
+
 def test_keyboard_teleop_service_publishes_commands(tmp_path, router):
     manifest = write_manifest(tmp_path / "teleop.yaml", router,
                               [{"name": "teleop", "kind": "teleop", "params": {"device": "keyboard"}}])

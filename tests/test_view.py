@@ -15,6 +15,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from PIL import Image
 from rerun.chunk import RrdReader
 
 from geometry.rotations import quat_to_matrix
@@ -25,6 +26,7 @@ from schemas.messages import RobotState, UpperBodyTargets
 from schemas.topics import Topics
 from tests.conftest import ROOT, chorus, client, start_service, stop_service, wait_for, write_manifest
 from view import entities
+from view.screenshot import CHROMIUM
 from robots.kinematics import RobotModel
 
 SPEC = default_spec()
@@ -199,6 +201,12 @@ def test_bad_sources_and_options_are_refused_naming_what_is_wrong(dataset, tmp_p
         ([str(dataset), "--duration", "3", "--save", str(tmp_path / "a.rrd")], "--duration is for the live stack"),
         ([str(dataset), "--policy", str(tmp_path)], "not a policy this build loads"),
         (["--policy", str(SHIPPED_POLICY)], "--policy is for an episode of a dataset; the live stack is not one"),
+        ([str(dataset), "--screenshot", str(tmp_path / "shot.jpg")], "--screenshot " + str(tmp_path / "shot.jpg")
+         + ": the file name must end in .png"),
+        ([str(dataset), "--screenshot", str(tmp_path / "shot.png"), "--chromium", str(tmp_path / "none")],
+         "not found (Debian: apt-get install chromium)"),
+        ([str(tmp_path / "taken.rrd")], "a saved view; give --screenshot FILE.png"),
+        ([str(tmp_path / "taken.rrd"), "--screenshot", str(tmp_path / "shot.png")], "a saved view is only screenshotted"),
     ):
         refused = chorus("view", *args, *([] if "--save" in args or "--no-spawn" in args else
                                           ["--save", str(tmp_path / "refused.rrd")]))
@@ -207,3 +215,18 @@ def test_bad_sources_and_options_are_refused_naming_what_is_wrong(dataset, tmp_p
     assert not (tmp_path / "refused.rrd").exists() and not (tmp_path / "a.rrd").exists()
     headless = chorus("view", str(dataset), "--spawn", env={"DISPLAY": "", "WAYLAND_DISPLAY": ""})
     assert headless.returncode == 2 and "cannot open the Rerun viewer: no display" in headless.stderr
+
+
+def test_a_screenshot_is_the_view_as_rerun_s_web_viewer_draws_it(dataset, tmp_path):
+    if not CHROMIUM.is_file():
+        pytest.skip(f"needs Debian's chromium at {CHROMIUM}: apt-get install chromium")
+    pytest.importorskip("playwright.sync_api", reason="pip install playwright (a pinned dependency)")
+    saved, shot = tmp_path / "view.rrd", tmp_path / "view.png"
+    made = chorus("view", str(dataset), "--save", str(saved), "--screenshot", str(shot), timeout=400)
+    assert made.returncode == 0, made.stderr
+    assert f"{shot}: Rerun's web viewer, settled" in made.stdout, made.stdout
+    image = np.asarray(Image.open(shot).convert("RGB"))
+    assert image.shape == (900, 1600, 3)
+    # The panels drawn (3D robot, camera images, plots), not a blank page: many distinct colours.
+    assert len(np.unique(image.reshape(-1, 3), axis=0)) > 1000
+    assert Recorded(saved).rows[entities.joint_position("left_elbow_pitch")] > 0  # what was drawn is saved too

@@ -11,12 +11,15 @@ from pathlib import Path
 STOP_TIMEOUT_S = 10.0
 
 
-def start_view(endpoint: str, robot: str, log: Path | None = None) -> subprocess.Popen:
-    """Start viewing the stack whose router is at ``endpoint``; its output goes to ``log`` (or is shown)."""
+def start_view(endpoint: str, robot: str, log: Path | None = None, save: Path | None = None,
+               spawn: bool = True) -> subprocess.Popen:
+    """Start viewing the stack whose router is at ``endpoint``: in the Rerun viewer (``spawn``) and/or into
+    the .rrd file ``save``; its output goes to ``log`` (or is shown)."""
     output = open(log, "w") if log is not None else None
     try:
         return subprocess.Popen([sys.executable, "-m", "cli", "view", "--connect", endpoint, "--robot", robot,
-                                 "--spawn"], stdout=output, stderr=subprocess.STDOUT if output else None)
+                                 "--spawn" if spawn else "--no-spawn", *(["--save", str(save)] if save else [])],
+                                stdout=output, stderr=subprocess.STDOUT if output else None)
     finally:
         if output is not None:
             output.close()  # the child holds its own descriptor

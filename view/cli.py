@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Optional
 
@@ -14,6 +15,7 @@ import typer
 from robots import DEFAULT_SPEC_PATH
 from services.cli_common import ConnectOption, ManifestOption, RobotOption, console, fail, interrupt
 from services.manifest import DEFAULT_ROUTER_ENDPOINT
+from view.screenshot import CHROMIUM
 
 if TYPE_CHECKING:
     import rerun as rr
@@ -22,6 +24,7 @@ if TYPE_CHECKING:
     from robots.kinematics import RobotModel
 
 APPLICATION_ID = "chorus"
+EYE_POSITION, EYE_TARGET = (1.8, 1.4, 1.7), (0.3, -0.25, 0.95)  # world metres: the robot stands at the origin
 
 
 def _robot(spec_path: Path, variant: str | None) -> tuple[RobotSpec, RobotModel]:
@@ -51,12 +54,17 @@ def _blueprint(spec: RobotSpec, cameras: list[str]) -> rr.blueprint.Blueprint:
                                  contents=[f"{entities.JOINTS}/{name}/**" for name in names])
               for group, names in spec.groups.items()]
     series.append(rrb.TimeSeriesView(name="base command", origin=entities.BASE_COMMAND))
-    left = rrb.Vertical(rrb.Spatial3DView(name="robot", origin=entities.WORLD),
+    # The arms in front: they are what manipulation moves (the legs stand still on the shelf).
+    arms = [index for index, group in enumerate(spec.groups) if group.endswith("arm")]
+    # The eye starts front left of the robot, on it and on the table in front of it
+    # (not framing everything: a depth camera's points reach the floor metres away).
+    eye = rrb.EyeControls3D(position=EYE_POSITION, look_target=EYE_TARGET, eye_up=(0.0, 0.0, 1.0))
+    left = rrb.Vertical(rrb.Spatial3DView(name="robot", origin=entities.WORLD, eye_controls=eye),
                         rrb.TextLogView(name="events", origin=entities.EVENTS), row_shares=[4, 1])
     views = [left]
     if cameras:
         views.append(rrb.Vertical(*[rrb.Spatial2DView(name=name, origin=entities.camera(name)) for name in cameras]))
-    views.append(rrb.Tabs(*series))
+    views.append(rrb.Tabs(*series, active_tab=arms[0] if arms else None))
     return rrb.Blueprint(rrb.Horizontal(*views), collapse_panels=False)
 
 
@@ -89,8 +97,8 @@ def _recording(save: Path | None, spawn: bool, blueprint: rr.blueprint.Blueprint
 
 def view_command(
     source: Annotated[Optional[Path], typer.Argument(
-        help="an episode dataset (directory) or an MCAP recording made by chorus record; none: the live stack "
-             "at --connect", show_default=False)] = None,
+        help="an episode dataset (directory), an MCAP recording made by chorus record, or (with --screenshot) a "
+             "view saved with --save; none: the live stack at --connect", show_default=False)] = None,
     episode: Annotated[Optional[int], typer.Option(help="episode of the dataset (default: its first)")] = None,
     save: Annotated[Optional[Path], typer.Option(help="write what is shown to this .rrd file (open it with `rerun "
                                                       "FILE.rrd`)")] = None,
@@ -106,14 +114,18 @@ def view_command(
         "--spec", help="robot spec.yaml (default: the built-in humanoid)")] = None,
     variant: Annotated[Optional[str], typer.Option(help="MJCF variant of the spec drawn in 3D (default: its "
                                                         "first)")] = None,
+    screenshot: Annotated[Optional[Path], typer.Option(
+        help="write a PNG of the view as Rerun's web viewer draws it, in headless Chromium (no display needed)",
+        show_default=False)] = None,
+    chromium: Annotated[Path, typer.Option(help="the Chromium that draws --screenshot")] = CHROMIUM,
     robot: RobotOption = "sim0", connect: ConnectOption = DEFAULT_ROUTER_ENDPOINT, manifest: ManifestOption = None,
 ) -> None:
     """Show cameras (depth in colour), the robot in 3D, joint positions beside their targets, the base pose
     and the task's events in Rerun, from a live stack, a recording or a dataset."""
-    spawn = save is None if spawn is None else spawn
+    spawn = save is None and screenshot is None if spawn is None else spawn
     spec_path = spec_path or DEFAULT_SPEC_PATH
-    if not spawn and save is None:
-        fail("nothing to show: give --save FILE.rrd, or leave --spawn on")
+    if not spawn and save is None and screenshot is None:
+        fail("nothing to show: give --save FILE.rrd or --screenshot FILE.png, or leave --spawn on")
     if save is not None:
         if save.suffix != ".rrd":
             fail(f"--save {save}: the file name must end in .rrd")
@@ -121,6 +133,13 @@ def view_command(
             fail(f"--save {save}: already exists; remove it or choose another name")
         if not save.parent.is_dir():
             fail(f"--save {save}: no directory {save.parent}")
+    if screenshot is not None:
+        if screenshot.suffix.lower() != ".png":
+            fail(f"--screenshot {screenshot}: the file name must end in .png")
+        if not screenshot.parent.is_dir():
+            fail(f"--screenshot {screenshot}: no directory {screenshot.parent}")
+        if not chromium.is_file():
+            fail(f"--chromium {chromium}: not found (Debian: apt-get install chromium)")
     if source is not None and not source.exists():
         fail(f"{source}: no such file or directory")
     if source is None or not source.is_dir():
@@ -128,15 +147,42 @@ def view_command(
             if given is not None:
                 fail(f"{option} is for an episode of a dataset; {'the live stack' if source is None else source} "
                      "is not one")
+    if source is not None and duration is not None:
+        fail("--duration is for the live stack; a dataset or a recording is shown whole")
+    if source is not None and source.suffix == ".rrd":
+        if screenshot is None:
+            fail(f"{source}: a saved view; give --screenshot FILE.png, or open it with `rerun {source}`")
+        if save is not None or spawn:
+            fail(f"{source}: a saved view is only screenshotted here (no --save, no --spawn)")
+        _screenshot(source, screenshot, chromium)
+        return
+    with tempfile.TemporaryDirectory() as directory:
+        rrd = save or (Path(directory) / "view.rrd" if screenshot is not None else None)  # the screenshot's source
+        _show(source, episode, policy, policy_every, duration, rrd, spawn, spec_path, variant, robot, connect, manifest)
+        if screenshot is not None:
+            _screenshot(rrd, screenshot, chromium)
+
+
+def _show(source: Path | None, episode: int | None, policy: Path | None, policy_every: int | None,
+          duration: float | None, save: Path | None, spawn: bool, spec_path: Path, variant: str | None,
+          robot: str, connect: str, manifest: Path | None) -> None:
     if source is None:
         _view_live(robot, connect, manifest, duration, save, spawn, spec_path, variant)
-        return
-    if duration is not None:
-        fail("--duration is for the live stack; a dataset or a recording is shown whole")
-    if source.is_dir():
+    elif source.is_dir():
         _view_dataset(source, episode, policy, policy_every, save, spawn, spec_path, variant)
     else:
         _view_recording(source, save, spawn, spec_path, variant)
+
+
+def _screenshot(rrd: Path, out: Path, chromium: Path) -> None:
+    from view.screenshot import ScreenshotError, view_screenshot
+
+    try:
+        shot = view_screenshot(rrd, out, chromium=chromium)
+    except ScreenshotError as error:
+        fail(str(error))
+    console.print(f"{out}: Rerun's web viewer, {'settled' if shot.settled else 'still changing'} after "
+                  f"{shot.seconds:.0f} s", highlight=False)
 
 
 def _close(rec: rr.RecordingStream) -> None:

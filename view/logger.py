@@ -22,6 +22,7 @@ from view.timing import When
 BASE_FIELDS = ("vx", "vy", "yaw_rate", "move")
 DEPTH_METER = {"depth32f": 1.0, "depth16mm": 1000.0}  # image units per metre
 DEPTH_COLORMAP = "turbo"
+DEPTH_SHOWN_M = 4.0
 AXIS_LENGTH_M = 0.08
 IMAGE_PLANE_M = 0.15  # how far in front of a camera the 3D view draws its image
 EVENT_LEVELS = {"success": "INFO", "failure": "WARN", "episode_end": "INFO", "episode_start": "INFO", "stage": "INFO"}
@@ -146,8 +147,11 @@ class ViewLogger:
             self.columns.pose(entities.camera(name), when, world_T_camera.position,
                               quat_to_matrix(world_T_camera.orientation))
         if encoding in DEPTH_METER:
-            self.rec.log(entities.camera_image(name), rr.DepthImage(image, meter=DEPTH_METER[encoding],
-                                                                    colormap=DEPTH_COLORMAP))
+            meter = DEPTH_METER[encoding]
+            # Pixels beyond the room (the renderer's far plane) would be drawn in 3D metres away, and the
+            # 3D view would frame them instead of the robot: shown as no return (0).
+            shown = np.where(image > DEPTH_SHOWN_M * meter, 0, image).astype(image.dtype)
+            self.rec.log(entities.camera_image(name), rr.DepthImage(shown, meter=meter, colormap=DEPTH_COLORMAP))
         else:
             self.rec.log(entities.camera_image(name), rr.Image(image, color_model="RGB"))
         self.logged[f"camera {name}"] += 1
