@@ -37,6 +37,18 @@ def fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
+def check_screenshot_args(out: Path, chromium: Path, option: str = "") -> None:
+    """Refuse a screenshot that could not be written or taken: ``out`` a .png in an existing directory,
+    ``chromium`` a file. ``option``: how the command names ``out`` in its errors (an option, or none)."""
+    named = f"{option} {out}" if option else str(out)
+    if out.suffix.lower() != ".png":
+        fail(f"{named}: the screenshot is a .png")
+    if not out.parent.is_dir():
+        fail(f"{named}: no such directory {out.parent}")
+    if not chromium.is_file():
+        fail(f"--chromium {chromium}: not found (Debian: apt-get install chromium)")
+
+
 def interrupt(*_: Any) -> None:
     """SIGTERM handler: stop the way Ctrl-C does."""
     raise KeyboardInterrupt

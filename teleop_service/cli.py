@@ -7,7 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from services.cli_common import ConnectOption, ManifestOption, RobotOption, fail, router_endpoints
+from services.cli_common import (ConnectOption, ManifestOption, RobotOption, check_screenshot_args, fail,
+                                 router_endpoints)
 from services.manifest import DEFAULT_ROUTER_ENDPOINT
 
 teleop_app = typer.Typer(help="Teleoperation devices.", no_args_is_help=True)
@@ -90,12 +91,7 @@ def screenshot(
     chromium: Annotated[Path, typer.Option(help="the Chromium to drive, headless")] = Path("/usr/bin/chromium"),
 ) -> None:
     """Screenshot the headset page with the robot's head camera on its panel (simulated scene, headless Chromium)."""
-    if out.suffix.lower() != ".png":
-        fail(f"{out}: the screenshot is a .png")
-    if not out.parent.is_dir():
-        fail(f"{out.parent}: no such directory")
-    if not chromium.is_file():
-        fail(f"--chromium {chromium}: not found (Debian: apt-get install chromium)")
+    check_screenshot_args(out, chromium)
     if (width is None) != (height is None):
         fail("--width and --height go together")
     from sim_service.tasks import TASKS

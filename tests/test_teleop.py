@@ -290,7 +290,7 @@ def test_headset_page_to_bus(tmp_path, router):
 
 @pytest.mark.parametrize("args, says", [
     (["shot.jpg"], "the screenshot is a .png"),
-    (["missing/shot.png"], "missing: no such directory"),
+    (["missing/shot.png"], "no such directory missing"),
     (["shot.png", "--chromium", "/nonexistent/chromium"], "--chromium /nonexistent/chromium: not found"),
     (["shot.png", "--task", "juggling", "--chromium", "/bin/sh"], "unknown task 'juggling'"),
 ])

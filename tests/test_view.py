@@ -201,8 +201,7 @@ def test_bad_sources_and_options_are_refused_naming_what_is_wrong(dataset, tmp_p
         ([str(dataset), "--duration", "3", "--save", str(tmp_path / "a.rrd")], "--duration is for the live stack"),
         ([str(dataset), "--policy", str(tmp_path)], "not a policy this build loads"),
         (["--policy", str(SHIPPED_POLICY)], "--policy is for an episode of a dataset; the live stack is not one"),
-        ([str(dataset), "--screenshot", str(tmp_path / "shot.jpg")], "--screenshot " + str(tmp_path / "shot.jpg")
-         + ": the file name must end in .png"),
+        ([str(dataset), "--screenshot", str(tmp_path / "shot.jpg")], "shot.jpg: the screenshot is a .png"),
         ([str(dataset), "--screenshot", str(tmp_path / "shot.png"), "--chromium", str(tmp_path / "none")],
          "not found (Debian: apt-get install chromium)"),
         ([str(tmp_path / "taken.rrd")], "a saved view; give --screenshot FILE.png"),

@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING, Annotated, Optional
 import typer
 
 from robots import DEFAULT_SPEC_PATH
-from services.cli_common import ConnectOption, ManifestOption, RobotOption, console, fail, interrupt
+from services.cli_common import (ConnectOption, ManifestOption, RobotOption, check_screenshot_args, console, fail,
+                                 interrupt)
 from services.manifest import DEFAULT_ROUTER_ENDPOINT
 from view.screenshot import CHROMIUM
 
@@ -134,12 +135,7 @@ def view_command(
         if not save.parent.is_dir():
             fail(f"--save {save}: no directory {save.parent}")
     if screenshot is not None:
-        if screenshot.suffix.lower() != ".png":
-            fail(f"--screenshot {screenshot}: the file name must end in .png")
-        if not screenshot.parent.is_dir():
-            fail(f"--screenshot {screenshot}: no directory {screenshot.parent}")
-        if not chromium.is_file():
-            fail(f"--chromium {chromium}: not found (Debian: apt-get install chromium)")
+        check_screenshot_args(screenshot, chromium, "--screenshot")
     if source is not None and not source.exists():
         fail(f"{source}: no such file or directory")
     if source is None or not source.is_dir():
