@@ -286,15 +286,21 @@ def evaluate(
                                                                            "chunk with weights exp(-m i)")] = None,
     inference: Annotated[str, typer.Option(help="the policy service's inference: sync (in its tick) or async (the "
                                                 "next chunk predicted while the current one executes)")] = "sync",
-    inference_latency_steps: Annotated[int, typer.Option(min=1, help="--inference async: the policy ticks of sim "
-                                                                     "time each prediction is taken to last")] = 1,
+    inference_latency_steps: Annotated[int, typer.Option(min=1, help="--inference async in lockstep: the policy "
+                                                                     "ticks of sim time each prediction is taken "
+                                                                     "to last")] = 1,
+    realtime: Annotated[bool, typer.Option("--realtime/--lockstep", help="every service on its own wall clock, as "
+                                                                         "on a robot (inference takes the time it "
+                                                                         "takes; needs a simulator that keeps up), "
+                                                                         "or the simulator as the clock")] = False,
 ) -> None:
-    """Closed loop: the policy drives the simulated robot through the whole stack in lockstep (or in
-    process); success and the stages reached per episode."""
+    """Closed loop: the policy drives the simulated robot through the whole stack in lockstep (or in real
+    time, or in process); success and the stages reached per episode."""
     import tempfile
 
-    if in_process and inference != "sync":
-        typer.echo("error: --in-process runs the policy in its own loop: --inference is the policy service's", err=True)
+    if in_process and (inference != "sync" or realtime):
+        typer.echo("error: --in-process runs the policy in its own loop: --inference and --realtime are the "
+                   "policy service's", err=True)
         raise typer.Exit(2)
     if in_process:
         _evaluate_in_process(run, task, episodes, seed, max_episode_s, selection, head, workers, ood, report,
@@ -329,22 +335,23 @@ def evaluate(
     scratch = Path(tempfile.mkdtemp(prefix="chorus-eval-"))  # each service's log, and the successful episodes
     try:
         params = {"selection": selection, "head": head, "inference": inference}
-        if inference == "async":
+        if inference == "async" and not realtime:
             params["lockstep_latency_steps"] = inference_latency_steps
         driver = PolicyServiceDriver(run, params=params)
         config = StackConfig(task=task, episodes=episodes, out=scratch / "successes", seed=seed, driver=driver,
-                             max_episode_s=max_episode_s, port=port, camera_resolution=(size, size), cameras=cameras)
+                             max_episode_s=max_episode_s, port=port, camera_resolution=(size, size), cameras=cameras,
+                             timing="realtime" if realtime else "lockstep")
     except ValueError as error:
         fail(str(error))
     console.print(f"chorus policy eval: {run} on {episodes} {task} episodes from seed {seed}, "
-                  f"inference {inference} (logs in {scratch})", highlight=False)
+                  f"inference {inference}, {config.timing} (logs in {scratch})", highlight=False)
     try:
         result = conduct(config, scratch / "logs", lambda outcome, _: console.print(outcome.line(), highlight=False))
     except RuntimeError as error:
         fail(str(error))
     summary = result.summary(TASKS[task].stages)
     summary.update(task=task, seed=seed, hand_eye=True, policy=str(run), epoch=meta.epoch, selection=selection,
-                   inference=inference)
+                   inference=inference, timing=config.timing)
     console.print(summary_table(summary))
     if report is not None:
         report.write_text(json.dumps(summary, indent=2) + "\n")

@@ -47,6 +47,15 @@ def test_policy_eval_plays_episodes_in_closed_loop_with_an_ablation(tiny_run, tm
     assert summary["sim_s"] >= 2.0 and set(summary["stages"]) == {"pickup", "handover", "insertion"}
 
 
+def test_policy_eval_in_real_time(tiny_run, tmp_path):
+    report = tmp_path / "eval.json"
+    result = chorus("policy", "eval", str(tiny_run), "--realtime", "--episodes", "1", "--max-episode-s", "2",
+                    "--report", str(report), timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    summary = json.loads(report.read_text())
+    assert summary["timing"] == "realtime" and summary["episodes"] == 1 and summary["sim_s"] >= 2.0
+
+
 def test_who_drives_and_how_are_checked_before_anything_starts(tiny_run, tmp_path):
     both = chorus("demo", "--scripted", "--policy", str(tiny_run), "--out", str(tmp_path / "demo"))
     assert both.returncode == 2 and "--scripted and --policy both choose who drives" in both.stderr
@@ -54,7 +63,8 @@ def test_who_drives_and_how_are_checked_before_anything_starts(tiny_run, tmp_pat
     assert wrong.returncode == 2 and "--selection 'best': choose from score, random, mean, head" in wrong.stderr
     fast = chorus("policy", "eval", str(tiny_run), "--inference", "fast")
     assert fast.returncode == 2 and "--inference 'fast': choose sync or async" in fast.stderr
-    in_process = chorus("policy", "eval", str(tiny_run), "--in-process", "--inference", "async")
-    assert in_process.returncode == 2 and "--inference is the policy service's" in in_process.stderr
+    for option in ("--inference async", "--realtime"):
+        in_process = chorus("policy", "eval", str(tiny_run), "--in-process", *option.split())
+        assert in_process.returncode == 2 and "--inference and --realtime are the policy service's" in in_process.stderr
     missing = chorus("policy", "eval", str(tmp_path))
     assert missing.returncode == 2 and "not a policy directory" in missing.stderr
