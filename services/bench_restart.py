@@ -24,14 +24,13 @@ import psutil
 import yaml
 import zenoh
 
-from schemas.config_files import ConfigError
 from schemas.service_info import ServiceStats
 from schemas.topics import SERVICES, parse_service_token, service_query
+from services.bench_stack import POLL_S, one_host_on_port
 from services.bus import Bus, BusConfig, on_a_free_port, open_router
 from services.manifest import Manifest, load_manifest
 from services.supervisor import Child, Supervisor
 
-POLL_S = 0.05  # as chorus up polls its supervisor
 MODES = ("cold", "warm")
 
 
@@ -54,13 +53,7 @@ class Restart:
 def bench_manifest(data: dict[str, Any], port: int, standby: bool, source: Path) -> dict[str, Any]:
     """``data`` (a one-host manifest) listening on ``port``, every service restarted on failure, with
     warm standbys or without. ``source``: where ``data`` was read, for the error that names it."""
-    hosts = data.get("hosts")
-    if not isinstance(hosts, dict) or len(hosts) != 1:
-        raise ConfigError(source, [("hosts", "the restart benchmark runs a manifest of exactly one host")])
-    [(host, entry)] = hosts.items()
-    zenoh_settings = {**(entry or {}).get("zenoh", {}), "listen": [f"tcp/127.0.0.1:{port}"]}
-    services = [{**s, "restart": "on-failure", "standby": standby} for s in data.get("services", [])]
-    return {**data, "standby": standby, "hosts": {host: {**(entry or {}), "zenoh": zenoh_settings}}, "services": services}
+    return one_host_on_port(data, port, source, "restart", standby, {"restart": "on-failure", "standby": standby})
 
 
 # -- the figures ---------------------------------------------------------------------------------------------

@@ -23,11 +23,11 @@ import yaml
 from schemas.config_files import ConfigError
 from schemas.service_info import ServiceStats
 from schemas.topics import Topics, service_query
+from services.bench_stack import POLL_S, one_host_on_port
 from services.bus import Bus, BusConfig, on_a_free_port, open_router
 from services.manifest import Manifest, load_manifest
 from services.supervisor import Supervisor
 
-POLL_S = 0.05  # as chorus up polls its supervisor
 MODES = ("normal", "by kind")  # every service at normal priority; each at its manifest's or kind's
 BUSY_LOOP = "while True: pass"
 TELEOP_KINDS = ("teleop", "scripted_teleop")
@@ -56,15 +56,8 @@ def bench_manifest(data: dict[str, Any], port: int, prioritized: bool, source: P
     """``data`` (a one-host manifest) listening on ``port``, without standbys (their imports would load
     the machine at the start of a run), with every service at normal priority unless ``prioritized``.
     ``source``: where ``data`` was read, for the error that names it."""
-    hosts = data.get("hosts")
-    if not isinstance(hosts, dict) or len(hosts) != 1:
-        raise ConfigError(source, [("hosts", "the watchdog benchmark runs a manifest of exactly one host")])
-    [(host, entry)] = hosts.items()
-    zenoh_settings = {**(entry or {}).get("zenoh", {}), "listen": [f"tcp/127.0.0.1:{port}"]}
-    services = [{**s, "standby": False, **({} if prioritized else {"priority": "normal"})}
-                for s in data.get("services", [])]
-    return {**data, "standby": False, "hosts": {host: {**(entry or {}), "zenoh": zenoh_settings}},
-            "services": services}
+    return one_host_on_port(data, port, source, "watchdog", False,
+                            {"standby": False, **({} if prioritized else {"priority": "normal"})})
 
 
 def _only_of_kind(manifest: Manifest, kinds: tuple[str, ...], path: Path) -> str:

@@ -16,7 +16,7 @@ import typer
 from rich.live import Live
 from rich.table import Table
 
-from deploy import DEFAULT_MANIFEST, RESTART_BENCH_MANIFEST, WATCHDOG_BENCH_MANIFEST
+from deploy import DEFAULT_MANIFEST, POLICY_MANIFEST, RESTART_BENCH_MANIFEST, WATCHDOG_BENCH_MANIFEST
 from schemas.agent import MAX_LOG_BYTES, AgentService, LogRequest, StartServices, StopServices
 from schemas.codec import DecodeError, decode
 from schemas.config_files import ConfigError
@@ -556,7 +556,14 @@ def trace(
                       "the robot, and do the simulator and controller speak schema version 2 or later?",
                       highlight=False)
         raise typer.Exit(1)
-    table = Table(title=f"{key}: {states} robot states over {duration:g}s")
+    print_trace(rows, f"{key}: {states} robot states over {duration:g}s")
+
+
+def print_trace(rows: list[dict], title: str) -> None:
+    """LatencyMeter.report() rows as the table of ``chorus trace``."""
+    from schemas.tracing import CLOCK
+
+    table = Table(title=title)
     for column in ("", "hop", "count", "p50 ms", "p90 ms", "p99 ms", "max ms"):
         table.add_column(column)
     titles = {"hop": "hop", "end_to_end": "end to end (first effect)", "age": "age of applied targets"}
@@ -737,6 +744,39 @@ def bench_watchdog(
     console.print(f"logs in {work_dir}", highlight=False)
 
 
+def bench_trace(
+    manifest: Annotated[Path, typer.Argument(help="a manifest of one host in which a policy drives the robot")] = POLICY_MANIFEST,
+    warmup: Annotated[float, typer.Option(min=0.0, help="seconds after a policy first drives the robot before "
+                                                        "measuring")] = 20.0,
+    duration: Annotated[float, typer.Option(min=1.0, help="seconds measured")] = 20.0,
+    timeout: Annotated[float, typer.Option(min=1.0, help="seconds the stack may take until a policy drives")] = 300.0,
+    work_dir: Annotated[Optional[Path], typer.Option(help="where the run's manifest and logs go")] = None,
+    json_output: JsonOption = False,
+) -> None:
+    """Latency from capture to joint targets applied, hop by hop (chorus trace), in a real-time stack started
+    here with the shipped policy driving it; on a router of its own, on a free port."""
+    from services import bench_trace as bench
+
+    work_dir = work_dir or Path(".chorus") / "bench" / f"trace-{time.strftime('%Y%m%d-%H%M%S')}"
+    work_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        result = bench.run_trace_bench(manifest, warmup, duration, timeout, work_dir,
+                                       report=lambda line: err.print(line, highlight=False))
+    except ConfigError as error:
+        fail(str(error))
+    except (RuntimeError, EndpointInUse) as error:
+        fail(str(error), code=1)
+    if json_output:
+        print(json.dumps({"rows": result.rows, "states": result.states, "traces": result.traces,
+                          "load": result.load}))
+        return
+    load = result.load
+    print_trace(result.rows, f"{manifest.name}: {result.states} robot states over {duration:g}s "
+                             f"({result.traces} with a policy's targets); load average {load['before'][0]:.1f} "
+                             f"before, {load['after'][0]:.1f} after, {load['cpus']} CPUs")
+    console.print(f"logs in {work_dir}", highlight=False)
+
+
 def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.command()(up)
     app.command()(agent)
@@ -752,3 +792,4 @@ def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     bench_app.command("bus")(bench_bus)
     bench_app.command("restart")(bench_restart)
     bench_app.command("watchdog")(bench_watchdog)
+    bench_app.command("trace")(bench_trace)
