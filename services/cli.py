@@ -10,7 +10,7 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any, Callable, Optional, TypeVar
 
 import typer
 from rich.live import Live
@@ -33,6 +33,8 @@ from services.logs import setup_logging
 from services.manifest import DEFAULT_ROUTER_ENDPOINT, Manifest, load_manifest
 from services.status import poll_stats, status_table, supervisor_rows
 from services.supervisor import Supervisor
+
+T = TypeVar("T")
 
 def absolute_key(key: str, robot: str) -> str:
     return key if key.startswith("chorus/") else f"chorus/{robot}/{key}"
@@ -654,6 +656,26 @@ def bench_bus(
     console.print(stage_table)
 
 
+def _bench_work_dir(work_dir: Path | None, bench: str) -> Path:
+    """Where a benchmark's manifests and logs go: ``work_dir``, or a new folder under .chorus/bench."""
+    work_dir = work_dir or Path(".chorus") / "bench" / f"{bench}-{time.strftime('%Y%m%d-%H%M%S')}"
+    work_dir.mkdir(parents=True, exist_ok=True)
+    return work_dir
+
+
+def _run_stack_bench(run: Callable[[Callable[[str], None]], T]) -> T:
+    """A benchmark that starts a stack of its own, its progress on stderr: a manifest it cannot run is a
+    usage error (2), a stack that does not do what it measures a failure (1)."""
+    try:
+        return run(lambda line: err.print(line, highlight=False))
+    except ConfigError as error:
+        fail(str(error))
+    except KeyError as error:
+        fail(error.args[0])
+    except (RuntimeError, EndpointInUse) as error:
+        fail(str(error), code=1)
+
+
 def bench_restart(
     manifest: Annotated[Path, typer.Argument(help="a manifest of one host: its services are killed in turn")] = RESTART_BENCH_MANIFEST,
     repeats: Annotated[int, typer.Option(min=1, max=100, help="kills of each service per run")] = 3,
@@ -669,18 +691,10 @@ def bench_restart(
     warm standby in the same run, with the ratio and the standby's memory; on a router of its own, on a free port."""
     from services import bench_restart as bench
 
-    work_dir = work_dir or Path(".chorus") / "bench" / f"restart-{time.strftime('%Y%m%d-%H%M%S')}"
-    work_dir.mkdir(parents=True, exist_ok=True)
+    work_dir = _bench_work_dir(work_dir, "restart")
     load_before = os.getloadavg()
-    try:
-        restarts = bench.run_restart_bench(manifest, repeats, only.split(",") if only else None, timeout, work_dir,
-                                           stable_after, report=lambda line: err.print(line, highlight=False))
-    except ConfigError as error:
-        fail(str(error))
-    except KeyError as error:
-        fail(error.args[0])
-    except (RuntimeError, EndpointInUse) as error:
-        fail(str(error), code=1)
+    restarts = _run_stack_bench(lambda report: bench.run_restart_bench(
+        manifest, repeats, only.split(",") if only else None, timeout, work_dir, stable_after, report=report))
     rows = bench.restart_rows(restarts)
     load = {"before": load_before, "after": os.getloadavg(), "cpus": os.cpu_count()}
     if json_output:
@@ -716,16 +730,10 @@ def bench_watchdog(
     normal priority and at the priorities of their kinds (or manifest), in the same run."""
     from services import bench_watchdog as bench
 
-    work_dir = work_dir or Path(".chorus") / "bench" / f"watchdog-{time.strftime('%Y%m%d-%H%M%S')}"
-    work_dir.mkdir(parents=True, exist_ok=True)
+    work_dir = _bench_work_dir(work_dir, "watchdog")
     load_before = os.getloadavg()
-    try:
-        runs = bench.run_watchdog_bench(manifest, duration, load, timeout, work_dir,
-                                        report=lambda line: err.print(line, highlight=False))
-    except ConfigError as error:
-        fail(str(error))
-    except (RuntimeError, EndpointInUse) as error:
-        fail(str(error), code=1)
+    runs = _run_stack_bench(lambda report: bench.run_watchdog_bench(manifest, duration, load, timeout, work_dir,
+                                                                    report=report))
     if json_output:
         print(json.dumps({"runs": [{**vars(r), "trips_per_10_min": r.trips_per_10_min} for r in runs],
                           "load": {"before": load_before, "cpus": os.cpu_count(), "busy_processes": load}}))
@@ -757,15 +765,9 @@ def bench_trace(
     here with the shipped policy driving it; on a router of its own, on a free port."""
     from services import bench_trace as bench
 
-    work_dir = work_dir or Path(".chorus") / "bench" / f"trace-{time.strftime('%Y%m%d-%H%M%S')}"
-    work_dir.mkdir(parents=True, exist_ok=True)
-    try:
-        result = bench.run_trace_bench(manifest, warmup, duration, timeout, work_dir,
-                                       report=lambda line: err.print(line, highlight=False))
-    except ConfigError as error:
-        fail(str(error))
-    except (RuntimeError, EndpointInUse) as error:
-        fail(str(error), code=1)
+    work_dir = _bench_work_dir(work_dir, "trace")
+    result = _run_stack_bench(lambda report: bench.run_trace_bench(manifest, warmup, duration, timeout, work_dir,
+                                                                   report=report))
     if json_output:
         print(json.dumps({"rows": result.rows, "states": result.states, "traces": result.traces,
                           "load": result.load}))
