@@ -36,6 +36,7 @@ from services.supervisor import Supervisor
 
 T = TypeVar("T")
 
+
 def absolute_key(key: str, robot: str) -> str:
     return key if key.startswith("chorus/") else f"chorus/{robot}/{key}"
 
