@@ -90,10 +90,16 @@ def decode(payload: bytes, cls: type[M], spec: RobotSpec | None = None) -> M:
 # The steps of decode, each refusing with a DecodeError; apart only so that their costs can be measured
 # one by one (chorus bench bus).
 
+def check_size(size: int, cls: type[Message]) -> None:
+    """Refuse a payload of ``size`` bytes larger than ``cls`` ever is, before anything of it is read or
+    copied."""
+    if size > cls.max_payload_bytes:
+        raise DecodeError("too_large", f"{size} bytes exceeds {cls.max_payload_bytes} for {cls.type_name()}")
+
+
 def unpack(payload: bytes, cls: type[Message]) -> dict[str, Any]:
     """The payload's top-level map, refused unread when too large, and its schema version checked."""
-    if len(payload) > cls.max_payload_bytes:
-        raise DecodeError("too_large", f"{len(payload)} bytes exceeds {cls.max_payload_bytes} for {cls.type_name()}")
+    check_size(len(payload), cls)
     try:
         data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except Exception as error:  # msgpack raises several unrelated types for garbage input

@@ -20,7 +20,7 @@ from typing import Any, Callable, Generic, Literal, TypeVar
 
 import zenoh
 
-from schemas.codec import DecodeError, decode, encode, encoding_of, type_name_from_encoding
+from schemas.codec import DecodeError, check_size, decode, encode, encoding_of, type_name_from_encoding
 from schemas.messages import SCHEMA_VERSION, Header, Message, TraceHop
 from schemas.robot_spec import RobotSpec
 from schemas.self_description import BUS_TYPES
@@ -240,6 +240,7 @@ class Subscriber(Generic[M]):
             return
         message = None
         try:
+            check_size(len(sample.payload), self.cls)  # before the copy: a huge payload is refused uncopied
             message = decode(sample.payload.to_bytes(), self.cls, self._spec)
             if self._check is not None:
                 self._check(message)

@@ -780,6 +780,38 @@ def bench_trace(
     console.print(f"logs in {work_dir}", highlight=False)
 
 
+def bench_oversize(
+    size_mb: Annotated[float, typer.Option("--size-mb", min=1.0, max=1024.0, help="size of each message")] = 50.0,
+    count: Annotated[int, typer.Option(min=1, max=100, help="messages sent, half a second apart")] = 3,
+    quiet: Annotated[float, typer.Option(min=1.0, help="seconds undisturbed before them, and measured after")] = 5.0,
+    work_dir: Annotated[Optional[Path], typer.Option(help="where the run's manifest and logs go")] = None,
+    json_output: JsonOption = False,
+) -> None:
+    """A running simulator's state stream (arrival gaps) and memory while huge messages arrive on its input,
+    against the same simulator undisturbed, in the same run; and how it counted them."""
+    from services import bench_oversize as bench
+
+    work_dir = _bench_work_dir(work_dir, "oversize")
+    phases, rejected = _run_stack_bench(lambda report: bench.run_oversize_bench(size_mb, count, quiet, work_dir,
+                                                                                report=report))
+    if json_output:
+        print(json.dumps({"phases": [vars(p) for p in phases], "rejected": rejected, "cpus": os.cpu_count(),
+                          "load": os.getloadavg()}))
+        return
+    table = Table(title=f"the simulator's 100 Hz state while {count} messages of {size_mb:g} MB arrive on its "
+                        f"joint-target input; load average {os.getloadavg()[0]:.1f}, {os.cpu_count()} CPUs")
+    for column in ("phase", "s", "states", "gap p50 ms", "gap p99 ms", "gap max ms", "× undisturbed max",
+                   "RSS MiB at start", "RSS MiB peak"):
+        table.add_column(column)
+    quiet_max = phases[0].gap_max_ms
+    for p in phases:
+        table.add_row(p.name, f"{p.seconds:.1f}", str(p.states), f"{p.gap_p50_ms:.1f}", f"{p.gap_p99_ms:.1f}",
+                      f"{p.gap_max_ms:.1f}", f"{p.gap_max_ms / quiet_max:.2f}" if quiet_max else "-",
+                      f"{p.rss_mib_start:.0f}", f"{p.rss_mib_peak:.0f}")
+    console.print(table)
+    console.print(f"rejected on the joint-target input: {rejected or 'none'}; logs in {work_dir}", highlight=False)
+
+
 def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     app.command()(up)
     app.command()(agent)
@@ -796,3 +828,4 @@ def register(app: typer.Typer, bench_app: typer.Typer) -> None:
     bench_app.command("restart")(bench_restart)
     bench_app.command("watchdog")(bench_watchdog)
     bench_app.command("trace")(bench_trace)
+    bench_app.command("oversize")(bench_oversize)
