@@ -4,10 +4,11 @@
 figures:
   - kind: stages
     out: table1_dishwasher.png
-    title: "Table I in simulation: Choice Policy against BC at matched training (epoch 20, 30 held-out seeds)"
+    title: "Table I in simulation: Choice Policy, BC and Diffusion Policy at matched training (30 held-out seeds)"
     rows:
       Choice Policy: results/dishwasher/choice_corrections.json
       BC: results/dishwasher/bc_corrections.json
+      Diffusion Policy: results/dishwasher/diffusion_matched.json
   - kind: stages
     out: shipped_choice_policy.png
     title: "The camera Choice Policy by round, 60 held-out seeds each (80 s, 12 executed steps)"

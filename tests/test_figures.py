@@ -14,7 +14,7 @@ from tests.conftest import ROOT, chorus
 
 FIGURES = ROOT / "docs" / "figures.yaml"
 # figsize x 100 dpi: stage bars widen with the stages and rows they hold, the re-plan plot is 8 x 3 inches
-SIZES = {"table1_dishwasher.png": (905, 400), "shipped_choice_policy.png": (1108, 400),
+SIZES = {"table1_dishwasher.png": (1108, 400), "shipped_choice_policy.png": (1108, 400),
          "shipped_choice_policy_choices.png": (800, 300)}
 
 
