@@ -240,8 +240,7 @@ class Subscriber(Generic[M]):
             return
         message = None
         try:
-            check_size(len(sample.payload), self.cls)  # before the copy: a huge payload is refused uncopied
-            message = decode(sample.payload.to_bytes(), self.cls, self._spec)
+            message = decode_payload(sample.payload, self.cls, self._spec)
             if self._check is not None:
                 self._check(message)
         except DecodeError as error:
@@ -413,7 +412,7 @@ class Bus:
         """The typed request a query carries; DecodeError when it is missing or invalid."""
         if query.payload is None:
             raise DecodeError("missing_payload", f"the request needs a {cls.type_name()} payload")
-        return decode(query.payload.to_bytes(), cls)
+        return decode_payload(query.payload, cls)
 
     @staticmethod
     def reply_to(query: zenoh.Query, message: Message, key: str | None = None) -> None:
@@ -429,7 +428,7 @@ class Bus:
                 raise RuntimeError(f"{key}: {reply.err.payload.to_bytes().decode(errors='replace')}")
             cls = message_class(str(reply.ok.encoding))
             if cls is not None:
-                out.append((str(reply.ok.key_expr), decode(reply.ok.payload.to_bytes(), cls)))
+                out.append((str(reply.ok.key_expr), decode_payload(reply.ok.payload, cls)))
         return out
 
     def query(self, key: str, timeout: float = 1.0) -> list[tuple[str, Message]]:
@@ -445,7 +444,7 @@ class Bus:
             if cls is None:
                 continue
             try:
-                out.append((str(sample.key_expr), decode(sample.payload.to_bytes(), cls)))
+                out.append((str(sample.key_expr), decode_payload(sample.payload, cls)))
             except DecodeError as error:
                 log_event(log, logging.WARNING, "query.bad_reply", key=str(sample.key_expr), error=str(error))
         return out
@@ -520,6 +519,13 @@ def endpoint_in_use(endpoint: str) -> bool:
         except OSError as error:
             return error.errno == errno.EADDRINUSE
     return False
+
+
+def decode_payload(payload: zenoh.ZBytes, cls: type[M], spec: RobotSpec | None = None) -> M:
+    """``decode`` of a received Zenoh payload; one larger than ``cls`` ever is refused before it is copied
+    out of Zenoh."""
+    check_size(len(payload), cls)
+    return decode(payload.to_bytes(), cls, spec)
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
